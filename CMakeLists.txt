@@ -1,0 +1,119 @@
+cmake_minimum_required(VERSION 3.22)
+project(mvhr VERSION 0.1.0 LANGUAGES CXX)
+
+# ---- options -------------------------------------------------------------------------------------------------
+option(MVHR_WERROR "Treat warnings as errors" ON)
+option(MVHR_NATIVE "Tune for the build machine (-march=native)" ON)
+option(MVHR_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(MVHR_BUILD_TESTS "Build the GoogleTest suites" ON)
+option(MVHR_BUILD_BENCH "Build the Google Benchmark programs" ON)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+# ---- dependencies (Debian packages, see scripts/install-deps.sh) ----------------------------------------------
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+find_package(ZLIB REQUIRED)
+find_package(nlohmann_json 3.11 REQUIRED)
+find_package(yaml-cpp REQUIRED)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(OpenEXR 3 REQUIRED)
+find_package(Ceres 2 REQUIRED)
+find_package(Threads REQUIRED)
+
+# ---- flags shared by every target ------------------------------------------------------------------------------
+add_library(mvhr_flags INTERFACE)
+target_compile_options(mvhr_flags INTERFACE -Wall -Wextra -Wno-unknown-pragmas)
+if(MVHR_WERROR)
+  target_compile_options(mvhr_flags INTERFACE -Werror)
+endif()
+if(MVHR_NATIVE)
+  target_compile_options(mvhr_flags INTERFACE -march=native)
+  # GCC 12 reports false -W(maybe-)uninitialized inside its own avx512fintrin.h when Eigen's AVX-512 kernels
+  # are inlined (GCC bug 105593, fixed in GCC 13). Only then are these two warnings turned off.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+    target_compile_options(mvhr_flags INTERFACE -Wno-uninitialized -Wno-maybe-uninitialized)
+  endif()
+endif()
+if(MVHR_SANITIZE)
+  target_compile_options(mvhr_flags INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer
+                                              -fno-sanitize-recover=undefined)
+  target_link_options(mvhr_flags INTERFACE -fsanitize=address,undefined)
+endif()
+target_include_directories(mvhr_flags INTERFACE ${PROJECT_SOURCE_DIR})
+
+# mvhr_module(<name> [DEPS targets...]): a static library from <name>/*.cc.
+function(mvhr_module name)
+  cmake_parse_arguments(M "" "" "DEPS" ${ARGN})
+  file(GLOB srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/${name}/*.cc)
+  if(srcs)
+    add_library(mvhr_${name} STATIC ${srcs})
+    target_link_libraries(mvhr_${name} PUBLIC mvhr_flags ${M_DEPS})
+  else()  # header-only so far
+    add_library(mvhr_${name} INTERFACE)
+    target_link_libraries(mvhr_${name} INTERFACE mvhr_flags ${M_DEPS})
+  endif()
+endfunction()
+
+# Dependency direction (STYLE.md): util <- autodiff <- geom <- (splat, fusion, contrastive, smpl) <- scene <- eval
+# <- train <- apps.
+mvhr_module(util DEPS nlohmann_json::nlohmann_json ZLIB::ZLIB Threads::Threads)
+mvhr_module(autodiff DEPS mvhr_util Eigen3::Eigen OpenMP::OpenMP_CXX)
+mvhr_module(geom DEPS mvhr_autodiff)
+mvhr_module(train DEPS mvhr_geom yaml-cpp)
+
+# Benchmark cases shared by `mvhr bench` and the Google Benchmark programs.
+file(GLOB bench_case_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/bench/*/*_cases.cc)
+add_library(mvhr_bench_cases STATIC ${bench_case_srcs} bench/alloc_counter.cc)
+target_link_libraries(mvhr_bench_cases PUBLIC mvhr_geom)
+
+file(GLOB app_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/apps/*.cc)
+list(FILTER app_srcs EXCLUDE REGEX ".*/main\\.cc$")
+if(app_srcs AND EXISTS ${PROJECT_SOURCE_DIR}/apps/main.cc)
+  add_library(mvhr_apps STATIC ${app_srcs})
+  target_link_libraries(mvhr_apps PUBLIC mvhr_train mvhr_bench_cases)
+  add_executable(mvhr apps/main.cc)
+  target_link_libraries(mvhr PRIVATE mvhr_apps)
+endif()
+
+# ---- tests ------------------------------------------------------------------------------------------------------
+if(MVHR_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+  # One test program per module: tests/<module>/*_test.cc.
+  function(mvhr_test module)
+    cmake_parse_arguments(T "" "" "DEPS" ${ARGN})
+    file(GLOB srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/tests/${module}/*.cc)
+    if(srcs)
+      add_executable(test_${module} ${srcs})
+      target_link_libraries(test_${module} PRIVATE ${T_DEPS} GTest::gtest GTest::gmock GTest::gtest_main)
+      gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${module}
+                           ENVIRONMENT "MVHR_SOURCE_DIR=${PROJECT_SOURCE_DIR};MVHR_BINARY=${PROJECT_BINARY_DIR}/mvhr")
+    endif()
+  endfunction()
+  mvhr_test(util DEPS mvhr_util)
+  mvhr_test(autodiff DEPS mvhr_autodiff)
+  mvhr_test(geom DEPS mvhr_geom)
+  mvhr_test(train DEPS mvhr_train)
+  if(TARGET mvhr)
+    mvhr_test(apps DEPS mvhr_apps)
+  endif()
+endif()
+
+# ---- benchmarks -------------------------------------------------------------------------------------------------
+if(MVHR_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  file(GLOB bench_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/bench/*/*_benchmark.cc)
+  foreach(src ${bench_srcs})
+    get_filename_component(bname ${src} NAME_WE)
+    add_executable(${bname} ${src})
+    target_link_libraries(${bname} PRIVATE mvhr_bench_cases benchmark::benchmark)
+  endforeach()
+endif()
