@@ -70,7 +70,10 @@ mvhr_module(train DEPS mvhr_geom yaml-cpp)
 
 # Benchmark cases shared by `mvhr bench` and the Google Benchmark programs.
 file(GLOB bench_case_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/bench/*/*_cases.cc)
-add_library(mvhr_bench_cases STATIC ${bench_case_srcs} bench/alloc_counter.cc)
+add_library(mvhr_bench_cases STATIC ${bench_case_srcs} bench/bench_util.cc bench/alloc_counter.cc)
+if(MVHR_SANITIZE)  # the sanitizers interpose malloc themselves
+  target_compile_definitions(mvhr_bench_cases PRIVATE MVHR_NO_ALLOC_COUNTER)
+endif()
 target_link_libraries(mvhr_bench_cases PUBLIC mvhr_geom)
 
 file(GLOB app_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/apps/*.cc)

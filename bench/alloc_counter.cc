@@ -5,6 +5,12 @@
 #include <atomic>
 #include <cstddef>
 
+#ifdef MVHR_NO_ALLOC_COUNTER
+namespace mvhr::bench {
+std::int64_t allocation_count() { return 0; }
+}  // namespace mvhr::bench
+#else
+
 extern "C" {
 void* __libc_malloc(std::size_t);
 void* __libc_calloc(std::size_t, std::size_t);
@@ -50,3 +56,4 @@ int posix_memalign(void** out, std::size_t a, std::size_t n) {
   return 0;
 }
 }
+#endif  // MVHR_NO_ALLOC_COUNTER
