@@ -67,6 +67,14 @@ mvhr_module(util DEPS nlohmann_json::nlohmann_json ZLIB::ZLIB Threads::Threads)
 mvhr_module(autodiff DEPS mvhr_util Eigen3::Eigen OpenMP::OpenMP_CXX)
 mvhr_module(geom DEPS mvhr_autodiff)
 mvhr_module(train DEPS mvhr_geom yaml-cpp)
+# The source revision, for provenance.json (re-read at configure time).
+execute_process(COMMAND git rev-parse --short=12 HEAD WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
+                OUTPUT_VARIABLE MVHR_GIT_REVISION OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+if(NOT MVHR_GIT_REVISION)
+  set(MVHR_GIT_REVISION "unknown")
+endif()
+set_source_files_properties(${PROJECT_SOURCE_DIR}/train/run_dir.cc PROPERTIES
+                            COMPILE_DEFINITIONS MVHR_GIT_REVISION="${MVHR_GIT_REVISION}")
 
 # Benchmark cases shared by `mvhr bench` and the Google Benchmark programs.
 file(GLOB bench_case_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/bench/*/*_cases.cc)

@@ -110,6 +110,46 @@ struct ActFn {
   }
 };
 
+// y ← act(y + b) row by row (b may be null).
+template <class T, Activation A>
+void bias_act(TensorRef<T> y, const T* pb, T slope) {
+  const Index N = y.rows(), C = y.cols();
+  const ActFn<T> fn{A, slope};
+  T* py = y.data();
+  parallel_for(N, C, [&](Index r0, Index r1) {
+    for (Index r = r0; r < r1; ++r) {
+      T* row = py + r * C;
+      if (pb)
+        for (Index c = 0; c < C; ++c) row[c] += pb[c];
+      if constexpr (A == Activation::kRelu) {
+        for (Index c = 0; c < C; ++c) row[c] = row[c] > T(0) ? row[c] : T(0);
+      } else if constexpr (A == Activation::kLeakyRelu) {
+        for (Index c = 0; c < C; ++c) row[c] = row[c] > T(0) ? row[c] : slope * row[c];
+      } else if constexpr (A != Activation::kNone) {
+        for (Index c = 0; c < C; ++c) row[c] = fn.f(row[c]);
+      }
+    }
+  });
+}
+
+// dz = dy ⊙ act'(y).
+template <class T, Activation A>
+void act_grad(TensorRef<T> y, TensorRef<T> dy, TensorRef<T> dz, T slope) {
+  const T *py = y.data(), *pdy = dy.data();
+  T* pdz = dz.data();
+  parallel_for(y.numel(), 2, [&](Index s, Index e) {
+    if constexpr (A == Activation::kRelu) {
+      for (Index i = s; i < e; ++i) pdz[i] = py[i] > T(0) ? pdy[i] : T(0);
+    } else if constexpr (A == Activation::kLeakyRelu) {
+      for (Index i = s; i < e; ++i) pdz[i] = py[i] > T(0) ? pdy[i] : slope * pdy[i];
+    } else if constexpr (A == Activation::kSigmoid) {
+      for (Index i = s; i < e; ++i) pdz[i] = pdy[i] * py[i] * (T(1) - py[i]);
+    } else {
+      for (Index i = s; i < e; ++i) pdz[i] = pdy[i] * (T(1) - py[i] * py[i]);
+    }
+  });
+}
+
 template <class T>
 class LinearCtx final : public BackwardCtx<T> {
  public:
@@ -121,12 +161,22 @@ class LinearCtx final : public BackwardCtx<T> {
     TensorRef<T> dz = dy;
     if (act_.act != Activation::kNone) {
       dz = tape.alloc(y.shape());
-      const T *py = y.data(), *pdy = dy.data();
-      T* pdz = dz.data();
-      const ActFn<T> act = act_;
-      parallel_for(N * C, 2, [&](Index s, Index e) {
-        for (Index i = s; i < e; ++i) pdz[i] = pdy[i] * act.d(py[i]);
-      });
+      switch (act_.act) {
+        case Activation::kRelu:
+          act_grad<T, Activation::kRelu>(y, dy, dz, act_.slope);
+          break;
+        case Activation::kLeakyRelu:
+          act_grad<T, Activation::kLeakyRelu>(y, dy, dz, act_.slope);
+          break;
+        case Activation::kSigmoid:
+          act_grad<T, Activation::kSigmoid>(y, dy, dz, act_.slope);
+          break;
+        case Activation::kTanh:
+          act_grad<T, Activation::kTanh>(y, dy, dz, act_.slope);
+          break;
+        case Activation::kNone:
+          break;
+      }
     }
     const auto dZ = dz.mat();
     const auto X = tape.value(x_).mat();
@@ -210,17 +260,24 @@ Var<T> linear(const Var<T>& x, const Var<T>& w, const Var<T>& b, Activation act,
   y.mat().noalias() = x.value().mat() * w.value().mat().transpose();
   const ActFn<T> fn{act, leaky_slope};
   const T* pb = has_bias ? b.value().data() : nullptr;
-  T* py = y.data();
   if (has_bias || act != Activation::kNone) {
-    parallel_for(N, out, [&](Index r0, Index r1) {
-      for (Index r = r0; r < r1; ++r) {
-        T* row = py + r * out;
-        if (pb)
-          for (Index c = 0; c < out; ++c) row[c] += pb[c];
-        if (act != Activation::kNone)
-          for (Index c = 0; c < out; ++c) row[c] = fn.f(row[c]);
-      }
-    });
+    switch (act) {  // the activation is a template argument so each inner loop vectorises
+      case Activation::kNone:
+        bias_act<T, Activation::kNone>(y, pb, leaky_slope);
+        break;
+      case Activation::kRelu:
+        bias_act<T, Activation::kRelu>(y, pb, leaky_slope);
+        break;
+      case Activation::kLeakyRelu:
+        bias_act<T, Activation::kLeakyRelu>(y, pb, leaky_slope);
+        break;
+      case Activation::kSigmoid:
+        bias_act<T, Activation::kSigmoid>(y, pb, leaky_slope);
+        break;
+      case Activation::kTanh:
+        bias_act<T, Activation::kTanh>(y, pb, leaky_slope);
+        break;
+    }
   }
   if (has_bias) return tape.template record<LinearCtx<T>>(y, {&x, &w, &b}, x.id(), w.id(), b.id(), fn);
   return tape.template record<LinearCtx<T>>(y, {&x, &w}, x.id(), w.id(), -1, fn);

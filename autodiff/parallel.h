@@ -1,6 +1,8 @@
-// Deterministic OpenMP loops: partitions depend only on the problem size, never on the thread count, so a
-// reduction gives bit-identical results for any OMP_NUM_THREADS. This header is the one place where OpenMP
-// pragmas appear outside .cc files (the loops are templates).
+// OpenMP loops that keep results independent of the thread count: parallel_for hands out disjoint index ranges
+// (each output element is written by one thread, so the partition does not change any value), and parallel_sum
+// adds partials over blocks that depend only on the problem size, in block order, so a reduction is bit-identical
+// for any OMP_NUM_THREADS. This header is the one place where OpenMP pragmas appear outside .cc files (the loops
+// are templates).
 #pragma once
 
 #include <omp.h>
@@ -19,7 +21,8 @@ inline bool parallel_worthwhile(Index work) {
   return work > kParallelGrain && !omp_in_parallel() && omp_get_max_threads() > 1;
 }
 
-// f(begin, end) over [0, n) in contiguous blocks; `cost` is the work per index (in scalar operations).
+// f(begin, end) over [0, n) in contiguous blocks (8 per thread, for balance); `cost` is the work per index (in
+// scalar operations). f must write disjoint outputs for disjoint ranges.
 template <class F>
 void parallel_for(Index n, Index cost, F&& f) {
   if (n <= 0) return;
@@ -46,11 +49,15 @@ Acc parallel_sum(Index n, F&& partial) {
   const Index nb = reduction_blocks(n);
   const Index block = (n + nb - 1) / nb;
   Acc parts[64];
-  const bool par = parallel_worthwhile(n);
-#pragma omp parallel for schedule(static) if (par)
-  for (Index b = 0; b < nb; ++b) {
+  auto run_block = [&](Index b) {
     const Index s = b * block, e = std::min(n, s + block);
     parts[b] = s < e ? partial(s, e) : Acc(0);
+  };
+  if (parallel_worthwhile(n)) {
+#pragma omp parallel for schedule(static)
+    for (Index b = 0; b < nb; ++b) run_block(b);
+  } else {  // no OpenMP region at all (libgomp would allocate a team even for if(false))
+    for (Index b = 0; b < nb; ++b) run_block(b);
   }
   Acc total = Acc(0);
   for (Index b = 0; b < nb; ++b) total += parts[b];

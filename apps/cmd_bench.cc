@@ -1,0 +1,82 @@
+// mvhr bench: performance cases printed as JSON {"results": [{"name", "median_ms", ...}]}, comparable across
+// commits and against the reference programs in ../shared/bench (run them in the same minute).
+#include <omp.h>
+
+#include <Eigen/Core>
+#include <iostream>
+#include <sstream>
+
+#include "apps/args.h"
+#include "apps/commands.h"
+#include "bench/autodiff/autodiff_cases.h"
+#include "bench/bench_util.h"
+#include "util/atomic_file.h"
+#include "util/log.h"
+
+namespace mvhr::cli {
+
+namespace {
+
+std::vector<std::string> split_commas(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  for (std::string item; std::getline(ss, item, ',');)
+    if (!item.empty()) out.push_back(item);
+  return out;
+}
+
+int bench_autodiff(std::span<const std::string> args) {
+  std::string names;
+  for (const auto& n : bench::autodiff_case_names()) names += "  " + n + "\n";
+  ArgParser p("mvhr bench autodiff",
+              "Times the autodiff cases (float32): MLP 128-256-256-64 training steps, the prototype contrastive\n"
+              "loss, and 6D rotations + the SMPL kinematic chain; medians after a warm-up.");
+  p.option("cases", "A,B", "comma-separated case names (default: all)")
+      .option("reps", "N", "timed repetitions per case", "7")
+      .option("warmup", "N", "untimed repetitions first", "2")
+      .option("threads", "N", "OpenMP/Eigen threads", "2")
+      .option("out", "FILE", "also write the JSON here")
+      .epilog("cases:\n" + names);
+  const ParsedArgs a = p.parse(args);
+  if (a.help_requested()) return print_help(p);
+  const long long reps = a.get_int("reps"), warmup = a.get_int("warmup"), threads = a.get_int("threads");
+  if (reps < 1) throw UsageError("--reps must be >= 1, got " + std::to_string(reps));
+  if (warmup < 0) throw UsageError("--warmup must be >= 0, got " + std::to_string(warmup));
+  if (threads < 1) throw UsageError("--threads must be >= 1, got " + std::to_string(threads));
+  std::vector<std::string> cases = a.has("cases") ? split_commas(a.get("cases")) : bench::autodiff_case_names();
+  for (const auto& c : cases) {
+    bool known = false;
+    for (const auto& n : bench::autodiff_case_names()) known = known || n == c;
+    if (!known) throw UsageError("--cases: unknown case '" + c + "'; known: " + names);
+  }
+  bench::set_threads(int(threads));
+  nlohmann::json results = nlohmann::json::array();
+  for (const auto& name : cases) {
+    MVHR_LOG(INFO) << "bench autodiff: " << name << " (" << reps << " reps)";
+    auto step = bench::make_autodiff_case(name);
+    results.push_back(bench::time_it(name, step, int(reps), int(warmup)).to_json());
+  }
+  nlohmann::json out = {{"suite", "autodiff"},
+                        {"threads", threads},
+                        {"eigen_simd", Eigen::SimdInstructionSetsInUse()},
+                        {"results", results}};
+  const std::string text = out.dump(1);
+  std::cout << text << std::endl;
+  if (auto path = a.get_optional("out")) write_file_atomic(*path, text + "\n");
+  return 0;
+}
+
+}  // namespace
+
+int cmd_bench(std::span<const std::string> args) {
+  const std::string suites = "autodiff";
+  if (args.empty() || args[0] == "--help" || args[0] == "-h") {
+    std::cout << "usage: mvhr bench SUITE [options]\n\nRuns a benchmark suite and prints JSON results.\n\n"
+                 "suites:\n  autodiff  the autodiff engine (mvhr bench autodiff --help)\n";
+    return args.empty() ? 2 : 0;
+  }
+  if (args[0] == "autodiff") return bench_autodiff(args.subspan(1));
+  throw UsageError("unknown benchmark suite '" + args[0] + "'; known: " + suites);
+}
+
+}  // namespace mvhr::cli

@@ -1,0 +1,27 @@
+#include "apps/commands.h"
+
+#include <array>
+
+namespace mvhr::cli {
+
+namespace {
+// To add a subcommand: declare int cmd_<name>(std::span<const std::string>) in commands.h, implement it in
+// apps/cmd_<name>.cc, and add one line here.
+constexpr std::array kCommands = {
+    CommandInfo{"fit", "foundation demo: fit a human-occupancy MLP (config, checkpoints, --resume)", &cmd_fit},
+    CommandInfo{"config", "check a YAML config and print it fully resolved (defaults, overrides)", &cmd_config},
+    CommandInfo{"bench", "benchmark suites printed as JSON (autodiff)", &cmd_bench},
+    CommandInfo{"ckpt", "checkpoint tools: export parameters as .npz, list tensors", &cmd_ckpt},
+};
+}  // namespace
+
+std::span<const CommandInfo> commands() { return kCommands; }
+
+const CommandInfo* find_command(std::string_view name) {
+  for (const CommandInfo& c : kCommands) {
+    if (c.name == name) return &c;
+  }
+  return nullptr;
+}
+
+}  // namespace mvhr::cli

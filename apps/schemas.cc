@@ -1,0 +1,34 @@
+#include "apps/schemas.h"
+
+#include <array>
+
+#include "train/fit_demo.h"
+#include "train/options.h"
+
+namespace mvhr::cli {
+
+namespace {
+// To add a schema: include its header and add one line {name, summary, &resolve_as<YourOptions>}.
+constexpr std::array kSchemas = {
+    SchemaInfo{"train", "TrainOptions: optimiser, learning-rate schedule, checkpoints (train/options.h)",
+               &resolve_as<TrainOptions>},
+    SchemaInfo{"fit", "FitOptions: the foundation demo, mvhr fit (train/fit_demo.h)", &resolve_as<train::FitOptions>},
+};
+}  // namespace
+
+std::span<const SchemaInfo> schemas() { return kSchemas; }
+
+const SchemaInfo* find_schema(std::string_view name) {
+  for (const SchemaInfo& s : kSchemas) {
+    if (s.name == name) return &s;
+  }
+  return nullptr;
+}
+
+std::string schema_names() {
+  std::string s;
+  for (const SchemaInfo& info : kSchemas) s += (s.empty() ? "" : ", ") + std::string(info.name);
+  return s;
+}
+
+}  // namespace mvhr::cli

@@ -1,0 +1,887 @@
+#include "util/npz.h"
+
+#include <zlib.h>
+
+#include <algorithm>
+#include <climits>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <set>
+#include <stdexcept>
+
+#include "util/atomic_file.h"
+#include "util/log.h"
+
+namespace mvhr {
+
+namespace {
+
+[[noreturn]] void fail(std::string_view source, const std::string& what) {
+  throw std::runtime_error(std::string(source) + ": " + what);
+}
+
+std::string hex32(uint32_t v) {
+  char buf[16];
+  std::snprintf(buf, sizeof(buf), "0x%08x", v);
+  return buf;
+}
+
+// ---- dtypes ---------------------------------------------------------------------------------------------------
+
+struct Dtype {
+  char kind = 0;      // 'b' bool, 'i' signed, 'u' unsigned, 'f' float
+  int size = 0;       // bytes
+  bool swap = false;  // stored big-endian (on this little-endian host)
+};
+
+Dtype parse_descr(const std::string& descr, std::string_view source) {
+  auto unsupported = [&]() -> Dtype {
+    fail(source, "unsupported dtype '" + descr +
+                     "'; expected one of |b1, |i1, <i2, <i4, <i8, |u1, <u2, <u4, <u8, <f4, <f8 (or big-endian '>')");
+  };
+  if (descr.size() < 3) return unsupported();
+  const char order = descr[0];
+  if (order != '<' && order != '>' && order != '|' && order != '=') return unsupported();
+  Dtype d;
+  d.kind = descr[1];
+  const std::string digits = descr.substr(2);
+  if (digits.size() != 1 || digits[0] < '1' || digits[0] > '8') return unsupported();
+  d.size = digits[0] - '0';
+  bool ok = false;
+  switch (d.kind) {
+    case 'b':
+      ok = d.size == 1;
+      break;
+    case 'i':
+    case 'u':
+      ok = d.size == 1 || d.size == 2 || d.size == 4 || d.size == 8;
+      break;
+    case 'f':
+      ok = d.size == 4 || d.size == 8;
+      break;
+    default:
+      ok = false;
+  }
+  if (!ok) return unsupported();
+  d.swap = order == '>' && d.size > 1;
+  return d;
+}
+
+// Raw element bytes in native (little-endian) order.
+inline void load_raw(const std::byte* p, const Dtype& d, unsigned char (&out)[8]) {
+  const auto* src = reinterpret_cast<const unsigned char*>(p);
+  const int n = d.size < 8 ? d.size : 8;
+  for (int i = 0; i < n; ++i) out[i] = src[d.swap ? n - 1 - i : i];
+}
+
+double load_double(const std::byte* p, const Dtype& d) {
+  unsigned char b[8];
+  load_raw(p, d, b);
+  switch (d.kind) {
+    case 'b':
+      return b[0] != 0 ? 1.0 : 0.0;
+    case 'f':
+      if (d.size == 4) {
+        float v;
+        std::memcpy(&v, b, 4);
+        return v;
+      } else {
+        double v;
+        std::memcpy(&v, b, 8);
+        return v;
+      }
+    case 'i':
+      switch (d.size) {
+        case 1: {
+          int8_t v;
+          std::memcpy(&v, b, 1);
+          return v;
+        }
+        case 2: {
+          int16_t v;
+          std::memcpy(&v, b, 2);
+          return v;
+        }
+        case 4: {
+          int32_t v;
+          std::memcpy(&v, b, 4);
+          return v;
+        }
+        default: {
+          int64_t v;
+          std::memcpy(&v, b, 8);
+          return static_cast<double>(v);
+        }
+      }
+    default:  // 'u'
+      switch (d.size) {
+        case 1:
+          return b[0];
+        case 2: {
+          uint16_t v;
+          std::memcpy(&v, b, 2);
+          return v;
+        }
+        case 4: {
+          uint32_t v;
+          std::memcpy(&v, b, 4);
+          return v;
+        }
+        default: {
+          uint64_t v;
+          std::memcpy(&v, b, 8);
+          return static_cast<double>(v);
+        }
+      }
+  }
+}
+
+// Integer and bool elements exactly; returns false for a uint64 >= 2^63.
+bool load_int64(const std::byte* p, const Dtype& d, int64_t& out) {
+  unsigned char b[8];
+  load_raw(p, d, b);
+  if (d.kind == 'b') {
+    out = b[0] != 0 ? 1 : 0;
+    return true;
+  }
+  if (d.kind == 'i') {
+    switch (d.size) {
+      case 1: {
+        int8_t v;
+        std::memcpy(&v, b, 1);
+        out = v;
+        return true;
+      }
+      case 2: {
+        int16_t v;
+        std::memcpy(&v, b, 2);
+        out = v;
+        return true;
+      }
+      case 4: {
+        int32_t v;
+        std::memcpy(&v, b, 4);
+        out = v;
+        return true;
+      }
+      default:
+        std::memcpy(&out, b, 8);
+        return true;
+    }
+  }
+  uint64_t v = 0;
+  switch (d.size) {
+    case 1:
+      v = b[0];
+      break;
+    case 2: {
+      uint16_t w;
+      std::memcpy(&w, b, 2);
+      v = w;
+      break;
+    }
+    case 4: {
+      uint32_t w;
+      std::memcpy(&w, b, 4);
+      v = w;
+      break;
+    }
+    default:
+      std::memcpy(&v, b, 8);
+  }
+  if (v > static_cast<uint64_t>(std::numeric_limits<int64_t>::max())) return false;
+  out = static_cast<int64_t>(v);
+  return true;
+}
+
+// Calls f(c_index, stored_index) for every element, c_index running over C (row-major) order.
+template <class F>
+void for_each_c_order(const NpyArray& a, int64_t n, F f) {
+  const std::size_t rank = a.shape.size();
+  if (!a.fortran_order || rank <= 1) {
+    for (int64_t i = 0; i < n; ++i) f(i, i);
+    return;
+  }
+  std::vector<int64_t> fstride(rank), idx(rank, 0);
+  int64_t s = 1;
+  for (std::size_t k = 0; k < rank; ++k) {
+    fstride[k] = s;
+    s *= a.shape[k];
+  }
+  int64_t off = 0;
+  for (int64_t i = 0; i < n; ++i) {
+    f(i, off);
+    for (std::size_t k = rank; k-- > 0;) {
+      ++idx[k];
+      off += fstride[k];
+      if (idx[k] < a.shape[k]) break;
+      off -= fstride[k] * a.shape[k];
+      idx[k] = 0;
+    }
+  }
+}
+
+std::string shape_repr(const std::vector<int64_t>& shape) {
+  std::string s = "(";
+  for (std::size_t i = 0; i < shape.size(); ++i) {
+    if (i > 0) s += ", ";
+    s += std::to_string(shape[i]);
+  }
+  if (shape.size() == 1) s += ',';
+  s += ')';
+  return s;
+}
+
+// ---- npy header: a Python dict literal -------------------------------------------------------------------------
+
+class HeaderParser {
+ public:
+  HeaderParser(std::string_view text, std::string_view source) : s_(text), source_(source) {}
+
+  void parse(NpyArray& out) {
+    bool have_descr = false, have_order = false, have_shape = false;
+    skip_ws();
+    expect('{');
+    for (;;) {
+      skip_ws();
+      if (eat('}')) break;
+      const std::string key = string_literal();
+      skip_ws();
+      expect(':');
+      skip_ws();
+      if (key == "descr") {
+        if (peek() != '\'' && peek() != '"') error("a dtype string for 'descr' (structured dtypes are unsupported)");
+        out.dtype_descr = string_literal();
+        have_descr = true;
+      } else if (key == "fortran_order") {
+        out.fortran_order = boolean();
+        have_order = true;
+      } else if (key == "shape") {
+        out.shape = tuple();
+        have_shape = true;
+      } else {
+        error("only the keys 'descr', 'fortran_order' and 'shape', got '" + key + "'");
+      }
+      skip_ws();
+      if (eat('}')) break;
+      expect(',');
+    }
+    if (!have_descr || !have_order || !have_shape) error("all of 'descr', 'fortran_order' and 'shape'");
+  }
+
+ private:
+  [[noreturn]] void error(const std::string& expected) {
+    fail(source_, "malformed npy header \"" + std::string(s_) + "\": expected " + expected + " at offset " +
+                      std::to_string(pos_));
+  }
+  char peek() const { return pos_ < s_.size() ? s_[pos_] : '\0'; }
+  void skip_ws() {
+    while (pos_ < s_.size() && (s_[pos_] == ' ' || s_[pos_] == '\t' || s_[pos_] == '\n' || s_[pos_] == '\r')) ++pos_;
+  }
+  bool eat(char c) {
+    if (peek() != c) return false;
+    ++pos_;
+    return true;
+  }
+  void expect(char c) {
+    if (!eat(c)) error(std::string("'") + c + "'");
+  }
+  std::string string_literal() {
+    const char q = peek();
+    if (q != '\'' && q != '"') error("a quoted string");
+    ++pos_;
+    const std::size_t start = pos_;
+    while (pos_ < s_.size() && s_[pos_] != q) ++pos_;
+    if (pos_ >= s_.size()) error("a closing quote");
+    std::string v(s_.substr(start, pos_ - start));
+    ++pos_;
+    return v;
+  }
+  bool boolean() {
+    if (s_.substr(pos_, 4) == "True") {
+      pos_ += 4;
+      return true;
+    }
+    if (s_.substr(pos_, 5) == "False") {
+      pos_ += 5;
+      return false;
+    }
+    error("True or False");
+  }
+  std::vector<int64_t> tuple() {
+    std::vector<int64_t> dims;
+    expect('(');
+    for (;;) {
+      skip_ws();
+      if (eat(')')) break;
+      if (peek() < '0' || peek() > '9') error("a non-negative integer extent");
+      int64_t v = 0;
+      while (peek() >= '0' && peek() <= '9') {
+        if (v > (std::numeric_limits<int64_t>::max() - 9) / 10) error("an extent that fits in 64 bits");
+        v = v * 10 + (s_[pos_++] - '0');
+      }
+      eat('L');  // Python 2 long literals
+      dims.push_back(v);
+      skip_ws();
+      if (eat(')')) break;
+      expect(',');
+    }
+    return dims;
+  }
+
+  std::string_view s_;
+  std::string_view source_;
+  std::size_t pos_ = 0;
+};
+
+// ---- little-endian byte access ---------------------------------------------------------------------------------
+
+uint16_t get16(const unsigned char* p) { return static_cast<uint16_t>(p[0] | (p[1] << 8)); }
+uint32_t get32(const unsigned char* p) {
+  return static_cast<uint32_t>(p[0]) | (static_cast<uint32_t>(p[1]) << 8) | (static_cast<uint32_t>(p[2]) << 16) |
+         (static_cast<uint32_t>(p[3]) << 24);
+}
+uint64_t get64(const unsigned char* p) { return get32(p) | (static_cast<uint64_t>(get32(p + 4)) << 32); }
+
+void put16(std::string& out, uint16_t v) {
+  out += static_cast<char>(v & 0xff);
+  out += static_cast<char>(v >> 8);
+}
+void put32(std::string& out, uint32_t v) {
+  for (int i = 0; i < 4; ++i) out += static_cast<char>((v >> (8 * i)) & 0xff);
+}
+
+// Bounds-checked view of an archive.
+class Bytes {
+ public:
+  Bytes(std::string_view data, std::string_view source) : d_(data), source_(source) {}
+  std::size_t size() const { return d_.size(); }
+  const unsigned char* at(uint64_t offset, uint64_t length, const std::string& what) const {
+    if (offset > d_.size() || length > d_.size() - offset) {
+      fail(source_, "truncated file: " + what + " needs bytes [" + std::to_string(offset) + ", " +
+                        std::to_string(offset + length) + ") but the file has " + std::to_string(d_.size()) + " bytes");
+    }
+    return reinterpret_cast<const unsigned char*>(d_.data()) + offset;
+  }
+
+ private:
+  std::string_view d_;
+  std::string_view source_;
+};
+
+constexpr uint32_t kLocalSig = 0x04034b50;
+constexpr uint32_t kCentralSig = 0x02014b50;
+constexpr uint32_t kEocdSig = 0x06054b50;
+constexpr uint32_t kZip64EocdSig = 0x06064b50;
+constexpr uint32_t kZip64LocatorSig = 0x07064b50;
+constexpr uint16_t kZip64ExtraId = 0x0001;
+
+uint32_t crc32_of(std::string_view data) {
+  uLong crc = ::crc32(0L, Z_NULL, 0);
+  const auto* p = reinterpret_cast<const Bytef*>(data.data());
+  std::size_t left = data.size();
+  while (left > 0) {
+    const uInt chunk = static_cast<uInt>(std::min<std::size_t>(left, 1u << 30));
+    crc = ::crc32(crc, p, chunk);
+    p += chunk;
+    left -= chunk;
+  }
+  return static_cast<uint32_t>(crc);
+}
+
+std::string inflate_raw(std::string_view in, uint64_t expected_size, const std::string& where) {
+  std::string out(expected_size, '\0');
+  z_stream zs{};
+  if (inflateInit2(&zs, -15) != Z_OK) fail(where, "zlib inflateInit2 failed");
+  zs.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(in.data()));
+  zs.next_out = reinterpret_cast<Bytef*>(out.data());
+  std::size_t in_left = in.size(), out_left = out.size();
+  int rc = Z_OK;
+  std::string problem;
+  for (;;) {
+    const uInt in_chunk = static_cast<uInt>(std::min<std::size_t>(in_left, 1u << 30));
+    const uInt out_chunk = static_cast<uInt>(std::min<std::size_t>(out_left, 1u << 30));
+    zs.avail_in = in_chunk;
+    zs.avail_out = out_chunk;
+    rc = inflate(&zs, Z_NO_FLUSH);
+    const std::size_t used = in_chunk - zs.avail_in, made = out_chunk - zs.avail_out;
+    in_left -= used;
+    out_left -= made;
+    if (rc == Z_STREAM_END) break;
+    if (rc == Z_OK && (used > 0 || made > 0)) continue;
+    if (rc == Z_OK || rc == Z_BUF_ERROR) {
+      problem = out_left == 0 ? "more data than the declared size" : "deflate stream truncated";
+    } else {
+      problem = std::string("corrupt deflate stream (zlib: ") + (zs.msg ? zs.msg : std::to_string(rc).c_str()) + ")";
+    }
+    break;
+  }
+  inflateEnd(&zs);
+  const uint64_t produced = expected_size - out_left;
+  if (!problem.empty()) {
+    fail(where, problem + "; inflated " + std::to_string(produced) + " of " + std::to_string(expected_size) + " bytes");
+  }
+  if (out_left != 0) {
+    fail(where, "deflate stream ended after " + std::to_string(produced) + " bytes, expected " +
+                    std::to_string(expected_size));
+  }
+  return out;
+}
+
+std::string deflate_raw(std::string_view in, const std::string& where) {
+  z_stream zs{};
+  if (deflateInit2(&zs, Z_DEFAULT_COMPRESSION, Z_DEFLATED, -15, 8, Z_DEFAULT_STRATEGY) != Z_OK) {
+    fail(where, "zlib deflateInit2 failed");
+  }
+  std::string out;
+  out.resize(deflateBound(&zs, static_cast<uLong>(in.size())));
+  zs.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(in.data()));
+  zs.next_out = reinterpret_cast<Bytef*>(out.data());
+  std::size_t in_left = in.size();
+  std::size_t out_left = out.size();
+  int rc = Z_OK;
+  while (rc != Z_STREAM_END) {
+    const uInt in_chunk = static_cast<uInt>(std::min<std::size_t>(in_left, 1u << 30));
+    const uInt out_chunk = static_cast<uInt>(std::min<std::size_t>(out_left, 1u << 30));
+    zs.avail_in = in_chunk;
+    zs.avail_out = out_chunk;
+    rc = deflate(&zs, in_left == in_chunk ? Z_FINISH : Z_NO_FLUSH);
+    const std::size_t used = in_chunk - zs.avail_in, made = out_chunk - zs.avail_out;
+    in_left -= used;
+    out_left -= made;
+    if ((rc != Z_OK && rc != Z_STREAM_END) || (rc == Z_OK && used == 0 && made == 0)) {
+      deflateEnd(&zs);
+      fail(where, "zlib deflate failed (" + std::to_string(rc) + ")");
+    }
+  }
+  out.resize(out.size() - out_left);
+  deflateEnd(&zs);
+  return out;
+}
+
+struct Member {
+  std::string name;
+  uint16_t flags = 0;
+  uint16_t method = 0;
+  uint32_t crc = 0;
+  uint64_t compressed_size = 0;
+  uint64_t size = 0;
+  uint64_t local_offset = 0;
+};
+
+// Replaces the 0xFFFFFFFF placeholders of a central-directory entry with the values of its ZIP64 extra field.
+void apply_zip64_extra(const unsigned char* extra, std::size_t extra_len, Member& m, bool size32_max, bool csize32_max,
+                       bool offset32_max, const std::string& where) {
+  std::size_t pos = 0;
+  while (pos + 4 <= extra_len) {
+    const uint16_t id = get16(extra + pos);
+    const uint16_t len = get16(extra + pos + 2);
+    if (pos + 4 + len > extra_len) fail(where, "extra field overruns its header");
+    if (id == kZip64ExtraId) {
+      const unsigned char* f = extra + pos + 4;
+      std::size_t fpos = 0;
+      auto take = [&](uint64_t& v) {
+        if (fpos + 8 > len) fail(where, "ZIP64 extra field too short");
+        v = get64(f + fpos);
+        fpos += 8;
+      };
+      if (size32_max) take(m.size);
+      if (csize32_max) take(m.compressed_size);
+      if (offset32_max) take(m.local_offset);
+      return;
+    }
+    pos += 4 + len;
+  }
+  if (size32_max || csize32_max || offset32_max) fail(where, "sizes are 0xFFFFFFFF but there is no ZIP64 extra");
+}
+
+}  // namespace
+
+// ---- NpyArray ---------------------------------------------------------------------------------------------------
+
+int64_t NpyArray::numel() const {
+  int64_t n = 1;
+  for (int64_t d : shape) n *= d;
+  return n;
+}
+
+std::size_t NpyArray::item_size() const {
+  return static_cast<std::size_t>(parse_descr(dtype_descr, source.empty() ? "npy array" : source).size);
+}
+
+std::string NpyArray::shape_string() const { return shape_repr(shape); }
+
+void NpyArray::validate() const {
+  const std::string_view src = source.empty() ? std::string_view("npy array") : std::string_view(source);
+  const Dtype d = parse_descr(dtype_descr, src);
+  int64_t n = 1;
+  for (int64_t e : shape) {
+    if (e < 0) fail(src, "negative extent in shape " + shape_repr(shape));
+    if (e != 0 && n > std::numeric_limits<int64_t>::max() / d.size / e) {
+      fail(src, "shape " + shape_repr(shape) + " is too large");
+    }
+    n *= e;
+  }
+  const uint64_t need = static_cast<uint64_t>(n) * static_cast<uint64_t>(d.size);
+  if (need != data.size()) {
+    fail(src, "shape " + shape_repr(shape) + " of dtype " + dtype_descr + " needs " + std::to_string(need) +
+                  " bytes of data, got " + std::to_string(data.size()));
+  }
+}
+
+void NpyArray::check_shape(std::initializer_list<int64_t> expected) const {
+  bool ok = expected.size() == shape.size();
+  std::string want = "(";
+  std::size_t i = 0;
+  for (int64_t e : expected) {
+    if (i > 0) want += ", ";
+    want += e < 0 ? std::string("*") : std::to_string(e);
+    if (ok && e >= 0 && shape[i] != e) ok = false;
+    ++i;
+  }
+  if (expected.size() == 1) want += ',';
+  want += ')';
+  if (!ok) fail(source.empty() ? "npy array" : source, "expected shape " + want + ", got " + shape_repr(shape));
+}
+
+std::vector<double> NpyArray::to_double() const {
+  validate();
+  const Dtype d = parse_descr(dtype_descr, source);
+  const int64_t n = numel();
+  std::vector<double> out(static_cast<std::size_t>(n));
+  for_each_c_order(*this, n, [&](int64_t i, int64_t s) { out[i] = load_double(data.data() + s * d.size, d); });
+  return out;
+}
+
+std::vector<float> NpyArray::to_float() const {
+  validate();
+  const Dtype d = parse_descr(dtype_descr, source);
+  const int64_t n = numel();
+  std::vector<float> out(static_cast<std::size_t>(n));
+  for_each_c_order(
+      *this, n, [&](int64_t i, int64_t s) { out[i] = static_cast<float>(load_double(data.data() + s * d.size, d)); });
+  return out;
+}
+
+std::vector<int64_t> NpyArray::to_int64() const {
+  validate();
+  const std::string_view src = source.empty() ? std::string_view("npy array") : std::string_view(source);
+  const Dtype d = parse_descr(dtype_descr, src);
+  const int64_t n = numel();
+  std::vector<int64_t> out(static_cast<std::size_t>(n));
+  for_each_c_order(*this, n, [&](int64_t i, int64_t s) {
+    const std::byte* p = data.data() + s * d.size;
+    if (d.kind == 'f') {
+      const double v = load_double(p, d);
+      // 2^63 is exactly representable; anything >= it (or NaN/inf, or a fraction) is not an int64.
+      if (!(v >= -9223372036854775808.0 && v < 9223372036854775808.0) || std::trunc(v) != v) {
+        fail(src, "expected integer values, got " + std::to_string(v) + " at flat index " + std::to_string(i) +
+                      " (dtype " + dtype_descr + ")");
+      }
+      out[i] = static_cast<int64_t>(v);
+    } else if (!load_int64(p, d, out[i])) {
+      fail(src, "value at flat index " + std::to_string(i) + " does not fit in int64 (dtype " + dtype_descr + ")");
+    }
+  });
+  return out;
+}
+
+// ---- .npy -------------------------------------------------------------------------------------------------------
+
+NpyArray read_npy(std::string_view bytes, std::string_view source) {
+  static constexpr char kMagic[] = "\x93NUMPY";
+  if (bytes.size() < 10) {
+    fail(source, "truncated npy data: " + std::to_string(bytes.size()) + " bytes, the header alone needs >= 10");
+  }
+  if (bytes.substr(0, 6) != std::string_view(kMagic, 6)) {
+    fail(source, "bad magic: expected \\x93NUMPY at the start of an .npy file");
+  }
+  const auto* u = reinterpret_cast<const unsigned char*>(bytes.data());
+  const int major = u[6], minor = u[7];
+  std::size_t header_len = 0, header_start = 0;
+  if (major == 1) {
+    header_len = get16(u + 8);
+    header_start = 10;
+  } else if (major == 2 || major == 3) {
+    if (bytes.size() < 12) fail(source, "truncated npy header");
+    header_len = get32(u + 8);
+    header_start = 12;
+  } else {
+    fail(source, "unsupported npy format version " + std::to_string(major) + "." + std::to_string(minor) +
+                     "; expected 1.0, 2.0 or 3.0");
+  }
+  if (header_start + header_len > bytes.size()) {
+    fail(source, "truncated npy header: needs " + std::to_string(header_start + header_len) + " bytes, got " +
+                     std::to_string(bytes.size()));
+  }
+  NpyArray a;
+  a.source = std::string(source);
+  HeaderParser(bytes.substr(header_start, header_len), source).parse(a);
+  const Dtype d = parse_descr(a.dtype_descr, source);
+  const std::string_view payload = bytes.substr(header_start + header_len);
+  int64_t n = 1;
+  for (int64_t e : a.shape) {
+    if (e != 0 && n > std::numeric_limits<int64_t>::max() / d.size / e) {
+      fail(source, "shape " + shape_repr(a.shape) + " is too large");
+    }
+    n *= e;
+  }
+  const uint64_t need = static_cast<uint64_t>(n) * static_cast<uint64_t>(d.size);
+  if (payload.size() != need) {
+    fail(source, std::string(payload.size() < need ? "truncated data: " : "unexpected trailing bytes: ") + "shape " +
+                     shape_repr(a.shape) + " of dtype " + a.dtype_descr + " needs " + std::to_string(need) +
+                     " bytes of data, got " + std::to_string(payload.size()));
+  }
+  a.data.resize(payload.size());
+  if (!payload.empty()) std::memcpy(a.data.data(), payload.data(), payload.size());
+  return a;
+}
+
+NpyArray read_npy(std::span<const std::byte> bytes, std::string_view source) {
+  return read_npy(std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()), source);
+}
+
+NpyArray read_npy_file(const std::string& path) { return read_npy(read_file(path), path); }
+
+std::string npy_bytes(const NpyArray& array) {
+  array.validate();
+  // Exactly numpy.lib.format._write_array_header: sorted keys, repr values, spare room for the growth axis, then
+  // spaces and '\n' up to a 64-byte boundary.
+  std::string header = "{'descr': '" + array.dtype_descr +
+                       "', 'fortran_order': " + (array.fortran_order ? "True" : "False") +
+                       ", 'shape': " + shape_repr(array.shape) + ", }";
+  if (!array.shape.empty()) {
+    const int64_t growth = array.fortran_order ? array.shape.back() : array.shape.front();
+    const std::size_t digits = std::to_string(growth).size();
+    if (digits < 21) header.append(21 - digits, ' ');
+  }
+  std::string out = "\x93NUMPY";
+  const std::size_t hlen = header.size() + 1;
+  std::size_t pad = 64 - ((8 + 2 + hlen) % 64);
+  if (hlen + pad <= 0xffff) {
+    out += '\x01';
+    out += '\x00';
+    put16(out, static_cast<uint16_t>(hlen + pad));
+  } else {
+    pad = 64 - ((8 + 4 + hlen) % 64);
+    out += '\x02';
+    out += '\x00';
+    put32(out, static_cast<uint32_t>(hlen + pad));
+  }
+  out += header;
+  out.append(pad, ' ');
+  out += '\n';
+  out.append(reinterpret_cast<const char*>(array.data.data()), array.data.size());
+  return out;
+}
+
+void write_npy(const std::string& path, const NpyArray& array) {
+  const std::string bytes = npy_bytes(array);
+  write_file_atomic(path, bytes);
+}
+
+// ---- .npz -------------------------------------------------------------------------------------------------------
+
+NpzArrays parse_npz(std::string_view data, std::string_view source) {
+  const Bytes b(data, source);
+  if (data.size() < 22) {
+    fail(source,
+         "not an .npz file or truncated: " + std::to_string(data.size()) + " bytes, a zip archive needs at least 22");
+  }
+  // End of central directory: the last 22 bytes plus a comment of up to 65535 bytes.
+  std::size_t eocd = std::string_view::npos;
+  const std::size_t lowest = data.size() >= 22 + 0xffff ? data.size() - 22 - 0xffff : 0;
+  const auto* base = reinterpret_cast<const unsigned char*>(data.data());
+  for (std::size_t pos = data.size() - 22 + 1; pos-- > lowest;) {
+    if (get32(base + pos) == kEocdSig) {
+      eocd = pos;
+      break;
+    }
+  }
+  if (eocd == std::string_view::npos) {
+    if (data.substr(0, 4) == "PK\x03\x04") {
+      fail(source, "truncated zip archive: no end-of-central-directory record found");
+    }
+    fail(source, "bad magic: not a zip (.npz) archive (expected 'PK\\x03\\x04' at the start)");
+  }
+  const unsigned char* e = b.at(eocd, 22, "end of central directory");
+  uint64_t entries = get16(e + 10);
+  uint64_t cd_size = get32(e + 12);
+  uint64_t cd_offset = get32(e + 16);
+  if (entries == 0xffff || cd_size == 0xffffffffu || cd_offset == 0xffffffffu) {
+    if (eocd < 20) fail(source, "ZIP64 archive without a ZIP64 end-of-central-directory locator");
+    const unsigned char* loc = b.at(eocd - 20, 20, "ZIP64 locator");
+    if (get32(loc) != kZip64LocatorSig) fail(source, "ZIP64 end-of-central-directory locator missing");
+    const uint64_t z64 = get64(loc + 8);
+    const unsigned char* r = b.at(z64, 56, "ZIP64 end of central directory");
+    if (get32(r) != kZip64EocdSig) fail(source, "bad ZIP64 end-of-central-directory signature");
+    entries = get64(r + 32);
+    cd_size = get64(r + 40);
+    cd_offset = get64(r + 48);
+  }
+  b.at(cd_offset, cd_size, "central directory");
+
+  NpzArrays out;
+  std::set<std::string> seen;
+  uint64_t pos = cd_offset;
+  for (uint64_t k = 0; k < entries; ++k) {
+    const unsigned char* c = b.at(pos, 46, "central directory entry " + std::to_string(k));
+    if (get32(c) != kCentralSig) {
+      fail(source,
+           "bad central directory signature for entry " + std::to_string(k) + " at offset " + std::to_string(pos));
+    }
+    Member m;
+    m.flags = get16(c + 8);
+    m.method = get16(c + 10);
+    m.crc = get32(c + 16);
+    m.compressed_size = get32(c + 20);
+    m.size = get32(c + 24);
+    const uint16_t name_len = get16(c + 28), extra_len = get16(c + 30), comment_len = get16(c + 32);
+    m.local_offset = get32(c + 42);
+    const unsigned char* name = b.at(pos + 46, name_len, "central directory name");
+    m.name.assign(reinterpret_cast<const char*>(name), name_len);
+    const std::string where = std::string(source) + ": member '" + m.name + "'";
+    const unsigned char* extra = b.at(pos + 46 + name_len, extra_len, "central directory extra field");
+    apply_zip64_extra(extra, extra_len, m, m.size == 0xffffffffu, m.compressed_size == 0xffffffffu,
+                      m.local_offset == 0xffffffffu, where);
+    pos += 46 + name_len + extra_len + comment_len;
+
+    if (!m.name.empty() && m.name.back() == '/') continue;  // a folder entry
+    if (m.flags & 0x1) fail(where, "encrypted zip members are unsupported");
+    if (m.method != 0 && m.method != 8) {
+      fail(where,
+           "unsupported compression method " + std::to_string(m.method) + "; expected 0 (stored) or 8 (deflate)");
+    }
+    // The local header repeats the name and has its own extra field; its sizes may be zero (bit 3: a data
+    // descriptor follows the data) or ZIP64 placeholders, so the central directory's values are used.
+    const unsigned char* l = b.at(m.local_offset, 30, "local header of member '" + m.name + "'");
+    if (get32(l) != kLocalSig) fail(where, "bad local header signature at offset " + std::to_string(m.local_offset));
+    const uint16_t local_name_len = get16(l + 26);
+    const unsigned char* local_name = b.at(m.local_offset + 30, local_name_len, "local header name");
+    if (std::string_view(reinterpret_cast<const char*>(local_name), local_name_len) != m.name) {
+      fail(where, "local header names '" + std::string(reinterpret_cast<const char*>(local_name), local_name_len) +
+                      "', the central directory '" + m.name + "' (corrupt archive)");
+    }
+    const uint64_t data_start = m.local_offset + 30 + local_name_len + get16(l + 28);
+    const unsigned char* payload = b.at(data_start, m.compressed_size, "data of member '" + m.name + "'");
+    const std::string_view raw(reinterpret_cast<const char*>(payload), m.compressed_size);
+
+    std::string inflated;
+    std::string_view content;
+    if (m.method == 0) {
+      if (m.compressed_size != m.size) {
+        fail(where, "stored member has compressed size " + std::to_string(m.compressed_size) + " != size " +
+                        std::to_string(m.size));
+      }
+      content = raw;
+    } else {
+      inflated = inflate_raw(raw, m.size, where);
+      content = inflated;
+    }
+    const uint32_t crc = crc32_of(content);
+    if (crc != m.crc) fail(where, "CRC-32 mismatch: expected " + hex32(m.crc) + ", got " + hex32(crc));
+
+    constexpr std::string_view kSuffix = ".npy";
+    if (m.name.size() < kSuffix.size() || m.name.compare(m.name.size() - 4, 4, kSuffix) != 0) {
+      MVHR_LOG(WARN) << where << ": not an .npy member, skipped";
+      continue;
+    }
+    std::string key = m.name.substr(0, m.name.size() - 4);
+    if (!seen.insert(key).second) fail(where, "duplicate member");
+    out.emplace(key, read_npy(content, std::string(source) + ":" + key));
+  }
+  return out;
+}
+
+NpzArrays read_npz(const std::string& path) { return parse_npz(read_file(path), path); }
+
+std::string npz_bytes(const NpzArrays& arrays, bool compress) {
+  std::string out, central;
+  uint16_t count = 0;
+  for (const auto& [key, array] : arrays) {
+    const std::string name = key + ".npy";
+    const std::string where = "npz member '" + name + "'";
+    if (key.empty()) fail(where, "empty key");
+    const std::string content = npy_bytes(array);
+    const uint32_t crc = crc32_of(content);
+    const std::string stored = compress ? deflate_raw(content, where) : std::string();
+    const std::string_view payload = compress ? std::string_view(stored) : std::string_view(content);
+    if (content.size() >= 0xffffffffu || payload.size() >= 0xffffffffu || out.size() >= 0xffffffffu) {
+      fail(where, "archives over 4 GiB (ZIP64) are not supported by this writer");
+    }
+    if (count == 0xffff) fail(where, "more than 65535 members");
+    const bool utf8 = std::any_of(name.begin(), name.end(), [](char ch) { return (ch & 0x80) != 0; });
+    const uint16_t flags = utf8 ? 0x0800 : 0;
+    const uint16_t method = compress ? 8 : 0;
+    const uint32_t offset = static_cast<uint32_t>(out.size());
+    // Fixed timestamp (1980-01-01 00:00) so equal inputs give byte-identical archives.
+    const uint16_t dos_time = 0, dos_date = (0 << 9) | (1 << 5) | 1;
+
+    put32(out, kLocalSig);
+    put16(out, 20);  // version needed: 2.0 (deflate)
+    put16(out, flags);
+    put16(out, method);
+    put16(out, dos_time);
+    put16(out, dos_date);
+    put32(out, crc);
+    put32(out, static_cast<uint32_t>(payload.size()));
+    put32(out, static_cast<uint32_t>(content.size()));
+    put16(out, static_cast<uint16_t>(name.size()));
+    put16(out, 0);
+    out += name;
+    out += payload;
+
+    put32(central, kCentralSig);
+    put16(central, 20);  // made by: MS-DOS, 2.0
+    put16(central, 20);
+    put16(central, flags);
+    put16(central, method);
+    put16(central, dos_time);
+    put16(central, dos_date);
+    put32(central, crc);
+    put32(central, static_cast<uint32_t>(payload.size()));
+    put32(central, static_cast<uint32_t>(content.size()));
+    put16(central, static_cast<uint16_t>(name.size()));
+    put16(central, 0);  // extra
+    put16(central, 0);  // comment
+    put16(central, 0);  // disk
+    put16(central, 0);  // internal attributes
+    put32(central, 0);  // external attributes
+    put32(central, offset);
+    central += name;
+    ++count;
+  }
+  if (out.size() + central.size() >= 0xffffffffu) fail("npz archive", "over 4 GiB (ZIP64) is not supported");
+  const uint32_t cd_offset = static_cast<uint32_t>(out.size());
+  out += central;
+  put32(out, kEocdSig);
+  put16(out, 0);
+  put16(out, 0);
+  put16(out, count);
+  put16(out, count);
+  put32(out, static_cast<uint32_t>(central.size()));
+  put32(out, cd_offset);
+  put16(out, 0);
+  return out;
+}
+
+void write_npz(const std::string& path, const NpzArrays& arrays, bool compress) {
+  std::string bytes;
+  try {
+    bytes = npz_bytes(arrays, compress);
+  } catch (const std::runtime_error& e) {
+    throw std::runtime_error(path + ": " + e.what());
+  }
+  write_file_atomic(path, bytes);
+}
+
+const NpyArray& npz_get(const NpzArrays& arrays, std::string_view key, std::string_view source) {
+  auto it = arrays.find(std::string(key));
+  if (it != arrays.end()) return it->second;
+  std::string have;
+  for (const auto& [k, v] : arrays) have += (have.empty() ? "" : ", ") + k;
+  fail(source, "missing array '" + std::string(key) + "'; the file has: " + (have.empty() ? "(none)" : have));
+}
+
+}  // namespace mvhr
