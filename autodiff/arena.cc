@@ -36,11 +36,9 @@ void Arena::reset() {
   std::size_t used_blocks = 0;
   for (auto& b : blocks_) used_blocks += b.used > 0;
   if (used_blocks > 1) {
-    std::size_t total = 0;
-    for (auto& b : blocks_) {
-      total += b.size;
-      ::operator delete(b.data, std::align_val_t(kAlign));
-    }
+    // One block for everything the cycle used, plus 1/16 for graphs that vary a little from step to step.
+    const std::size_t total = in_use_ + in_use_ / 16;
+    for (auto& b : blocks_) ::operator delete(b.data, std::align_val_t(kAlign));
     blocks_.clear();
     add_block(total);
   }

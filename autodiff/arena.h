@@ -17,8 +17,8 @@ class Arena {
 
   // Uninitialised, 64-byte aligned memory valid until the next reset().
   void* allocate(std::size_t bytes);
-  // Forgets every allocation. When the last cycle needed more than one block, the blocks are merged into one
-  // block of their total size, so the next identical cycle fits without a system allocation.
+  // Forgets every allocation. When the last cycle needed more than one block, they are replaced by one block of
+  // the cycle's total use (+1/16), so the next identical cycle fits without a system allocation.
   void reset();
 
   std::size_t bytes_in_use() const { return in_use_; }

@@ -97,8 +97,11 @@ struct Bcast {
 template <class T, class Fn>
 void binary_forward(const T* a, Bcast ba, const T* b, Bcast bb, T* y, Index R, Index C) {
   if (ba.rs == C && ba.cs == 1 && bb.rs == C && bb.cs == 1) {  // no broadcast: one flat loop
-    parallel_for(R * C, 1, [&](Index s, Index e) {
-      for (Index i = s; i < e; ++i) y[i] = Fn::f(a[i], b[i]);
+    parallel_for(R * C, 1, [=](Index s, Index e) {
+      const T* __restrict pa = a;
+      const T* __restrict pb = b;
+      T* __restrict py = y;
+      for (Index i = s; i < e; ++i) py[i] = Fn::f(pa[i], pb[i]);
     });
     return;
   }
@@ -312,20 +315,23 @@ class UnaryCtx final : public BackwardCtx<T> {
   void backward(Tape<T>& tape, int out) override {
     GradSlot<T> gx = tape.grad_slot(x_);
     if (!gx) return;
-    const T* x = tape.value(x_).data();
-    const T* y = tape.value(out).data();
-    const T* dy = tape.grad(out).data();
-    T* g = gx.ref.data();
-    const Index n = gx.ref.numel();
-    if (gx.fresh) {
-      parallel_for(n, 4, [&](Index s, Index e) {
-        for (Index i = s; i < e; ++i) g[i] = dy[i] * fn_.d(x[i], y[i]);
-      });
-    } else {
-      parallel_for(n, 4, [&](Index s, Index e) {
-        for (Index i = s; i < e; ++i) g[i] += dy[i] * fn_.d(x[i], y[i]);
-      });
-    }
+    const T* px = tape.value(x_).data();
+    const T* py = tape.value(out).data();
+    const T* pdy = tape.grad(out).data();
+    T* pg = gx.ref.data();
+    const Fn fn = fn_;
+    const bool fresh = gx.fresh;
+    parallel_for(gx.ref.numel(), 4, [=](Index s, Index e) {
+      const T* __restrict x = px;  // restrict locals: no reloads through the closure, loops vectorise
+      const T* __restrict y = py;
+      const T* __restrict dy = pdy;
+      T* __restrict g = pg;
+      if (fresh) {
+        for (Index i = s; i < e; ++i) g[i] = dy[i] * fn.d(x[i], y[i]);
+      } else {
+        for (Index i = s; i < e; ++i) g[i] += dy[i] * fn.d(x[i], y[i]);
+      }
+    });
   }
   const char* name() const override { return Fn::name; }
 
@@ -339,9 +345,11 @@ Var<T> unary(const Var<T>& x, Fn fn) {
   Tape<T>& tape = one_tape(Fn::name, x);
   const TensorRef<T> xv = x.value();
   TensorRef<T> y = tape.alloc(xv.shape());
-  const T* xp = xv.data();
-  T* yp = y.data();
-  parallel_for(xv.numel(), 4, [&](Index s, Index e) {
+  const T* pxv = xv.data();
+  T* pyv = y.data();
+  parallel_for(xv.numel(), 4, [=](Index s, Index e) {
+    const T* __restrict xp = pxv;
+    T* __restrict yp = pyv;
     for (Index i = s; i < e; ++i) yp[i] = fn.f(xp[i]);
   });
   return tape.template record<UnaryCtx<T, Fn>>(y, {&x}, x.id(), fn);

@@ -110,19 +110,21 @@ struct ActFn {
   }
 };
 
-// y ← act(y + b) row by row (b may be null).
+// y ← act(y + b) row by row (b may be null). Pointers are copied into __restrict locals inside each block so the
+// compiler neither reloads them through the closure nor fears aliasing, and the loops vectorise.
 template <class T, Activation A>
-void bias_act(TensorRef<T> y, const T* pb, T slope) {
+void bias_act(TensorRef<T> y, const T* pb_in, T slope) {
   const Index N = y.rows(), C = y.cols();
-  const ActFn<T> fn{A, slope};
-  T* py = y.data();
-  parallel_for(N, C, [&](Index r0, Index r1) {
+  T* py_in = y.data();
+  parallel_for(N, C, [=](Index r0, Index r1) {
+    const T* __restrict pb = pb_in;
+    const ActFn<T> fn{A, slope};
     for (Index r = r0; r < r1; ++r) {
-      T* row = py + r * C;
+      T* __restrict row = py_in + r * C;
       if (pb)
         for (Index c = 0; c < C; ++c) row[c] += pb[c];
       if constexpr (A == Activation::kRelu) {
-        for (Index c = 0; c < C; ++c) row[c] = row[c] > T(0) ? row[c] : T(0);
+        for (Index c = 0; c < C; ++c) row[c] = std::max(row[c], T(0));
       } else if constexpr (A == Activation::kLeakyRelu) {
         for (Index c = 0; c < C; ++c) row[c] = row[c] > T(0) ? row[c] : slope * row[c];
       } else if constexpr (A != Activation::kNone) {
@@ -135,9 +137,13 @@ void bias_act(TensorRef<T> y, const T* pb, T slope) {
 // dz = dy ⊙ act'(y).
 template <class T, Activation A>
 void act_grad(TensorRef<T> y, TensorRef<T> dy, TensorRef<T> dz, T slope) {
-  const T *py = y.data(), *pdy = dy.data();
-  T* pdz = dz.data();
-  parallel_for(y.numel(), 2, [&](Index s, Index e) {
+  const T* py_in = y.data();
+  const T* pdy_in = dy.data();
+  T* pdz_in = dz.data();
+  parallel_for(y.numel(), 2, [=](Index s, Index e) {
+    const T* __restrict py = py_in;
+    const T* __restrict pdy = pdy_in;
+    T* __restrict pdz = pdz_in;
     if constexpr (A == Activation::kRelu) {
       for (Index i = s; i < e; ++i) pdz[i] = py[i] > T(0) ? pdy[i] : T(0);
     } else if constexpr (A == Activation::kLeakyRelu) {

@@ -215,31 +215,25 @@ class PairLossCtx final : public BackwardCtx<T> {
   PairLossCtx(int a, int b, T inv_n, Fn fn) : a_(a), b_(b), inv_n_(inv_n), fn_(fn) {}
   void backward(Tape<T>& tape, int out) override {
     const T s = tape.grad(out)[0] * inv_n_;
-    const T* a = tape.value(a_).data();
-    const T* b = tape.value(b_).data();
+    const T* pa = tape.value(a_).data();
+    const T* pb = tape.value(b_).data();
     const Fn fn = fn_;
-    if (GradSlot<T> ga = tape.grad_slot(a_)) {
-      T* g = ga.ref.data();
-      const bool fresh = ga.fresh;
-      parallel_for(ga.ref.numel(), 2, [&](Index i0, Index i1) {
-        if (fresh) {
-          for (Index i = i0; i < i1; ++i) g[i] = s * fn.da(a[i], b[i]);
-        } else {
-          for (Index i = i0; i < i1; ++i) g[i] += s * fn.da(a[i], b[i]);
+    // d/da when which = 0, d/db when which = 1; restrict locals so the loops vectorise.
+    auto run = [=](GradSlot<T> gs, int which) {
+      T* pg = gs.ref.data();
+      const bool fresh = gs.fresh;
+      parallel_for(gs.ref.numel(), 2, [=](Index i0, Index i1) {
+        const T* __restrict a = pa;
+        const T* __restrict b = pb;
+        T* __restrict g = pg;
+        for (Index i = i0; i < i1; ++i) {
+          const T v = s * (which == 0 ? fn.da(a[i], b[i]) : fn.db(a[i], b[i]));
+          g[i] = fresh ? v : g[i] + v;
         }
       });
-    }
-    if (GradSlot<T> gb = tape.grad_slot(b_)) {
-      T* g = gb.ref.data();
-      const bool fresh = gb.fresh;
-      parallel_for(gb.ref.numel(), 2, [&](Index i0, Index i1) {
-        if (fresh) {
-          for (Index i = i0; i < i1; ++i) g[i] = s * fn.db(a[i], b[i]);
-        } else {
-          for (Index i = i0; i < i1; ++i) g[i] += s * fn.db(a[i], b[i]);
-        }
-      });
-    }
+    };
+    if (GradSlot<T> ga = tape.grad_slot(a_)) run(ga, 0);
+    if (GradSlot<T> gb = tape.grad_slot(b_)) run(gb, 1);
   }
   const char* name() const override { return Fn::name; }
 

@@ -55,11 +55,15 @@ void Adam<T>::step(double lr) {
   for (std::size_t k = 0; k < this->params_.size(); ++k) {
     Parameter<T>& p = *this->params_[k];
     if (!p.requires_grad) continue;
-    T* w = p.value.data();
-    const T* g = p.grad.data();
-    T* m = this->state_[0][k].data();
-    T* v = this->state_[1][k].data();
-    parallel_for(p.value.numel(), 12, [&](Index s, Index e) {
+    T* pw = p.value.data();
+    const T* pg = p.grad.data();
+    T* pm = this->state_[0][k].data();
+    T* pv = this->state_[1][k].data();
+    parallel_for(p.value.numel(), 12, [=](Index s, Index e) {
+      T* __restrict w = pw;
+      const T* __restrict g = pg;
+      T* __restrict m = pm;
+      T* __restrict v = pv;
       for (Index i = s; i < e; ++i) {
         T gi = g[i];
         if (wd != T(0)) {
