@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <new>
+#include <stdexcept>
+#include <string>
 
 namespace mvhr::ad {
 
@@ -16,12 +18,15 @@ Arena::~Arena() {
 
 void Arena::add_block(std::size_t min_bytes) {
   std::size_t size = std::max({min_bytes, kMinBlock, blocks_.empty() ? 0 : 2 * blocks_.back().size});
+  blocks_.reserve(blocks_.size() + 1);  // so push_back cannot throw after the block exists
   auto* p = static_cast<std::byte*>(::operator new(size, std::align_val_t(kAlign)));
   ++system_allocations_;
   blocks_.push_back({p, size, 0});
 }
 
 void* Arena::allocate(std::size_t bytes) {
+  if (bytes > (std::size_t(1) << 46))
+    throw std::length_error("Arena: allocation of " + std::to_string(bytes) + " bytes");
   bytes = round_up(std::max<std::size_t>(bytes, 1));
   while (current_ < blocks_.size() && blocks_[current_].size - blocks_[current_].used < bytes) ++current_;
   if (current_ == blocks_.size()) add_block(bytes);
@@ -40,7 +45,9 @@ void Arena::reset() {
     const std::size_t total = in_use_ + in_use_ / 16;
     for (auto& b : blocks_) ::operator delete(b.data, std::align_val_t(kAlign));
     blocks_.clear();
-    add_block(total);
+    current_ = 0;
+    in_use_ = 0;
+    add_block(total);  // may throw bad_alloc: the arena is then empty but consistent
   }
   for (auto& b : blocks_) b.used = 0;
   current_ = 0;

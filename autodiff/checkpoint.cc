@@ -177,10 +177,51 @@ Checkpoint Checkpoint::load(const std::string& path) {
       throw std::runtime_error(path + ": truncated checkpoint (tensor '" + name + "')");
     t.data.resize(nbytes);
     r.bytes(t.data.data(), nbytes, "tensor data");
-    c.tensors_[name] = std::move(t);
+    if (!c.tensors_.emplace(name, std::move(t)).second)
+      throw std::runtime_error(path + ": tensor '" + name + "' is stored twice");
   }
   if (r.pos() != body) throw std::runtime_error(path + ": trailing bytes after the last tensor");
   return c;
+}
+
+void save_trainer_state(Checkpoint& ckpt, const TrainerState& st) {
+  ckpt.meta["trainer"] = {
+      {"step", st.step},         {"rng", st.rng},    {"data_cursor", st.data_cursor}, {"data_order", st.data_order},
+      {"schedule", st.schedule}, {"extra", st.extra}};
+}
+
+TrainerState load_trainer_state(const Checkpoint& ckpt) {
+  if (!ckpt.meta.contains("trainer"))
+    throw std::runtime_error(where(ckpt) +
+                             ": no trainer state (meta.trainer) stored; was it written by a training run?");
+  const auto& m = ckpt.meta["trainer"];
+  TrainerState st;
+  try {
+    st.step = m.at("step").get<std::int64_t>();
+    st.rng = m.at("rng").get<std::map<std::string, std::string>>();
+    st.data_cursor = m.at("data_cursor").get<std::int64_t>();
+    st.data_order = m.at("data_order").get<std::vector<std::int64_t>>();
+    st.schedule = m.at("schedule");
+    st.extra = m.at("extra");
+  } catch (const nlohmann::json::exception& e) {
+    throw std::runtime_error(where(ckpt) + ": malformed trainer state (meta.trainer): " + e.what());
+  }
+  if (st.step < 0) throw std::runtime_error(where(ckpt) + ": meta.trainer.step = " + std::to_string(st.step) + " < 0");
+  return st;
+}
+
+std::string rng_state(const std::mt19937_64& rng) {
+  std::ostringstream ss;
+  ss << rng;
+  return ss.str();
+}
+
+std::mt19937_64 rng_from_state(const std::string& text) {
+  std::mt19937_64 rng;
+  std::istringstream ss(text);
+  ss >> rng;
+  if (ss.fail()) throw std::invalid_argument("bad RNG state text (" + std::to_string(text.size()) + " characters)");
+  return rng;
 }
 
 template <class T>
@@ -199,18 +240,35 @@ void save_optimizer(Checkpoint& ckpt, Optimizer<T>& opt) {
   ckpt.meta["optimizer"] = {{"name", opt.name()}, {"steps", opt.steps_taken()}};
 }
 
+namespace {
+// Throws naming the tensor unless the checkpoint holds `name` with p's shape and dtype (nothing is copied).
+template <class T>
+void check_compatible(const Checkpoint& ckpt, const std::string& name, const Tensor<T>& t) {
+  auto it = ckpt.tensors().find(name);
+  if (it == ckpt.tensors().end()) throw std::runtime_error(where(ckpt) + ": no tensor '" + name + "'");
+  if (it->second.dtype != dtype_of<T>())
+    throw std::runtime_error(where(ckpt) + ": tensor '" + name + "' is " + to_string(it->second.dtype) + ", expected " +
+                             to_string(dtype_of<T>()));
+  if (it->second.shape != t.shape())
+    throw std::runtime_error(where(ckpt) + ": tensor '" + name + "' has shape " + it->second.shape.str() +
+                             ", expected " + t.shape().str());
+}
+}  // namespace
+
 template <class T>
 void load_parameters_strict(const Checkpoint& ckpt, ParameterStore<T>& store) {
+  // Check everything first, so a mismatch never leaves the model half-loaded.
   for (Parameter<T>* p : store.all()) {
     if (!ckpt.has("param/" + p->name))
       throw std::runtime_error(where(ckpt) + ": parameter '" + p->name + "' of the model is missing");
-    ckpt.get_into("param/" + p->name, p->value);
+    check_compatible(ckpt, "param/" + p->name, p->value);
   }
   for (const auto& [name, t] : ckpt.tensors())
     if (name.rfind("param/", 0) == 0 && !store.find(name.substr(6)))
       throw std::runtime_error(where(ckpt) + ": parameter '" + name.substr(6) +
                                "' is not in the model (config and checkpoint disagree; use init_from to load a "
                                "subset)");
+  for (Parameter<T>* p : store.all()) ckpt.get_into("param/" + p->name, p->value);
 }
 
 template <class T>
@@ -218,9 +276,13 @@ void load_optimizer(const Checkpoint& ckpt, Optimizer<T>& opt) {
   if (!ckpt.meta.contains("optimizer"))
     throw std::runtime_error(where(ckpt) + ": no optimiser state stored (was it saved by a training run?)");
   const auto& m = ckpt.meta["optimizer"];
+  if (!m.is_object() || !m.contains("name") || !m["name"].is_string() || !m.contains("steps") ||
+      !m["steps"].is_number_integer() || m["steps"].get<std::int64_t>() < 0)
+    throw std::runtime_error(where(ckpt) + ": malformed optimiser state (meta.optimizer needs a name and steps >= 0)");
   if (m.value("name", "") != opt.name())
     throw std::runtime_error(where(ckpt) + ": optimiser is '" + m.value("name", "") + "', the run uses '" + opt.name() +
                              "'");
+  for (auto& [name, t] : opt.state_tensors()) check_compatible(ckpt, "optim/" + name, *t);
   for (auto& [name, t] : opt.state_tensors()) ckpt.get_into("optim/" + name, *t);
   opt.set_steps_taken(m.value("steps", std::int64_t(0)));
 }
@@ -228,6 +290,8 @@ void load_optimizer(const Checkpoint& ckpt, Optimizer<T>& opt) {
 template <class T>
 InitFromReport init_from(const Checkpoint& ckpt, ParameterStore<T>& store) {
   InitFromReport rep;
+  for (Parameter<T>* p : store.all())
+    if (ckpt.has("param/" + p->name)) check_compatible(ckpt, "param/" + p->name, p->value);
   for (Parameter<T>* p : store.all()) {
     if (ckpt.has("param/" + p->name)) {
       ckpt.get_into("param/" + p->name, p->value);

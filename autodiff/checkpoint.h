@@ -11,6 +11,7 @@
 
 #include <cstdint>
 #include <map>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -68,6 +69,26 @@ template <class T>
 void load_parameters_strict(const Checkpoint& ckpt, ParameterStore<T>& store);
 template <class T>
 void load_optimizer(const Checkpoint& ckpt, Optimizer<T>& opt);
+
+// The trainer's own state, so a resumed run continues exactly: the step, named RNG states (std::mt19937_64 as
+// text), the position in the data order (and the order itself when it is a shuffled permutation), the learning-rate
+// schedule's description (the schedule is a pure function of the step; the description lets a resume check it is
+// the same one), and free-form extras. Stored as meta["trainer"].
+struct TrainerState {
+  std::int64_t step = 0;
+  std::map<std::string, std::string> rng;  // name → std::mt19937_64 state text
+  std::int64_t data_cursor = 0;
+  std::vector<std::int64_t> data_order;
+  nlohmann::json schedule = nlohmann::json::object();
+  nlohmann::json extra = nlohmann::json::object();
+  bool operator==(const TrainerState&) const = default;
+};
+void save_trainer_state(Checkpoint& ckpt, const TrainerState& state);
+// Throws std::runtime_error naming the file and the field when meta["trainer"] is missing or malformed.
+TrainerState load_trainer_state(const Checkpoint& ckpt);
+// std::mt19937_64 ↔ text (throws std::invalid_argument on bad text).
+std::string rng_state(const std::mt19937_64& rng);
+std::mt19937_64 rng_from_state(const std::string& text);
 
 // Parameters-only load for chaining stages (init_from): copies every parameter whose name is in both; a shape
 // mismatch on a shared name is an error. Returns the model's names not in the checkpoint (new) and the

@@ -18,6 +18,9 @@ double weighted_value(const GradCheckFn& fn, const std::vector<Tensord>& inputs,
   for (const auto& t : inputs) vars.push_back(tape.input(t, false));
   Vard out = fn(tape, vars);
   const TensorRef<double> o = out.value();
+  if (o.shape() != w.shape())
+    throw std::invalid_argument("check_gradients: the function's output shape changed from " + w.shape().str() +
+                                " to " + o.shape().str() + " under a perturbed input");
   double s = 0;
   for (Index i = 0; i < o.numel(); ++i) s += w[i] * o[i];
   return s;
@@ -53,12 +56,22 @@ GradCheckResult check_gradients(const GradCheckFn& fn, std::vector<Tensord> inpu
   {
     std::mt19937_64 rng(opt.seed);
     std::uniform_real_distribution<double> u(0.5, 1.5);
-    for (Index i = 0; i < w.numel(); ++i) w[i] = (rng() & 1 ? 1.0 : -1.0) * u(rng);
+    for (Index i = 0; i < w.numel(); ++i) {
+      const double sign = (rng() & 1) ? 1.0 : -1.0;  // two statements: a fixed order of the draws
+      w[i] = sign * u(rng);
+    }
   }
   Vard loss = sum(mul(out, tape.constant(w)));
+  // The function is recorded twice on the same inputs, so every VJP that writes an input's gradient runs once on
+  // a fresh buffer (assign) and once on a written one (accumulate); the gradient is then halved.
+  Vard out2 = fn(tape, vars);
+  loss = add(loss, sum(mul(out2, tape.constant(w))));
   tape.backward(loss);
   std::vector<Tensord> analytic;
-  for (const auto& v : vars) analytic.push_back(to_tensor(v.grad()));
+  for (const auto& v : vars) {
+    analytic.push_back(to_tensor(v.grad()));
+    for (Index i = 0; i < analytic.back().numel(); ++i) analytic.back()[i] *= 0.5;
+  }
 
   struct Worst {
     double err;

@@ -32,7 +32,9 @@ struct GradCheckResult {
 using GradCheckFn = std::function<Vard(Taped& tape, std::span<const Vard> inputs)>;
 
 // Builds fn on fresh tapes, reduces its output with fixed random weights w (L = Σ w ⊙ out) and compares
-// dL/d(input) from backward() with (L(x + eps) − L(x − eps)) / 2eps for every element of every input.
+// dL/d(input) from backward() with (L(x + eps) − L(x − eps)) / 2eps for every element of every input. The
+// analytic pass records fn twice on the same inputs (and halves), so both the assigning and the accumulating
+// branch of each VJP are checked.
 GradCheckResult check_gradients(const GradCheckFn& fn, std::vector<Tensord> inputs,
                                 const GradCheckOptions& options = {});
 

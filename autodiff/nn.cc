@@ -10,8 +10,8 @@ template <class T>
 Parameter<T>& ParameterStore<T>::create(const std::string& name, const Shape& shape) {
   if (name.empty()) throw std::invalid_argument("ParameterStore: parameter name is empty");
   if (index_.count(name)) throw std::invalid_argument("ParameterStore: parameter '" + name + "' already exists");
-  index_[name] = params_.size();
-  params_.emplace_back(name, Tensor<T>(shape));
+  params_.emplace_back(name, Tensor<T>(shape));  // may throw: the index is only updated after
+  index_[name] = params_.size() - 1;
   return params_.back();
 }
 

@@ -15,7 +15,7 @@ Shape broadcast_shape(const Shape& a, const Shape& b, const char* op) {
   if (!rows_ok || !cols_ok)
     throw std::invalid_argument(std::string(op) + ": shapes " + a.str() + " and " + b.str() +
                                 " do not broadcast (each dimension of the 2-D views must match or be 1)");
-  const Index r = std::max(ra, rb), c = std::max(ca, cb);
+  const Index r = ra == 1 ? rb : ra, c = ca == 1 ? cb : ca;  // a 0 against a 1 broadcasts to 0
   if (a.numel() == r * c) return a;
   if (b.numel() == r * c) return b;
   return Shape{r, c};
@@ -154,7 +154,7 @@ void reduce_into(Tape<T>& tape, GradSlot<T> g, const Shape& gs, Index R, Index C
   }
   // [1, C] or [1]: sum over rows (and columns) in fixed row blocks, then the blocks in order.
   const Index width = full_cols ? C : 1;
-  const Index nb = reduction_blocks(R * C) < R ? reduction_blocks(R * C) : R;
+  const Index nb = std::max<Index>(1, std::min(reduction_blocks(R * C), R));
   const Index block = (R + nb - 1) / nb;
   TensorRef<T> parts = tape.alloc(Shape{nb, width});
   parallel_for(nb, block * C, [&](Index b0, Index b1) {

@@ -191,7 +191,7 @@ class LinearCtx final : public BackwardCtx<T> {
     if (GradSlot<T> gw = tape.grad_slot(w_)) write_grad(gw, dZ.transpose() * X);  // dW = dzᵀ x
     if (b_ >= 0) {
       if (GradSlot<T> gb = tape.grad_slot(b_)) {  // db = Σ_rows dz, in fixed row blocks
-        const Index nb = std::min<Index>(reduction_blocks(N * C), N);
+        const Index nb = std::max<Index>(1, std::min<Index>(reduction_blocks(N * C), N));
         const Index block = (N + nb - 1) / nb;
         TensorRef<T> parts = tape.alloc(Shape{nb, C});
         const T* pdz = dz.data();
@@ -256,6 +256,11 @@ Var<T> linear(const Var<T>& x, const Var<T>& w, const Var<T>& b, Activation act,
   if (sw.rank() != 2) shape_error("linear", "weight", "[out, in]", sw);
   const Index N = sx[0], in = sx[1], out = sw[0];
   if (sw[1] != in) shape_error("linear", "weight", "[out, " + std::to_string(in) + "] to match x " + sx.str(), sw);
+  if (act == Activation::kLeakyRelu && !(leaky_slope >= T(0)))
+    throw std::invalid_argument(
+        "linear: leaky_slope must be >= 0 (the backward pass reads the sign of the output), "
+        "got " +
+        std::to_string(leaky_slope));
   const bool has_bias = b.valid();
   if (has_bias) {
     same_tape("linear", x, b);

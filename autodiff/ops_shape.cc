@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstring>
+#include <limits>
 #include <vector>
 
 #include "autodiff/op_helpers.h"
@@ -151,12 +152,12 @@ template <class T>
 class SegmentCtx final : public BackwardCtx<T> {
  public:
   // inv_count: arena array [K] of 1 (sum) or 1/count (mean).
-  SegmentCtx(int x, std::span<const std::int32_t> labels, TensorRef<T> inv_count)
-      : x_(x), labels_(labels), inv_count_(inv_count) {}
+  SegmentCtx(int x, std::span<const std::int32_t> labels, TensorRef<T> inv_count, Index N, Index C)
+      : x_(x), labels_(labels), inv_count_(inv_count), N_(N), C_(C) {}
   void backward(Tape<T>& tape, int out) override {  // dx[i] = dy[labels[i]] · inv_count[labels[i]]
     GradSlot<T> g = tape.grad_slot(x_);
     if (!g) return;
-    const Index N = g.ref.rows(), C = g.ref.cols();
+    const Index N = N_, C = C_;  // the forward's row view ([N] is N rows of 1)
     const T* dy = tape.grad(out).data();
     parallel_for(N, C, [&](Index r0, Index r1) {
       for (Index r = r0; r < r1; ++r) {
@@ -181,6 +182,7 @@ class SegmentCtx final : public BackwardCtx<T> {
   int x_;
   std::span<const std::int32_t> labels_;
   TensorRef<T> inv_count_;
+  Index N_, C_;
 };
 
 template <class T>
@@ -217,7 +219,7 @@ Var<T> segment_reduce(const Var<T>& x, std::span<const std::int32_t> labels, Ind
     if (average && cnt > T(0))
       for (Index c = 0; c < C; ++c) y[k * C + c] *= inv[k];
   }
-  return tape.template record<SegmentCtx<T>>(y, {&x}, x.id(), tape.copy_indices(labels), inv);
+  return tape.template record<SegmentCtx<T>>(y, {&x}, x.id(), tape.copy_indices(labels), inv, N, C);
 }
 
 }  // namespace
@@ -268,6 +270,9 @@ Var<T> concat(std::span<const Var<T>> xs, int axis) {
       throw std::invalid_argument("concat: input " + std::to_string(k) + " has shape " + s.str() +
                                   ", which differs from input 0 " + s0.str() + " outside axis " + std::to_string(a));
     along += s[a];
+    if (s[a] * inner > std::numeric_limits<std::int32_t>::max())
+      throw std::invalid_argument("concat: input " + std::to_string(k) + " " + s.str() +
+                                  " is too large (2^31 elements per row block)");
     ids[k] = xs[k].id();
     widths[k] = std::int32_t(s[a] * inner);
   }

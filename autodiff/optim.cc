@@ -14,6 +14,13 @@ Optimizer<T>::Optimizer(std::vector<Parameter<T>*> params) : params_(std::move(p
 }
 
 template <class T>
+void check_param(const Parameter<T>& p, const char* opt) {
+  if (p.grad.shape() != p.value.shape())
+    throw std::invalid_argument(std::string(opt) + ": parameter '" + p.name + "' has gradient shape " +
+                                p.grad.shape().str() + ", value shape " + p.value.shape().str());
+}
+
+template <class T>
 void Optimizer<T>::zero_grad() {
   for (Parameter<T>* p : params_) p->zero_grad();
 }
@@ -55,6 +62,7 @@ void Adam<T>::step(double lr) {
   for (std::size_t k = 0; k < this->params_.size(); ++k) {
     Parameter<T>& p = *this->params_[k];
     if (!p.requires_grad) continue;
+    check_param(p, "adam");
     T* pw = p.value.data();
     const T* pg = p.grad.data();
     T* pm = this->state_[0][k].data();
@@ -107,6 +115,7 @@ void Sgd<T>::step(double lr) {
   for (std::size_t k = 0; k < this->params_.size(); ++k) {
     Parameter<T>& p = *this->params_[k];
     if (!p.requires_grad) continue;
+    check_param(p, "sgd");
     T* w = p.value.data();
     const T* g = p.grad.data();
     T* b = use_mom ? this->state_[0][k].data() : nullptr;

@@ -1,8 +1,9 @@
 // OpenMP loops that keep results independent of the thread count: parallel_for hands out disjoint index ranges
 // (each output element is written by one thread, so the partition does not change any value), and parallel_sum
 // adds partials over blocks that depend only on the problem size, in block order, so a reduction is bit-identical
-// for any OMP_NUM_THREADS. This header is the one place where OpenMP pragmas appear outside .cc files (the loops
-// are templates).
+// for any OMP_NUM_THREADS. (Eigen's parallel GEMM, used by matmul/linear, chooses its blocking from the thread
+// count: those results are bit-identical run to run for a fixed thread count, not across thread counts.) This header is
+// the one place where OpenMP pragmas appear outside .cc files (the loops are templates).
 #pragma once
 
 #include <omp.h>

@@ -136,6 +136,7 @@ void Tape<T>::reset() {
 
 template <class T>
 T Var<T>::item() const {
+  if (!tape_) throw std::invalid_argument("Var::item: variable is empty (default-constructed Var)");
   tape_->check(*this, "Var::item");
   TensorRef<T> v = tape_->value(id_);
   if (v.numel() != 1) throw std::invalid_argument("Var::item: needs one element, got shape " + v.shape().str());
@@ -144,6 +145,7 @@ T Var<T>::item() const {
 
 template <class T>
 TensorRef<T> Var<T>::grad() const {
+  if (!tape_) throw std::invalid_argument("Var::grad: variable is empty (default-constructed Var)");
   tape_->check(*this, "Var::grad");
   TensorRef<T> g = tape_->grad(id_);
   if (!g.empty()) return g;

@@ -200,16 +200,19 @@ Var<T> Tape<T>::record_n(TensorRef<T> value, std::span<const Var<T>> inputs, Arg
 
 template <class T>
 TensorRef<T> Var<T>::value() const {
+  if (!tape_) throw std::invalid_argument("Var::value: variable is empty (default-constructed Var)");
   tape_->check(*this, "Var::value");
   return tape_->value(id_);
 }
 template <class T>
 const Shape& Var<T>::shape() const {
+  if (!tape_) throw std::invalid_argument("Var::shape: variable is empty (default-constructed Var)");
   tape_->check(*this, "Var::shape");
   return tape_->shape(id_);
 }
 template <class T>
 bool Var<T>::requires_grad() const {
+  if (!tape_) throw std::invalid_argument("Var::requires_grad: variable is empty (default-constructed Var)");
   tape_->check(*this, "Var::requires_grad");
   return tape_->requires_grad(id_);
 }

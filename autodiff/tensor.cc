@@ -21,10 +21,13 @@ Shape::Shape(std::span<const Index> dims) {
   if (dims.empty() || dims.size() > std::size_t(kMaxRank))
     throw std::invalid_argument("tensor rank must be 1..4, got " + std::to_string(dims.size()));
   rank_ = int(dims.size());
+  Index n = 1;
   for (int i = 0; i < rank_; ++i) {
     if (dims[std::size_t(i)] < 0)
       throw std::invalid_argument("tensor dimensions must be >= 0, got " + std::to_string(dims[std::size_t(i)]) +
                                   " at axis " + std::to_string(i));
+    if (__builtin_mul_overflow(n, dims[std::size_t(i)], &n) || n > (Index(1) << 48))
+      throw std::invalid_argument("tensor shape is too large (more than 2^48 elements)");
     dims_[std::size_t(i)] = dims[std::size_t(i)];
   }
 }

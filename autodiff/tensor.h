@@ -43,7 +43,11 @@ class Shape {
   Index numel() const;
   // The 2-D view every op computes on: rank 1 [C] is [1, C]; rank >= 2 is [d0, d1*...*dk].
   Index rows() const { return rank_ == 1 ? 1 : dims_[0]; }
-  Index cols() const { return rank_ == 1 ? dims_[0] : (rank_ == 0 ? 0 : numel() / dims_[0]); }
+  Index cols() const {
+    Index c = rank_ == 0 ? 0 : 1;
+    for (int i = rank_ == 1 ? 0 : 1; i < rank_; ++i) c *= dims_[std::size_t(i)];
+    return c;
+  }
   std::span<const Index> dims() const { return {dims_.data(), std::size_t(rank_)}; }
   bool operator==(const Shape& o) const;
   bool operator!=(const Shape& o) const { return !(*this == o); }

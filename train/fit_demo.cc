@@ -202,8 +202,10 @@ FitResult run_fit_demo(const FitOptions& o, const std::string& resolved_yaml, bo
                                "); resume needs the same config");
     load_parameters_strict(c, store);
     load_optimizer(c, adam);
-    step = c.meta.at("trainer").at("step").get<std::int64_t>();
-    batch_rng = rng_from_string(c.meta.at("trainer").at("batch_rng").get<std::string>());
+    const TrainerState st = load_trainer_state(c);
+    step = st.step;
+    if (!st.rng.count("batch")) throw std::runtime_error(ck + ": trainer state has no 'batch' RNG");
+    batch_rng = rng_from_state(st.rng.at("batch"));
     MVHR_LOG(INFO) << "resumed " << run.path() << " at step " << step;
   }
   auto save = [&] {
@@ -211,7 +213,14 @@ FitResult run_fit_demo(const FitOptions& o, const std::string& resolved_yaml, bo
     save_parameters(c, store);
     save_optimizer(c, adam);
     c.meta["config_hash"] = hash;
-    c.meta["trainer"] = {{"step", step}, {"batch_rng", rng_to_string(batch_rng)}};
+    TrainerState st;
+    st.step = step;
+    st.rng["batch"] = rng_state(batch_rng);
+    st.schedule = {{"kind", to_string(schedule.kind)},
+                   {"base_lr", schedule.base_lr},
+                   {"warmup_steps", schedule.warmup_steps},
+                   {"total_steps", schedule.total_steps}};
+    save_trainer_state(c, st);
     c.save(run.checkpoint_path());
   };
 

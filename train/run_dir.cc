@@ -65,20 +65,6 @@ void RunDir::log(const nlohmann::json& record) {
 
 std::string git_revision() { return MVHR_GIT_REVISION; }
 
-std::string rng_to_string(const std::mt19937_64& rng) {
-  std::ostringstream ss;
-  ss << rng;
-  return ss.str();
-}
-
-std::mt19937_64 rng_from_string(const std::string& s) {
-  std::mt19937_64 rng;
-  std::istringstream ss(s);
-  ss >> rng;
-  if (ss.fail()) throw std::invalid_argument("bad RNG state text (" + std::to_string(s.size()) + " characters)");
-  return rng;
-}
-
 namespace {
 std::atomic<int> g_stop{0};
 struct sigaction g_old_int, g_old_term;

@@ -4,7 +4,6 @@
 #include <csignal>
 #include <cstdint>
 #include <fstream>
-#include <random>
 #include <string>
 
 #include <nlohmann/json.hpp>
@@ -32,10 +31,6 @@ class RunDir {
 
 // The source revision the binary was built from ("unknown" outside a git checkout).
 std::string git_revision();
-
-// std::mt19937_64 state as text and back (for exact resume); throws std::invalid_argument on bad text.
-std::string rng_to_string(const std::mt19937_64& rng);
-std::mt19937_64 rng_from_string(const std::string& s);
 
 // Ctrl-C (SIGINT) and SIGTERM set a flag instead of killing the process, so a training loop can write a
 // checkpoint and exit cleanly. A second Ctrl-C kills as usual.

@@ -286,3 +286,33 @@ TEST(Checkpoint, CorruptAndTruncatedFilesAreRejected) {
 
 }  // namespace
 }  // namespace mvhr::ad
+
+namespace mvhr::ad {
+namespace {
+
+TEST(Checkpoint, TrainerStateRoundTrip) {
+  std::mt19937_64 rng(42);
+  for (int i = 0; i < 10; ++i) rng();
+  TrainerState st;
+  st.step = 1234;
+  st.rng["batch"] = rng_state(rng);
+  st.data_cursor = 7;
+  st.data_order = {3, 1, 2, 0};
+  st.schedule = {{"kind", "cosine"}, {"base_lr", 0.001}};
+  st.extra = {{"best_val", 0.5}};
+  Checkpoint c;
+  save_trainer_state(c, st);
+  const std::string path = temp_path("trainer.ckpt");
+  c.save(path);
+  const TrainerState back = load_trainer_state(Checkpoint::load(path));
+  EXPECT_EQ(back, st);
+  std::mt19937_64 restored = rng_from_state(back.rng.at("batch"));
+  EXPECT_EQ(restored(), rng());  // the stream continues where it was saved
+  EXPECT_THROW(rng_from_state("not a state"), std::invalid_argument);
+  Checkpoint empty;
+  EXPECT_THAT([&] { load_trainer_state(empty); },
+              ::testing::ThrowsMessage<std::runtime_error>(::testing::HasSubstr("meta.trainer")));
+}
+
+}  // namespace
+}  // namespace mvhr::ad

@@ -140,3 +140,49 @@ TEST(Tape, ResultsAreBitIdenticalAcrossThreadCounts) {
 
 }  // namespace
 }  // namespace mvhr::ad
+
+namespace mvhr::ad {
+namespace {
+
+// GEMM blocking depends on the thread count, so matrix products are reproducible for a fixed count.
+TEST(Tape, MatmulIsReproducibleForAFixedThreadCount) {
+  Tensorf a(Shape{2000, 400}), b(Shape{300, 400});
+  for (Index i = 0; i < a.numel(); ++i) a[i] = float(std::sin(0.37 * double(i)));
+  for (Index i = 0; i < b.numel(); ++i) b[i] = float(std::cos(0.11 * double(i)));
+  auto run = [&](Tensorf& out) {
+    Tapef tape;
+    Varf va = tape.input(a);
+    Varf y = linear(va, tape.constant(b), Varf{}, Activation::kTanh);
+    tape.backward(mean(y));
+    out = to_tensor(va.grad());
+  };
+  Tensorf g1, g2;
+  run(g1);
+  run(g2);
+  EXPECT_EQ(std::memcmp(g1.data(), g2.data(), sizeof(float) * std::size_t(g1.numel())), 0);
+}
+
+TEST(Tape, EmptyShapesAndEmptyVarsGiveErrorsNotCrashes) {
+  EXPECT_EQ(Shape({0, 3}).cols(), 3);
+  EXPECT_EQ(Shape({0, 3}).rows(), 0);
+  EXPECT_THROW(Shape({Index(1) << 40, Index(1) << 40}), std::invalid_argument);
+  Varf empty;
+  EXPECT_THROW(empty.shape(), std::invalid_argument);
+  EXPECT_THROW(empty.item(), std::invalid_argument);
+  Tapef tape;
+  Tensorf z(Shape{0}), one(Shape{1}, {2.f});
+  EXPECT_EQ(add(tape.constant(z), tape.constant(one)).shape(), Shape{0});  // 0 against 1 broadcasts to 0
+}
+
+// Rank-1 inputs to the segment ops are N rows of one value (review finding: the backward used a [1, N] view).
+TEST(Tape, SegmentSumOfRank1Input) {
+  auto fn = [](Taped&, std::span<const Vard> x) {
+    static const std::vector<std::int32_t> lab = {1, 0, 0, -1};
+    return segment_mean(x[0], lab, 2) * 3.0;
+  };
+  GradCheckResult r = check_gradients(fn, {random_tensor(Shape{4}, 5)});
+  EXPECT_TRUE(r.ok) << r.report;
+}
+
+}  // namespace
+}  // namespace mvhr::ad
