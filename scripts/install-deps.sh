@@ -9,9 +9,10 @@ packages=(
   libeigen3-dev libomp-dev
   libopencv-dev libopenexr-dev libceres-dev libyaml-cpp-dev nlohmann-json3-dev zlib1g-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  python3-numpy  # tests read real np.savez / np.savez_compressed files
 )
 if [[ "${1:-}" == "--bench" ]]; then
-  packages+=(python3-torch libopenblas0-pthread python3-numpy)
+  packages+=(python3-torch libopenblas0-pthread)
 fi
 
 if [[ $(id -u) -eq 0 ]]; then
