@@ -5,24 +5,11 @@
 #include <charconv>
 #include <iostream>
 
+#include "util/text.h"
+
 namespace mvhr::cli {
 
 namespace {
-
-std::size_t edit_distance(std::string_view a, std::string_view b) {
-  std::vector<std::size_t> row(b.size() + 1);
-  for (std::size_t j = 0; j <= b.size(); ++j) row[j] = j;
-  for (std::size_t i = 1; i <= a.size(); ++i) {
-    std::size_t diag = row[0];
-    row[0] = i;
-    for (std::size_t j = 1; j <= b.size(); ++j) {
-      const std::size_t up = row[j];
-      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diag + (a[i - 1] == b[j - 1] ? 0 : 1)});
-      diag = up;
-    }
-  }
-  return row[b.size()];
-}
 
 bool looks_like_number(std::string_view s) {
   if (s.size() < 2 || s[0] != '-') return false;
@@ -39,17 +26,7 @@ bool is_override(std::string_view s) {
 }  // namespace
 
 std::string closest_name(std::string_view word, const std::vector<std::string>& candidates) {
-  const std::size_t limit = std::max<std::size_t>(1, (word.size() + 2) / 3);
-  std::string best;
-  std::size_t best_d = limit + 1;
-  for (const std::string& c : candidates) {
-    const std::size_t d = edit_distance(word, c);
-    if (d < best_d) {
-      best_d = d;
-      best = c;
-    }
-  }
-  return best;
+  return mvhr::closest_name(word, candidates);
 }
 
 ArgParser::ArgParser(std::string program, std::string summary)

@@ -8,6 +8,8 @@
 
 #include "util/atomic_file.h"
 
+#include "util/text.h"
+
 namespace mvhr {
 
 namespace {
@@ -29,21 +31,6 @@ bool strip_plus(std::string_view& text) {
     if (!text.empty() && (text.front() == '+' || text.front() == '-')) return false;
   }
   return !text.empty();
-}
-
-std::size_t edit_distance(std::string_view a, std::string_view b) {
-  std::vector<std::size_t> row(b.size() + 1);
-  for (std::size_t j = 0; j <= b.size(); ++j) row[j] = j;
-  for (std::size_t i = 1; i <= a.size(); ++i) {
-    std::size_t diag = row[0];
-    row[0] = i;
-    for (std::size_t j = 1; j <= b.size(); ++j) {
-      const std::size_t up = row[j];
-      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diag + (a[i - 1] == b[j - 1] ? 0 : 1)});
-      diag = up;
-    }
-  }
-  return row[b.size()];
 }
 
 std::string syntax_error(const std::string& source, const YAML::Exception& e) {
@@ -318,18 +305,7 @@ std::string describe_node(const YAML::Node& node) {
 }
 
 std::string closest(std::string_view word, const std::vector<std::string>& candidates) {
-  const std::string w = lower(word);
-  const std::size_t limit = std::max<std::size_t>(1, (w.size() + 2) / 3);
-  std::string best;
-  std::size_t best_d = limit + 1;
-  for (const std::string& c : candidates) {
-    const std::size_t d = edit_distance(w, lower(c));
-    if (d < best_d) {
-      best_d = d;
-      best = c;
-    }
-  }
-  return best;
+  return closest_name(word, candidates, /*ignore_case=*/true);
 }
 
 void emit_string(YAML::Emitter& out, const std::string& s) {

@@ -1,0 +1,18 @@
+// Text helpers for messages: edit distance and "did you mean" suggestions.
+#pragma once
+
+#include <cstddef>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace mvhr {
+
+// Levenshtein distance (insert, delete, substitute all cost 1).
+std::size_t edit_distance(std::string_view a, std::string_view b);
+
+// The candidate closest to `word` by edit distance, or "" when none is within about a third of its length (not a
+// likely typo). Ties go to the earlier candidate. With ignore_case, letters compare case-insensitively.
+std::string closest_name(std::string_view word, const std::vector<std::string>& candidates, bool ignore_case = false);
+
+}  // namespace mvhr
