@@ -1,0 +1,32 @@
+// mvhr eval: score predictions.json files against ground-truth scene bundles.
+#include <iostream>
+
+#include "apps/args.h"
+#include "apps/commands.h"
+#include "eval/evaluate.h"
+#include "train/run_dir.h"
+#include "util/atomic_file.h"
+
+namespace mvhr::cli {
+
+int cmd_eval(std::span<const std::string> args) {
+  ArgParser p(
+      "mvhr eval",
+      "Scores predictions against ground truth: camera AE, RRA@10, s-TE, s-CCA@10, AUC@10 after one Ceres Sim(3)\n"
+      "alignment per scene; Hungarian person matching and CA-/GA-/PA-MPJPE; AIDP and id coverage from\n"
+      "view_identities or view_instances. Needs only scene.json, gt/cameras.json, gt/persons.json (and\n"
+      "views/<v>/instances.png for view_instances) of each bundle.");
+  p.required_option("pred", "P", "a predictions.json, or a folder searched for predictions.json files")
+      .required_option("gt", "G", "a scene bundle, or a dataset folder of bundles")
+      .option("out", "FILE", "metrics.json to write (atomic); printed to stdout as well");
+  const ParsedArgs a = p.parse(args);
+  if (a.help_requested()) return print_help(p);
+  nlohmann::json m = eval::evaluate(a.get("pred"), a.get("gt"));
+  m["provenance"]["git_revision"] = train::git_revision();
+  const std::string text = m.dump(1);
+  if (auto out = a.get_optional("out")) write_file_atomic(*out, text + "\n");
+  std::cout << text << std::endl;
+  return 0;
+}
+
+}  // namespace mvhr::cli

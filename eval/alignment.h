@@ -1,0 +1,27 @@
+// The camera alignment every camera-aligned metric uses: one Sim(3) from the prediction's world frame to the
+// ground truth's, fitted with Ceres from the Umeyama fit on the camera centres.
+#pragma once
+
+#include <span>
+#include <string>
+
+#include "geom/camera.h"
+#include "geom/se3.h"
+
+namespace mvhr::eval {
+
+struct CameraAlignment {
+  geom::Sim3 sim;      // x_gt ≈ s R x_pred + t
+  double scene_scale;  // L = max_i ‖c_i^gt − mean(c^gt)‖
+  double final_cost;   // the objective at the solution
+  std::string init;    // "umeyama" or "rotation" (fewer than 3 non-collinear centres)
+};
+
+// Minimises Σ_i ‖s R c_i^pred + t − c_i^gt‖² + L² Σ_i ‖R Q_i^pred − Q_i^gt‖²_F over (s > 0, R, t), where c = −Rᵀt
+// are the camera centres and Q = Rᵀ the camera-to-world rotations; cameras are paired by index (the caller pairs
+// them by name). Starts from the Umeyama similarity of the centres, or, when that is undefined (2 cameras,
+// collinear centres), from R = Q_0^gt Q_0^predᵀ, the centre spreads' ratio and the centroids.
+// Throws std::invalid_argument when the lists are empty or differ in length.
+CameraAlignment align_cameras(std::span<const geom::Camera> pred, std::span<const geom::Camera> gt);
+
+}  // namespace mvhr::eval

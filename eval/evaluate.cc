@@ -1,0 +1,244 @@
+#include "eval/evaluate.h"
+
+#include <filesystem>
+#include <set>
+#include <stdexcept>
+
+#include "geom/camera_io.h"
+#include "scene/ground_truth.h"
+#include "util/atomic_file.h"
+#include "util/log.h"
+
+namespace mvhr::eval {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+[[noreturn]] void field_error(const std::string& path, const std::string& field, const std::string& what) {
+  throw std::runtime_error(path + ": \"" + field + "\": " + what);
+}
+
+nlohmann::json opt(const std::optional<double>& v) { return v ? nlohmann::json(*v) : nlohmann::json(nullptr); }
+
+}  // namespace
+
+Predictions read_predictions(const std::string& path) {
+  if (!fs::exists(path)) throw std::runtime_error(path + ": file not found");
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(read_file(path));
+  } catch (const nlohmann::json::exception& e) {
+    throw std::runtime_error(path + ": not valid JSON: " + e.what());
+  }
+  Predictions p;
+  p.path = path;
+  if (!j.is_object() || !j.contains("scene") || !j["scene"].is_string())
+    field_error(path, "scene", "expected a string");
+  p.scene = j["scene"].get<std::string>();
+  if (j.contains("joint_set")) {
+    if (!j["joint_set"].is_string()) field_error(path, "joint_set", "expected a string");
+    p.joint_set = j["joint_set"].get<std::string>();
+  }
+  const int J = scene::joint_set_size(p.joint_set);
+  if (J == 0) field_error(path, "joint_set", "'" + p.joint_set + "' is not one of smpl24, coco17, h36m17");
+  if (!j.contains("cameras")) field_error(path, "cameras", "missing");
+  p.cameras = geom::cameras_from_json(j["cameras"], path);
+  if (j.contains("persons") && !j["persons"].is_null()) {
+    if (!j["persons"].is_array()) field_error(path, "persons", "expected a list");
+    p.persons.emplace();
+    for (std::size_t k = 0; k < j["persons"].size(); ++k) {
+      const auto& e = j["persons"][k];
+      const std::string f = "persons[" + std::to_string(k) + "]";
+      PredictedPerson q;
+      if (!e.is_object() || !e.contains("id") || !e["id"].is_number_integer())
+        field_error(path, f + ".id", "expected an integer");
+      q.id = e["id"].get<int>();
+      if (!e.contains("joints3d") || !e["joints3d"].is_array() || int(e["joints3d"].size()) != J)
+        field_error(path, f + ".joints3d", "expected " + std::to_string(J) + " [x, y, z] joints (" + p.joint_set + ")");
+      q.joints3d.resize(J, 3);
+      for (int r = 0; r < J; ++r) {
+        const auto& v = e["joints3d"][std::size_t(r)];
+        if (!v.is_array() || v.size() != 3)
+          field_error(path, f + ".joints3d[" + std::to_string(r) + "]", "expected [x, y, z]");
+        for (int c = 0; c < 3; ++c) {
+          if (!v[std::size_t(c)].is_number())
+            field_error(path, f + ".joints3d[" + std::to_string(r) + "]", "not a number");
+          q.joints3d(r, c) = v[std::size_t(c)].get<double>();
+        }
+      }
+      if (!q.joints3d.allFinite()) field_error(path, f + ".joints3d", "has non-finite values");
+      p.persons->push_back(std::move(q));
+    }
+  }
+  if (j.contains("view_identities")) {
+    const auto& vi = j["view_identities"];
+    if (!vi.is_object()) field_error(path, "view_identities", "expected {view: {gt id: predicted id}}");
+    p.view_identities.emplace();
+    for (const auto& [view, m] : vi.items()) {
+      if (!m.is_object()) field_error(path, "view_identities." + view, "expected {gt id: predicted id}");
+      auto& dst = (*p.view_identities)[view];
+      for (const auto& [gid, pid] : m.items()) {
+        int g = 0;
+        try {
+          std::size_t used = 0;
+          g = std::stoi(gid, &used);
+          if (used != gid.size()) throw std::invalid_argument(gid);
+        } catch (const std::exception&) {
+          field_error(path, "view_identities." + view, "key '" + gid + "' is not an integer person id");
+        }
+        if (!pid.is_number_integer())
+          field_error(path, "view_identities." + view + "." + gid, "expected an integer (or -1)");
+        dst[g] = pid.get<int>();
+      }
+    }
+  }
+  if (j.contains("view_instances")) {
+    const auto& vi = j["view_instances"];
+    if (!vi.is_object()) field_error(path, "view_instances", "expected {view: relative/path.png}");
+    for (const auto& [view, rel] : vi.items()) {
+      if (!rel.is_string()) field_error(path, "view_instances." + view, "expected a path");
+      p.view_instances[view] = (fs::path(path).parent_path() / rel.get<std::string>()).string();
+    }
+  }
+  return p;
+}
+
+std::vector<std::string> find_predictions(const std::string& path) {
+  if (!fs::exists(path)) throw std::runtime_error(path + ": not found");
+  if (fs::is_regular_file(path)) return {path};
+  std::vector<std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(path))
+    if (e.is_regular_file() && e.path().filename() == "predictions.json") out.push_back(e.path().string());
+  if (out.empty()) throw std::runtime_error(path + ": no predictions.json found");
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+nlohmann::json evaluate_scene(const Predictions& pred, const std::string& bundle_dir) {
+  const scene::SceneGroundTruth gt = scene::read_scene_ground_truth(bundle_dir);
+  if (gt.joint_set != pred.joint_set)
+    throw std::runtime_error(pred.path + ": joint_set '" + pred.joint_set + "' differs from " + bundle_dir +
+                             "/gt/persons.json's '" + gt.joint_set + "'");
+  // Cameras paired by name, in the ground truth's order.
+  std::vector<geom::Camera> pc, gc;
+  for (const geom::Camera& g : gt.cameras) {
+    auto it =
+        std::find_if(pred.cameras.begin(), pred.cameras.end(), [&](const geom::Camera& c) { return c.name == g.name; });
+    if (it == pred.cameras.end())
+      throw std::runtime_error(pred.path + ": \"cameras\": no camera named '" + g.name + "' (in " + bundle_dir +
+                               "/gt/cameras.json)");
+    pc.push_back(*it);
+    gc.push_back(g);
+  }
+  const CameraAlignment align = align_cameras(pc, gc);
+  const CameraMetrics cm = camera_metrics(pc, gc, align);
+  nlohmann::json m;
+  m["cameras"] = int(gc.size());
+  m["joint_set"] = gt.joint_set;
+  m["AE"] = cm.pairs ? nlohmann::json(cm.AE) : nlohmann::json(nullptr);
+  m["RRA@10"] = cm.pairs ? nlohmann::json(cm.RRA10) : nlohmann::json(nullptr);
+  m["AUC@10"] = cm.pairs ? nlohmann::json(cm.AUC10) : nlohmann::json(nullptr);
+  m["s-TE"] = cm.sTE;
+  m["s-CCA@10"] = cm.sCCA10;
+  m["alignment"] = {
+      {"s", align.sim.s}, {"init", align.init}, {"cost", align.final_cost}, {"scene_scale", align.scene_scale}};
+  if (pred.persons) {
+    std::vector<Joints> pj, gj;
+    for (const auto& q : *pred.persons) pj.push_back(q.joints3d);
+    for (const auto& g : gt.persons) gj.push_back(g.joints3d);
+    const PersonMetrics pm = person_metrics(pj, gj, align.sim);
+    m["CA-MPJPE"] = opt(pm.CA_MPJPE);
+    m["GA-MPJPE"] = opt(pm.GA_MPJPE);
+    m["PA-MPJPE"] = opt(pm.PA_MPJPE);
+    m["persons_matched"] = pm.matched;
+    m["persons_missed"] = pm.missed;
+    m["persons_extra"] = pm.extra;
+  } else {
+    for (const char* k : {"CA-MPJPE", "GA-MPJPE", "PA-MPJPE", "persons_matched", "persons_missed", "persons_extra"})
+      m[k] = nullptr;
+  }
+  std::optional<ViewIdentities> ids = pred.view_identities;
+  if (!ids && !pred.view_instances.empty()) {
+    ids.emplace();
+    for (const auto& [view, png] : pred.view_instances) {
+      const std::string gt_png = bundle_dir + "/views/" + view + "/instances.png";
+      (*ids)[view] = identities_from_instances(scene::read_instance_map(gt_png), scene::read_instance_map(png));
+    }
+  }
+  if (ids) {
+    const AssociationMetrics am = association_metrics(*ids);
+    m["AIDP"] = opt(am.AIDP);
+    m["id_coverage"] = opt(am.id_coverage);
+  } else {
+    m["AIDP"] = nullptr;
+    m["id_coverage"] = nullptr;
+  }
+  return m;
+}
+
+nlohmann::json evaluate(const std::string& pred_path, const std::string& gt_path) {
+  std::map<std::string, Predictions> preds;
+  for (const std::string& f : find_predictions(pred_path)) {
+    Predictions p = read_predictions(f);
+    const std::string scene = p.scene;
+    if (!preds.emplace(scene, std::move(p)).second)
+      throw std::runtime_error(f + ": a second predictions.json for scene '" + scene + "'");
+  }
+  std::map<std::string, std::string> bundles;  // scene name → dir
+  for (const std::string& b : scene::find_bundles(gt_path)) {
+    const std::string name = scene::read_scene_ground_truth(b).name;
+    if (!bundles.emplace(name, b).second)
+      throw std::runtime_error(gt_path + ": two bundles are named '" + name + "' (" + bundles[name] + ", " + b + ")");
+  }
+  for (const auto& [name, p] : preds)
+    if (!bundles.count(name))
+      throw std::runtime_error(p.path + ": scene '" + name + "' has no ground-truth bundle in " + gt_path);
+  nlohmann::json out;
+  out["scenes"] = nlohmann::json::object();
+  std::string joint_set;
+  std::map<std::string, std::vector<double>> all, severe, non_severe;
+  std::vector<std::string> missing;
+  for (const auto& [name, dir] : bundles) {
+    auto it = preds.find(name);
+    if (it == preds.end()) {
+      missing.push_back(name);
+      continue;
+    }
+    nlohmann::json m = evaluate_scene(it->second, dir);
+    if (joint_set.empty()) joint_set = m["joint_set"];
+    if (m["joint_set"] != joint_set)
+      throw std::runtime_error(it->second.path + ": joint_set differs from the other scenes' (" + joint_set + ")");
+    const std::optional<bool> sev = scene::read_scene_ground_truth(dir).severe;
+    for (const auto& [k, v] : m.items()) {
+      if (!v.is_number() || k == "cameras") continue;
+      all[k].push_back(v.get<double>());
+      if (sev) (*sev ? severe : non_severe)[k].push_back(v.get<double>());
+    }
+    out["scenes"][name] = m;
+  }
+  // Bundles without predictions (e.g. the other splits of a dataset folder) are listed, not scored.
+  if (!missing.empty())
+    MVHR_LOG(WARN) << "eval: " << missing.size() << " bundle(s) in " << gt_path << " have no predictions (e.g. '"
+                   << missing.front() << "'); they are listed under provenance.unevaluated";
+  auto means = [](const std::map<std::string, std::vector<double>>& vals) {
+    nlohmann::json j = nlohmann::json::object();
+    for (const auto& [k, v] : vals) {
+      double s = 0;
+      for (double x : v) s += x;
+      j[k] = v.empty() ? nlohmann::json(nullptr) : nlohmann::json(s / double(v.size()));
+    }
+    return j;
+  };
+  out["mean"] = means(all);
+  out["mean_non_severe"] = means(non_severe);
+  out["mean_severe"] = means(severe);
+  out["joint_set"] = joint_set;
+  out["provenance"] = {{"predictions", pred_path},
+                       {"ground_truth", gt_path},
+                       {"scenes", out["scenes"].size()},
+                       {"unevaluated", missing}};
+  return out;
+}
+
+}  // namespace mvhr::eval

@@ -1,0 +1,227 @@
+#include "eval/metrics.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <set>
+#include <stdexcept>
+
+#include "eval/hungarian.h"
+#include "geom/rotation.h"
+#include "geom/se3.h"
+
+namespace mvhr::eval {
+
+namespace {
+constexpr double kDeg = 180.0 / M_PI;
+
+// Angle between two directions taken as unsigned: arccos |â·b̂| (degrees); 0 when both are zero, 90 when one is.
+double unsigned_direction_angle(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  const double na = a.norm(), nb = b.norm();
+  if (na < 1e-12 && nb < 1e-12) return 0;
+  if (na < 1e-12 || nb < 1e-12) return 90;
+  return std::acos(std::clamp(std::abs(a.dot(b)) / (na * nb), 0.0, 1.0)) * kDeg;
+}
+}  // namespace
+
+CameraMetrics camera_metrics(std::span<const geom::Camera> pred, std::span<const geom::Camera> gt,
+                             const CameraAlignment& align) {
+  if (pred.size() != gt.size() || pred.empty())
+    throw std::invalid_argument("camera_metrics: camera lists differ in length or are empty");
+  const std::size_t n = pred.size();
+  CameraMetrics m;
+  // s-TE, s-CCA@10
+  int close = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double e = (align.sim.apply(pred[i].center()) - gt[i].center()).norm();
+    m.sTE += e;
+    close += e < 0.10 * align.scene_scale;
+  }
+  m.sTE /= double(n);
+  m.sCCA10 = double(close) / double(n);
+  // Pair metrics over i < j.
+  std::vector<double> hist(10, 0.0);
+  double ae = 0;
+  int rra = 0;
+  for (std::size_t i = 0; i < n; ++i)
+    for (std::size_t j = i + 1; j < n; ++j) {
+      ++m.pairs;
+      // Relative pose E_i E_j⁻¹ of world-to-camera matrices: R_ij = R_i R_jᵀ, t_ij = t_i − R_ij t_j.
+      const Eigen::Matrix3d Rp = pred[i].R * pred[j].R.transpose(), Rg = gt[i].R * gt[j].R.transpose();
+      const Eigen::Vector3d tp = pred[i].t - Rp * pred[j].t, tg = gt[i].t - Rg * gt[j].t;
+      const double rot = geom::rotation_angle_between(Rp, Rg) * kDeg;
+      ae += rot;
+      rra += rot < 10.0;
+      const double err = std::max(rot, unsigned_direction_angle(tp, tg));
+      const int bin = int(std::floor(err));
+      if (bin >= 0 && bin < 10) hist[std::size_t(bin)] += 1.0;
+    }
+  if (m.pairs > 0) {
+    m.AE = ae / m.pairs;
+    m.RRA10 = double(rra) / m.pairs;
+    // AUC@10 = mean over the 10 bins of the cumulative histogram normalised by the number of pairs.
+    double cum = 0, auc = 0;
+    for (double h : hist) {
+      cum += h / m.pairs;
+      auc += cum;
+    }
+    m.AUC10 = auc / 10.0;
+  }
+  return m;
+}
+
+PersonMetrics person_metrics(std::span<const Joints> pred, std::span<const Joints> gt, const geom::Sim3& align) {
+  PersonMetrics r;
+  const int P = int(gt.size()), Q = int(pred.size());
+  for (const auto& j : pred)
+    if (!gt.empty() && j.rows() != gt[0].rows())
+      throw std::invalid_argument("person_metrics: predicted persons have " + std::to_string(j.rows()) +
+                                  " joints, ground truth " + std::to_string(gt[0].rows()));
+  std::vector<Joints> aligned;
+  for (const auto& j : pred) aligned.push_back(align.apply_rows(j));
+  Eigen::MatrixXd cost(P, Q);
+  for (int p = 0; p < P; ++p)
+    for (int q = 0; q < Q; ++q) cost(p, q) = (aligned[std::size_t(q)] - gt[std::size_t(p)]).rowwise().norm().mean();
+  r.gt_to_pred = hungarian(cost);
+  double ca = 0, pa = 0;
+  Eigen::MatrixX3d all_pred(0, 3), all_gt(0, 3);
+  int joints = 0;
+  for (int p = 0; p < P; ++p) {
+    const int q = r.gt_to_pred[std::size_t(p)];
+    if (q < 0) continue;
+    ++r.matched;
+    const Joints& g = gt[std::size_t(p)];
+    ca += (aligned[std::size_t(q)] - g).rowwise().norm().sum();
+    const geom::UmeyamaResult u = geom::umeyama(pred[std::size_t(q)], g, true);
+    const Joints pj = u.ok ? u.transform.apply_rows(pred[std::size_t(q)]) : aligned[std::size_t(q)];
+    pa += (pj - g).rowwise().norm().sum();
+    all_pred.conservativeResize(all_pred.rows() + g.rows(), 3);
+    all_gt.conservativeResize(all_gt.rows() + g.rows(), 3);
+    all_pred.bottomRows(g.rows()) = pred[std::size_t(q)];
+    all_gt.bottomRows(g.rows()) = g;
+    joints += int(g.rows());
+  }
+  r.missed = P - r.matched;
+  r.extra = Q - r.matched;
+  if (r.matched > 0 && joints > 0) {
+    r.CA_MPJPE = ca / joints;
+    r.PA_MPJPE = pa / joints;
+    const geom::UmeyamaResult u = geom::umeyama(all_pred, all_gt, true);
+    const Eigen::MatrixX3d gp = u.ok ? u.transform.apply_rows(all_pred) : align.apply_rows(all_pred);
+    r.GA_MPJPE = (gp - all_gt).rowwise().norm().mean();
+  }
+  return r;
+}
+
+AssociationMetrics association_metrics(const ViewIdentities& ids) {
+  AssociationMetrics m;
+  std::vector<const std::map<int, int>*> views;
+  for (const auto& [name, v] : ids) views.push_back(&v);
+  // id_coverage over (view, visible person) pairs.
+  int visible = 0, found = 0;
+  for (const auto* v : views)
+    for (const auto& [p, id] : *v) {
+      ++visible;
+      found += id != -1;
+    }
+  if (visible > 0) m.id_coverage = double(found) / visible;
+  // How many persons carry each predicted id in a view (an id given to two persons is ambiguous).
+  auto owners = [](const std::map<int, int>& v, int id) {
+    int n = 0;
+    for (const auto& [p, i] : v) n += i == id;
+    return n;
+  };
+  int good = 0;
+  for (std::size_t a = 0; a < views.size(); ++a)
+    for (std::size_t b = a + 1; b < views.size(); ++b)
+      for (const auto& [p, ida] : *views[a]) {
+        auto it = views[b]->find(p);
+        if (ida == -1 || it == views[b]->end() || it->second == -1) continue;
+        ++m.pairs;
+        good += ida == it->second && owners(*views[a], ida) == 1 && owners(*views[b], ida) == 1;
+      }
+  if (m.pairs > 0) m.AIDP = 100.0 * good / m.pairs;
+  return m;
+}
+
+std::map<int, int> identities_from_instances(const Eigen::Matrix<std::uint16_t, Eigen::Dynamic, Eigen::Dynamic>& gt,
+                                             const Eigen::Matrix<std::uint16_t, Eigen::Dynamic, Eigen::Dynamic>& pred) {
+  if (gt.rows() != pred.rows() || gt.cols() != pred.cols())
+    throw std::invalid_argument("identities_from_instances: maps differ in size (" + std::to_string(gt.rows()) + "x" +
+                                std::to_string(gt.cols()) + " vs " + std::to_string(pred.rows()) + "x" +
+                                std::to_string(pred.cols()) + ")");
+  std::map<int, int> gi, pi;  // label → index
+  std::vector<int> glabels, plabels;
+  for (Eigen::Index k = 0; k < gt.size(); ++k) {
+    const int g = gt.data()[k], p = pred.data()[k];
+    if (g > 0 && !gi.count(g)) {
+      gi[g] = 0;
+      glabels.push_back(g);
+    }
+    if (p > 0 && !pi.count(p)) {
+      pi[p] = 0;
+      plabels.push_back(p);
+    }
+  }
+  std::sort(glabels.begin(), glabels.end());
+  std::sort(plabels.begin(), plabels.end());
+  for (std::size_t i = 0; i < glabels.size(); ++i) gi[glabels[i]] = int(i);
+  for (std::size_t i = 0; i < plabels.size(); ++i) pi[plabels[i]] = int(i);
+  const int G = int(glabels.size()), P = int(plabels.size());
+  Eigen::MatrixXd inter = Eigen::MatrixXd::Zero(G, P);
+  Eigen::VectorXd ga = Eigen::VectorXd::Zero(G), pa = Eigen::VectorXd::Zero(P);
+  for (Eigen::Index k = 0; k < gt.size(); ++k) {
+    const int g = gt.data()[k], p = pred.data()[k];
+    if (g > 0) ga[gi[g]] += 1;
+    if (p > 0) pa[pi[p]] += 1;
+    if (g > 0 && p > 0) inter(gi[g], pi[p]) += 1;
+  }
+  std::map<int, int> out;
+  for (int g : glabels) out[g] = -1;
+  if (G == 0 || P == 0) return out;
+  Eigen::MatrixXd cost(G, P);
+  for (int a = 0; a < G; ++a)
+    for (int b = 0; b < P; ++b) cost(a, b) = 1.0 - inter(a, b) / (ga[a] + pa[b] - inter(a, b));  // 1 − IoU
+  const std::vector<int> m = hungarian(cost);
+  for (int a = 0; a < G; ++a)
+    if (m[std::size_t(a)] >= 0 && 1.0 - cost(a, m[std::size_t(a)]) >= 0.5)
+      out[glabels[std::size_t(a)]] = plabels[std::size_t(m[std::size_t(a)])];
+  return out;
+}
+
+TokenMetrics token_metrics(std::span<const double> scores, std::span<const std::uint8_t> labels, double threshold) {
+  if (scores.size() != labels.size())
+    throw std::invalid_argument("token_metrics: " + std::to_string(scores.size()) + " scores but " +
+                                std::to_string(labels.size()) + " labels");
+  TokenMetrics m;
+  m.total = int(scores.size());
+  double tp = 0, fp = 0, fn = 0;
+  for (std::size_t i = 0; i < scores.size(); ++i) {
+    const bool pos = labels[i] != 0, pred = scores[i] > threshold;
+    m.positives += pos;
+    tp += pred && pos;
+    fp += pred && !pos;
+    fn += !pred && pos;
+  }
+  m.precision = tp + fp > 0 ? tp / (tp + fp) : 0;
+  m.recall = tp + fn > 0 ? tp / (tp + fn) : 0;
+  m.F1 = m.precision + m.recall > 0 ? 2 * m.precision * m.recall / (m.precision + m.recall) : 0;
+  // Average precision: thresholds at each distinct score, descending; AP = Σ_n (R_n − R_{n−1}) P_n.
+  if (m.positives > 0) {
+    std::vector<std::size_t> order(scores.size());
+    std::iota(order.begin(), order.end(), 0);
+    std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return scores[a] > scores[b]; });
+    double ctp = 0, cfp = 0, prev_recall = 0, ap = 0;
+    for (std::size_t k = 0; k < order.size(); ++k) {
+      (labels[order[k]] ? ctp : cfp) += 1;
+      if (k + 1 < order.size() && scores[order[k + 1]] == scores[order[k]]) continue;  // same threshold
+      const double recall = ctp / m.positives, precision = ctp / (ctp + cfp);
+      ap += (recall - prev_recall) * precision;
+      prev_recall = recall;
+    }
+    m.PR_AUC = ap;
+  }
+  return m;
+}
+
+}  // namespace mvhr::eval

@@ -1,0 +1,47 @@
+// Reading the ground-truth part of scene bundles (scene.json, gt/cameras.json, gt/persons.json,
+// gt/occlusion.json, views/<v>/instances.png) — all that evaluation needs; images and backbone maps are not read.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "geom/camera.h"
+
+namespace mvhr::scene {
+
+// Named joint sets and their joint counts: smpl24 (24), coco17 (17), h36m17 (17). 0 for an unknown name.
+int joint_set_size(const std::string& name);
+
+struct GtPerson {
+  int id = 0;
+  Eigen::MatrixX3d joints3d;  // [J, 3] metres
+};
+
+struct SceneGroundTruth {
+  std::string name;  // scene.json "name"
+  std::string dir;
+  std::vector<std::string> views;     // scene.json "views"
+  std::vector<geom::Camera> cameras;  // gt/cameras.json
+  std::string joint_set = "smpl24";   // gt/persons.json "joint_set" (default smpl24)
+  std::vector<GtPerson> persons;
+  std::optional<bool> severe;  // gt/occlusion.json "severe", when the file exists
+};
+
+// Throws std::runtime_error naming the file and field: missing file, bad JSON, missing/ill-typed key, a person
+// whose joints3d has the wrong count for the joint set, duplicate person ids, non-finite coordinates.
+SceneGroundTruth read_scene_ground_truth(const std::string& bundle_dir);
+
+// `path` is a bundle (holds scene.json) → {path}; or a dataset folder → its sub-folders holding scene.json, sorted.
+// Throws std::runtime_error when there is none.
+std::vector<std::string> find_bundles(const std::string& path);
+
+using InstanceMap = Eigen::Matrix<std::uint16_t, Eigen::Dynamic, Eigen::Dynamic>;  // [H, W], 0 = background
+// A 16-bit (or 8-bit) single-channel PNG of instance ids. Throws naming the file when unreadable or multi-channel.
+InstanceMap read_instance_map(const std::string& png_path);
+// Writes a 16-bit PNG (atomic).
+void write_instance_map(const std::string& png_path, const InstanceMap& map);
+
+}  // namespace mvhr::scene

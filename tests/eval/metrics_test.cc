@@ -1,0 +1,266 @@
+// eval metrics against hand-computed values, brute force and invariances.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <numeric>
+#include <random>
+
+#include "eval/alignment.h"
+#include "eval/hungarian.h"
+#include "eval/metrics.h"
+#include "geom/rotation.h"
+
+namespace mvhr::eval {
+namespace {
+
+using geom::Camera;
+
+Eigen::Matrix3d rot_y(double deg) { return Eigen::AngleAxisd(deg * M_PI / 180, Eigen::Vector3d::UnitY()).matrix(); }
+
+Camera cam(const Eigen::Matrix3d& R, const Eigen::Vector3d& t) {
+  Camera c;
+  c.name = "c";
+  c.width = c.height = 64;
+  c.fx = c.fy = 60;
+  c.cx = c.cy = 32;
+  c.R = R;
+  c.t = t;
+  return c;
+}
+
+Eigen::Matrix3d random_rotation(std::mt19937_64& rng) {
+  std::normal_distribution<double> n;
+  return Eigen::Quaterniond(n(rng), n(rng), n(rng), n(rng)).normalized().toRotationMatrix();
+}
+
+std::vector<Camera> random_rig(int n, std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> u(-3, 3);
+  std::vector<Camera> v;
+  for (int i = 0; i < n; ++i) v.push_back(cam(random_rotation(rng), Eigen::Vector3d(u(rng), u(rng), u(rng))));
+  return v;
+}
+
+// The rig seen in another similarity frame: x_other = S⁻¹ x_gt, so aligning other → gt must recover S.
+std::vector<Camera> transform_rig(const std::vector<Camera>& gt, const geom::Sim3& S) {
+  std::vector<Camera> out;
+  for (const Camera& c : gt) {
+    // World-to-camera in the other frame: x_c = R (S x_o) + t scaled by 1/s (cameras are scale-free up to t):
+    // R_o = R S.R, t_o = (R S.t + t) / S.s.
+    out.push_back(cam(c.R * S.R, (c.R * S.t + c.t) / S.s));
+  }
+  return out;
+}
+
+TEST(Hungarian, MatchesBruteForceOnRandomRectangularMatrices) {
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(0, 10);
+  for (int trial = 0; trial < 40; ++trial) {
+    const int R = 1 + int(rng() % 5), C = 1 + int(rng() % 5);
+    Eigen::MatrixXd c(R, C);
+    for (int i = 0; i < R; ++i)
+      for (int j = 0; j < C; ++j) c(i, j) = u(rng);
+    const std::vector<int> a = hungarian(c);
+    double got = 0;
+    int assigned = 0;
+    for (int i = 0; i < R; ++i)
+      if (a[std::size_t(i)] >= 0) {
+        got += c(i, a[std::size_t(i)]);
+        ++assigned;
+      }
+    EXPECT_EQ(assigned, std::min(R, C));
+    // Brute force over permutations of the larger side.
+    const int n = std::max(R, C);
+    std::vector<int> perm(static_cast<std::size_t>(n));
+    std::iota(perm.begin(), perm.end(), 0);
+    double best = 1e300;
+    do {
+      double s = 0;
+      for (int i = 0; i < R; ++i)
+        if (perm[std::size_t(i)] < C) s += c(i, perm[std::size_t(i)]);
+      best = std::min(best, s);
+    } while (std::next_permutation(perm.begin(), perm.end()));
+    EXPECT_NEAR(got, best, 1e-9) << "trial " << trial;
+  }
+}
+
+TEST(Alignment, RecoversAKnownSimilarityAndPerfectCamerasScorePerfectly) {
+  std::mt19937_64 rng(5);
+  for (int n : {2, 3, 6}) {
+    const auto gt = random_rig(n, rng);
+    geom::Sim3 S;
+    S.s = 2.5;
+    S.R = random_rotation(rng);
+    S.t = Eigen::Vector3d(0.3, -1, 2);
+    const auto pred = transform_rig(gt, S);
+    const CameraAlignment a = align_cameras(pred, gt);
+    EXPECT_NEAR(a.sim.s, S.s, 1e-6) << n;
+    EXPECT_LT((a.sim.R - S.R).norm(), 1e-6) << n;
+    EXPECT_LT((a.sim.t - S.t).norm(), 1e-6) << n;
+    EXPECT_LT(a.final_cost, 1e-10);
+    EXPECT_EQ(a.init, n >= 3 ? "umeyama" : "rotation");
+    const CameraMetrics m = camera_metrics(pred, gt, a);
+    EXPECT_NEAR(m.AE, 0, 1e-5);
+    EXPECT_NEAR(m.sTE, 0, 1e-6);
+    EXPECT_EQ(m.RRA10, 1);
+    EXPECT_EQ(m.sCCA10, 1);
+    EXPECT_EQ(m.AUC10, 1);
+  }
+}
+
+TEST(Alignment, AgreesWithUmeyamaOnNoiseFreeCentres) {
+  std::mt19937_64 rng(9);
+  const auto gt = random_rig(5, rng);
+  geom::Sim3 S;
+  S.s = 0.7;
+  S.R = random_rotation(rng);
+  const auto pred = transform_rig(gt, S);
+  Eigen::MatrixX3d cp(5, 3), cg(5, 3);
+  for (int i = 0; i < 5; ++i) {
+    cp.row(i) = pred[std::size_t(i)].center().transpose();
+    cg.row(i) = gt[std::size_t(i)].center().transpose();
+  }
+  const geom::UmeyamaResult u = geom::umeyama(cp, cg, true);
+  ASSERT_TRUE(u.ok);
+  const CameraAlignment a = align_cameras(pred, gt);
+  EXPECT_NEAR(a.sim.s, u.transform.s, 1e-8);
+  EXPECT_LT((a.sim.R - u.transform.R).norm(), 1e-8);
+}
+
+TEST(CameraMetrics, HandComputedTwoCameraCase) {
+  // gt: both cameras unrotated, the second 1 m to the right. pred: the second camera yawed by 5.5° (not on a bin
+  // edge).
+  std::vector<Camera> gt = {cam(Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero()),
+                            cam(Eigen::Matrix3d::Identity(), Eigen::Vector3d(-1, 0, 0))};
+  std::vector<Camera> pred = {gt[0], cam(rot_y(5.5), Eigen::Vector3d(-1, 0, 0))};
+  const CameraMetrics m = camera_metrics(pred, gt, align_cameras(pred, gt));
+  EXPECT_EQ(m.pairs, 1);
+  EXPECT_NEAR(m.AE, 5.5, 1e-9);  // relative rotation off by the yaw
+  EXPECT_EQ(m.RRA10, 1.0);
+  // Relative translation t_01 = t_0 − R_0 R_1ᵀ t_1 turns by 5.5° too: bin 5 → cumulative [0×5, 1×5] → 0.5.
+  EXPECT_NEAR(m.AUC10, 0.5, 1e-12);
+}
+
+TEST(CameraMetrics, InvariantToASimilarityOfThePrediction) {
+  std::mt19937_64 rng(11);
+  const auto gt = random_rig(4, rng);
+  auto noisy = gt;
+  std::normal_distribution<double> n(0, 0.05);
+  for (auto& c : noisy) {
+    c.R = c.R * Eigen::AngleAxisd(0.05, Eigen::Vector3d(n(rng), n(rng), n(rng)).normalized()).matrix();
+    c.t += Eigen::Vector3d(n(rng), n(rng), n(rng));
+  }
+  geom::Sim3 S;
+  S.s = 3;
+  S.R = random_rotation(rng);
+  S.t = Eigen::Vector3d(1, 2, 3);
+  const auto moved = transform_rig(noisy, S);
+  const CameraMetrics a = camera_metrics(noisy, gt, align_cameras(noisy, gt));
+  const CameraMetrics b = camera_metrics(moved, gt, align_cameras(moved, gt));
+  EXPECT_NEAR(a.AE, b.AE, 1e-7);
+  EXPECT_NEAR(a.sTE, b.sTE, 1e-6);
+  EXPECT_NEAR(a.AUC10, b.AUC10, 1e-12);
+  EXPECT_GT(a.AE, 0.5);
+}
+
+TEST(PersonMetrics, MatchingAndMpjpeVariants) {
+  std::mt19937_64 rng(2);
+  std::normal_distribution<double> n(0, 0.3);
+  std::vector<Joints> gt(2, Joints(24, 3));
+  for (auto& g : gt)
+    for (int j = 0; j < 24; ++j) g.row(j) = Eigen::RowVector3d(n(rng), n(rng) + 1, n(rng));
+  gt[1].col(0).array() += 2.0;  // a second person 2 m away
+  geom::Sim3 S;                 // predictions live in another frame: x_gt = S x_pred
+  S.s = 1.5;
+  S.R = random_rotation(rng);
+  S.t = Eigen::Vector3d(0.5, 0, -1);
+  const geom::Sim3 Sinv = S.inverse();
+  std::vector<Joints> pred = {Sinv.apply_rows(gt[1]), Sinv.apply_rows(gt[0])};  // swapped order
+  PersonMetrics m = person_metrics(pred, gt, S);
+  EXPECT_THAT(m.gt_to_pred, ::testing::ElementsAre(1, 0));
+  EXPECT_NEAR(*m.CA_MPJPE, 0, 1e-12);
+  EXPECT_NEAR(*m.GA_MPJPE, 0, 1e-9);
+  EXPECT_NEAR(*m.PA_MPJPE, 0, 1e-9);
+  // Move one joint of one predicted person by 0.24 m (in gt units): CA = 0.24 / 48 joints.
+  Joints shifted = gt[0];
+  shifted(3, 0) += 0.24;
+  pred[1] = Sinv.apply_rows(shifted);
+  m = person_metrics(pred, gt, S);
+  EXPECT_NEAR(*m.CA_MPJPE, 0.24 / 48, 1e-12);
+  // A wrong global offset hurts CA but not GA/PA.
+  geom::Sim3 off = S;
+  off.t += Eigen::Vector3d(0.1, 0, 0);
+  pred = {Sinv.apply_rows(gt[1]), Sinv.apply_rows(gt[0])};
+  m = person_metrics(pred, gt, off);
+  EXPECT_NEAR(*m.CA_MPJPE, 0.1, 1e-12);
+  EXPECT_NEAR(*m.GA_MPJPE, 0, 1e-9);
+  EXPECT_NEAR(*m.PA_MPJPE, 0, 1e-9);
+  // Missed and extra persons are counted, not averaged in.
+  std::vector<Joints> one = {pred[0]};
+  m = person_metrics(one, gt, S);
+  EXPECT_EQ(m.matched, 1);
+  EXPECT_EQ(m.missed, 1);
+  std::vector<Joints> three = {pred[0], pred[1], pred[1]};
+  EXPECT_EQ(person_metrics(three, gt, S).extra, 1);
+  EXPECT_FALSE(person_metrics({}, gt, S).CA_MPJPE.has_value());
+}
+
+TEST(Association, AidpAndCoverageByHand) {
+  ViewIdentities perfect = {{"a", {{1, 7}, {2, 8}}}, {"b", {{1, 7}, {2, 8}}}, {"c", {{1, 7}, {2, 8}}}};
+  AssociationMetrics m = association_metrics(perfect);
+  EXPECT_EQ(*m.AIDP, 100);
+  EXPECT_EQ(*m.id_coverage, 1);
+  EXPECT_EQ(m.pairs, 6);
+  // Swapped ids in view c: the 4 (pair, person) entries involving c are wrong → 2/6.
+  ViewIdentities swapped = perfect;
+  swapped["c"] = {{1, 8}, {2, 7}};
+  EXPECT_NEAR(*association_metrics(swapped).AIDP, 100.0 / 3, 1e-12);
+  // One id given to both persons in view b: nothing involving b counts as correct → 2/6.
+  ViewIdentities dup = perfect;
+  dup["b"] = {{1, 7}, {2, 7}};
+  EXPECT_NEAR(*association_metrics(dup).AIDP, 100.0 / 3, 1e-12);
+  // Person 2 not found in view a (−1), person 1 not visible in view c.
+  ViewIdentities partial = {{"a", {{1, 7}, {2, -1}}}, {"b", {{1, 7}, {2, 8}}}, {"c", {{2, 8}}}};
+  m = association_metrics(partial);
+  EXPECT_EQ(m.pairs, 2);  // (a,b,1) and (b,c,2)
+  EXPECT_EQ(*m.AIDP, 100);
+  EXPECT_NEAR(*m.id_coverage, 4.0 / 5, 1e-12);
+  EXPECT_FALSE(association_metrics({{"a", {{1, 3}}}}).AIDP.has_value());
+}
+
+TEST(Association, IdentitiesFromInstanceMaps) {
+  using Map = Eigen::Matrix<std::uint16_t, Eigen::Dynamic, Eigen::Dynamic>;
+  Map gt = Map::Zero(4, 6), pred = Map::Zero(4, 6);
+  gt.block(0, 0, 4, 2).setConstant(1);  // person 1: left 8 pixels
+  gt.block(0, 3, 4, 3).setConstant(2);  // person 2: right 12 pixels
+  pred.block(0, 0, 4, 2).setConstant(5);
+  pred.block(0, 4, 4, 2).setConstant(9);  // IoU with person 2 = 8/12 ≥ 0.5
+  auto ids = identities_from_instances(gt, pred);
+  EXPECT_EQ(ids.at(1), 5);
+  EXPECT_EQ(ids.at(2), 9);
+  pred.block(0, 3, 4, 3).setZero();
+  pred(0, 5) = 9;  // IoU 1/12 < 0.5: not found
+  ids = identities_from_instances(gt, pred);
+  EXPECT_EQ(ids.at(2), -1);
+  EXPECT_THROW(identities_from_instances(gt, Map::Zero(3, 6)), std::invalid_argument);
+}
+
+TEST(TokenMetrics, PrecisionRecallAndAveragePrecision) {
+  const std::vector<double> s = {0.9, 0.8, 0.7, 0.6};
+  const std::vector<std::uint8_t> y = {1, 0, 1, 0};
+  const TokenMetrics m = token_metrics(s, y, 0.75);
+  EXPECT_DOUBLE_EQ(m.precision, 0.5);
+  EXPECT_DOUBLE_EQ(m.recall, 0.5);
+  EXPECT_DOUBLE_EQ(m.F1, 0.5);
+  // AP: thresholds 0.9 (R .5, P 1), 0.8 (R .5), 0.7 (R 1, P 2/3): 0.5·1 + 0.5·2/3.
+  EXPECT_NEAR(m.PR_AUC, 0.5 + 0.5 * 2.0 / 3.0, 1e-12);
+  // Ties form one threshold: all equal scores give AP = the positive rate.
+  const std::vector<double> tied = {0.5, 0.5, 0.5, 0.5};
+  EXPECT_NEAR(token_metrics(tied, y, 0.5).PR_AUC, 0.5, 1e-12);
+  const std::vector<double> perfect = {0.9, 0.1, 0.8, 0.2};
+  EXPECT_NEAR(token_metrics(perfect, y, 0.5).PR_AUC, 1.0, 1e-12);
+}
+
+}  // namespace
+}  // namespace mvhr::eval
