@@ -264,3 +264,33 @@ TEST(TokenMetrics, PrecisionRecallAndAveragePrecision) {
 
 }  // namespace
 }  // namespace mvhr::eval
+
+namespace mvhr::eval {
+namespace {
+
+// GA- and PA-MPJPE are invariant to any similarity applied to the prediction.
+TEST(PersonMetrics, GaAndPaAreInvariantToASimilarityOfThePrediction) {
+  std::mt19937_64 rng(21);
+  std::normal_distribution<double> n(0, 0.3);
+  std::vector<Joints> gt(2, Joints(17, 3)), pred(2, Joints(17, 3));
+  for (int p = 0; p < 2; ++p)
+    for (int j = 0; j < 17; ++j) {
+      gt[std::size_t(p)].row(j) = Eigen::RowVector3d(n(rng) + 2 * p, n(rng), n(rng));
+      pred[std::size_t(p)].row(j) = gt[std::size_t(p)].row(j) + 0.05 * Eigen::RowVector3d(n(rng), n(rng), n(rng));
+    }
+  const PersonMetrics a = person_metrics(pred, gt, geom::Sim3{});
+  geom::Sim3 S;
+  S.s = 0.4;
+  S.R = random_rotation(rng);
+  S.t = Eigen::Vector3d(3, -2, 1);
+  std::vector<Joints> moved = {S.apply_rows(pred[0]), S.apply_rows(pred[1])};
+  const PersonMetrics b = person_metrics(moved, gt, S.inverse());  // the alignment undoes S: same matching
+  EXPECT_NEAR(*a.GA_MPJPE, *b.GA_MPJPE, 1e-9);
+  EXPECT_NEAR(*a.PA_MPJPE, *b.PA_MPJPE, 1e-9);
+  EXPECT_NEAR(*a.CA_MPJPE, *b.CA_MPJPE, 1e-9);
+  EXPECT_GT(*a.PA_MPJPE, 0.01);
+  EXPECT_LE(*a.PA_MPJPE, *a.CA_MPJPE + 1e-12);  // per-person alignment can only lower the error
+}
+
+}  // namespace
+}  // namespace mvhr::eval
