@@ -66,7 +66,7 @@ endfunction()
 mvhr_module(util DEPS nlohmann_json::nlohmann_json ZLIB::ZLIB Threads::Threads)
 mvhr_module(autodiff DEPS mvhr_util Eigen3::Eigen OpenMP::OpenMP_CXX)
 mvhr_module(geom DEPS mvhr_autodiff)
-mvhr_module(scene DEPS mvhr_geom ${OpenCV_LIBS})
+mvhr_module(scene DEPS mvhr_geom ${OpenCV_LIBS} OpenEXR::OpenEXR)
 mvhr_module(eval DEPS mvhr_scene Ceres::ceres)
 mvhr_module(train DEPS mvhr_eval yaml-cpp)
 # The source revision, for provenance.json (re-read at configure time).

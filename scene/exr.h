@@ -1,0 +1,28 @@
+// Multi-channel float EXR I/O (OpenEXR): the backbone maps of a bundle ("Z", "conf", "geo.000", ...) and rendered
+// outputs. Channels are kept by name; every channel of a file has the same size.
+#pragma once
+
+#include <map>
+#include <string>
+#include <vector>
+
+namespace mvhr::scene {
+
+struct FloatImage {
+  int width = 0, height = 0;
+  // name → [height·width] row-major values. std::map keeps the names sorted, as EXR stores them.
+  std::map<std::string, std::vector<float>> channels;
+  bool has(const std::string& name) const { return channels.count(name) > 0; }
+  // The channel's values; std::runtime_error naming `source` and the channel when absent.
+  const std::vector<float>& channel(const std::string& name, const std::string& source) const;
+  // Names starting with `prefix` (e.g. "geo." gives geo.000, geo.001, ...), sorted.
+  std::vector<std::string> group(const std::string& prefix) const;
+};
+
+// Reads every channel as float32 (half and uint channels are converted). Throws std::runtime_error naming the file.
+FloatImage read_exr(const std::string& path);
+// Writes float32 channels with ZIP compression, atomically (temporary file + rename). Throws when a channel's size
+// is not width·height.
+void write_exr(const std::string& path, const FloatImage& image);
+
+}  // namespace mvhr::scene
