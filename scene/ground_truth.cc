@@ -39,6 +39,41 @@ nlohmann::json read_json(const std::string& path) {
 
 }  // namespace
 
+SmplParams smpl_params_from_json(const nlohmann::json& j, const std::string& source, const std::string& field) {
+  if (!j.is_object()) field_error(source, field, "expected an object with global_orient, body_pose, betas, transl");
+  auto vec = [&](const char* key, std::size_t lo, std::size_t hi) {
+    const std::string f = field + "." + key;
+    if (!j.contains(key) || !j[key].is_array() || j[key].size() < lo || j[key].size() > hi)
+      field_error(source, f,
+                  lo == hi ? "expected " + std::to_string(lo) + " numbers"
+                           : "expected " + std::to_string(lo) + " to " + std::to_string(hi) + " numbers");
+    std::vector<double> v;
+    for (const auto& x : j[key]) {
+      if (!x.is_number() || !std::isfinite(x.get<double>())) field_error(source, f, "expected finite numbers");
+      v.push_back(x.get<double>());
+    }
+    return v;
+  };
+  SmplParams p;
+  p.global_orient = vec("global_orient", 3, 3);
+  p.body_pose = vec("body_pose", 69, 69);
+  p.betas = vec("betas", 0, 300);
+  p.transl = vec("transl", 3, 3);
+  if (j.contains("scale")) {
+    if (!j["scale"].is_number() || !(j["scale"].get<double>() > 0))
+      field_error(source, field + ".scale", "expected a number > 0");
+    p.scale = j["scale"].get<double>();
+  }
+  return p;
+}
+
+nlohmann::json smpl_params_to_json(const SmplParams& p) {
+  nlohmann::json j = {
+      {"global_orient", p.global_orient}, {"body_pose", p.body_pose}, {"betas", p.betas}, {"transl", p.transl}};
+  if (p.scale) j["scale"] = *p.scale;
+  return j;
+}
+
 SceneGroundTruth read_scene_ground_truth(const std::string& dir) {
   SceneGroundTruth g;
   g.dir = dir;
@@ -90,6 +125,7 @@ SceneGroundTruth read_scene_ground_truth(const std::string& dir) {
         person.joints3d(j, c) = q[std::size_t(c)].get<double>();
       }
     }
+    if (e.contains("smpl")) person.smpl = smpl_params_from_json(e["smpl"], pp, f + ".smpl");
     g.persons.push_back(std::move(person));
   }
   const std::string op = dir + "/gt/occlusion.json";

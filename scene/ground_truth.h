@@ -4,6 +4,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <vector>
@@ -15,10 +16,24 @@ namespace mvhr::scene {
 // Named joint sets and their joint counts: smpl24 (24), coco17 (17), h36m17 (17). 0 for an unknown name.
 int joint_set_size(const std::string& name);
 
+// SMPL parameters as stored in gt/persons.json (axis-angle).
+struct SmplParams {
+  std::vector<double> global_orient;  // [3]
+  std::vector<double> body_pose;      // [69]
+  std::vector<double> betas;          // [≤ 300]
+  std::vector<double> transl;         // [3]
+  std::optional<double> scale;        // predictions may carry a global scale
+};
+
 struct GtPerson {
   int id = 0;
-  Eigen::MatrixX3d joints3d;  // [J, 3] metres
+  Eigen::MatrixX3d joints3d;       // [J, 3] metres
+  std::optional<SmplParams> smpl;  // when the file has "smpl"
 };
+
+// Parses {"global_orient": [3], "body_pose": [69], "betas": [..], "transl": [3]}; errors name `source` and `field`.
+SmplParams smpl_params_from_json(const nlohmann::json& j, const std::string& source, const std::string& field);
+nlohmann::json smpl_params_to_json(const SmplParams& p);
 
 struct SceneGroundTruth {
   std::string name;  // scene.json "name"

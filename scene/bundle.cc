@@ -1,0 +1,249 @@
+#include "scene/bundle.h"
+
+#include <filesystem>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <set>
+#include <stdexcept>
+
+#include "geom/camera_io.h"
+#include "util/atomic_file.h"
+
+namespace mvhr::scene {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+void write_json(const std::string& path, const nlohmann::json& j) { write_file_atomic(path, j.dump(1) + "\n"); }
+
+void write_png(const std::string& path, const cv::Mat& m) {
+  std::vector<unsigned char> buf;
+  if (!cv::imencode(".png", m, buf)) throw std::runtime_error(path + ": PNG encoding failed");
+  write_file_atomic(path, std::string_view(reinterpret_cast<const char*>(buf.data()), buf.size()));
+}
+
+nlohmann::json sim3_to_json(const geom::Sim3& s) {
+  nlohmann::json R = nlohmann::json::array();
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) R.push_back(s.R(i, j));
+  return {{"s", s.s}, {"R", R}, {"t", {s.t.x(), s.t.y(), s.t.z()}}};
+}
+
+geom::Sim3 sim3_from_json(const nlohmann::json& j, const std::string& path) {
+  geom::Sim3 s;
+  if (!j.is_object() || !j.contains("s") || !j["s"].is_number() || !(j["s"].get<double>() > 0))
+    throw std::runtime_error(path + ": \"s\": expected a number > 0");
+  if (!j.contains("R") || !j["R"].is_array() || j["R"].size() != 9)
+    throw std::runtime_error(path + ": \"R\": expected 9 numbers (row-major)");
+  if (!j.contains("t") || !j["t"].is_array() || j["t"].size() != 3)
+    throw std::runtime_error(path + ": \"t\": expected 3 numbers");
+  s.s = j["s"].get<double>();
+  for (int i = 0; i < 9; ++i) s.R(i / 3, i % 3) = j["R"][std::size_t(i)].get<double>();
+  for (int i = 0; i < 3; ++i) s.t[i] = j["t"][std::size_t(i)].get<double>();
+  return s;
+}
+
+nlohmann::json joints_to_json(const Eigen::MatrixX3d& j) {
+  nlohmann::json a = nlohmann::json::array();
+  for (int r = 0; r < j.rows(); ++r) a.push_back({j(r, 0), j(r, 1), j(r, 2)});
+  return a;
+}
+
+const geom::Camera* find_camera(const std::vector<geom::Camera>& cams, const std::string& name) {
+  for (const auto& c : cams)
+    if (c.name == name) return &c;
+  return nullptr;
+}
+
+}  // namespace
+
+void write_bundle(const std::string& dir, const SceneBundle& b) {
+  if (b.name.empty()) throw std::invalid_argument(dir + ": bundle name is empty");
+  if (b.views.size() != b.cameras.size())
+    throw std::invalid_argument(dir + ": " + std::to_string(b.views.size()) + " views but " +
+                                std::to_string(b.cameras.size()) + " estimated cameras");
+  nlohmann::json views = nlohmann::json::array();
+  for (std::size_t i = 0; i < b.views.size(); ++i) {
+    const BundleView& v = b.views[i];
+    const geom::Camera& c = b.cameras[i];
+    if (v.name != c.name)
+      throw std::invalid_argument(dir + ": view " + std::to_string(i) + " is '" + v.name + "' but camera " +
+                                  std::to_string(i) + " is '" + c.name + "'");
+    if (v.image.empty() || v.image.type() != CV_8UC3 || v.image.cols != c.width || v.image.rows != c.height)
+      throw std::invalid_argument(dir + ": view '" + v.name + "': image must be 8-bit RGB " + std::to_string(c.width) +
+                                  "x" + std::to_string(c.height));
+    if (v.instances.rows() != c.height || v.instances.cols() != c.width)
+      throw std::invalid_argument(dir + ": view '" + v.name + "': instance map must be " + std::to_string(c.width) +
+                                  "x" + std::to_string(c.height));
+    views.push_back(v.name);
+  }
+  nlohmann::json scene = b.extra;
+  scene["name"] = b.name;
+  scene["views"] = views;
+  scene["source"] = b.source;
+  write_json(dir + "/scene.json", scene);
+  geom::write_cameras(dir + "/cameras.json", b.cameras);
+  for (const BundleView& v : b.views) {
+    const std::string vd = dir + "/views/" + v.name;
+    cv::Mat bgr;
+    cv::cvtColor(v.image, bgr, cv::COLOR_RGB2BGR);
+    write_png(vd + "/image.png", bgr);
+    write_exr(vd + "/backbone.exr", v.backbone);
+    write_instance_map(vd + "/instances.png", v.instances);
+  }
+  geom::write_cameras(dir + "/gt/cameras.json", b.gt_cameras);
+  nlohmann::json persons = nlohmann::json::array();
+  for (const GtPerson& p : b.persons) {
+    nlohmann::json e = {{"id", p.id}, {"joints3d", joints_to_json(p.joints3d)}};
+    if (p.smpl) e["smpl"] = smpl_params_to_json(*p.smpl);
+    persons.push_back(e);
+  }
+  write_json(dir + "/gt/persons.json", {{"joint_set", b.joint_set}, {"persons", persons}});
+  nlohmann::json kp = nlohmann::json::object();
+  for (const auto& [view, per] : b.keypoints2d)
+    for (const auto& [id, joints] : per) {
+      nlohmann::json a = nlohmann::json::array();
+      for (const Keypoint2d& k : joints) a.push_back({k.u, k.v, k.visible});
+      kp[view][std::to_string(id)] = a;
+    }
+  write_json(dir + "/gt/keypoints2d.json", kp);
+  if (b.occlusion) write_json(dir + "/gt/occlusion.json", *b.occlusion);
+  if (b.frame) write_json(dir + "/gt/frame.json", sim3_to_json(*b.frame));
+}
+
+std::vector<std::string> validate_bundle(const std::string& dir) {
+  std::vector<std::string> problems;
+  auto problem = [&](const std::string& s) { problems.push_back(s); };
+  SceneGroundTruth gt;
+  try {
+    gt = read_scene_ground_truth(dir);
+  } catch (const std::exception& e) {
+    problem(e.what());
+    return problems;
+  }
+  std::vector<geom::Camera> cams;
+  try {
+    cams = geom::read_cameras(dir + "/cameras.json");
+  } catch (const std::exception& e) {
+    problem(e.what());
+    return problems;
+  }
+  std::set<int> person_ids;
+  for (const auto& p : gt.persons) person_ids.insert(p.id);
+  if (gt.views.empty()) problem(dir + "/scene.json: \"views\": no views listed");
+  for (const std::string& v : gt.views) {
+    const std::string vd = dir + "/views/" + v;
+    const geom::Camera* c = find_camera(cams, v);
+    if (!c) {
+      problem(dir + "/cameras.json: no camera named '" + v + "' (listed in scene.json \"views\")");
+      continue;
+    }
+    if (!find_camera(gt.cameras, v)) problem(dir + "/gt/cameras.json: no camera named '" + v + "'");
+    if (!fs::exists(vd)) {
+      problem(vd + ": missing view folder (listed in scene.json \"views\")");
+      continue;
+    }
+    const cv::Mat img = cv::imread(vd + "/image.png", cv::IMREAD_UNCHANGED);
+    if (img.empty())
+      problem(vd + "/image.png: missing or unreadable");
+    else if (img.cols != c->width || img.rows != c->height)
+      problem(vd + "/image.png: size " + std::to_string(img.cols) + "x" + std::to_string(img.rows) +
+              " disagrees with cameras.json camera '" + v + "' (" + std::to_string(c->width) + "x" +
+              std::to_string(c->height) + ")");
+    else if (img.depth() != CV_8U || (img.channels() != 3 && img.channels() != 4))
+      problem(vd + "/image.png: expected 8-bit RGB");
+    try {
+      const FloatImage bb = read_exr(vd + "/backbone.exr");
+      if (!bb.has("Z")) problem(vd + "/backbone.exr: no \"Z\" channel (camera-space depth)");
+      if (!bb.has("conf")) problem(vd + "/backbone.exr: no \"conf\" channel (confidence)");
+      if (bb.group("geo.").empty()) problem(vd + "/backbone.exr: no \"geo.NNN\" channels (geometry features)");
+      if (bb.width > c->width || bb.height > c->height)
+        problem(vd + "/backbone.exr: feature maps (" + std::to_string(bb.width) + "x" + std::to_string(bb.height) +
+                ") larger than the image");
+      if (bb.has("Z"))
+        for (float z : bb.channels.at("Z"))
+          if (!std::isfinite(z)) {
+            problem(vd + "/backbone.exr: channel \"Z\" has non-finite values");
+            break;
+          }
+    } catch (const std::exception& e) {
+      problem(e.what());
+    }
+    try {
+      const InstanceMap m = read_instance_map(vd + "/instances.png");
+      if (m.cols() != c->width || m.rows() != c->height)
+        problem(vd + "/instances.png: size " + std::to_string(m.cols()) + "x" + std::to_string(m.rows()) +
+                " disagrees with the camera (" + std::to_string(c->width) + "x" + std::to_string(c->height) + ")");
+      std::set<int> seen;
+      for (Eigen::Index k = 0; k < m.size(); ++k)
+        if (m.data()[k] > 0) seen.insert(m.data()[k]);
+      for (int id : seen)
+        if (!person_ids.count(id))
+          problem(vd + "/instances.png: person id " + std::to_string(id) + " is not in gt/persons.json");
+    } catch (const std::exception& e) {
+      problem(e.what());
+    }
+  }
+  if (fs::exists(dir + "/gt/frame.json")) {
+    try {
+      sim3_from_json(nlohmann::json::parse(read_file(dir + "/gt/frame.json")), dir + "/gt/frame.json");
+    } catch (const std::exception& e) {
+      problem(std::string(e.what()).find("gt/frame.json") == std::string::npos ? dir + "/gt/frame.json: " + e.what()
+                                                                               : e.what());
+    }
+  }
+  return problems;
+}
+
+SceneBundle read_bundle(const std::string& dir) {
+  const std::vector<std::string> problems = validate_bundle(dir);
+  if (!problems.empty())
+    throw std::runtime_error(problems.front() + (problems.size() > 1 ? " (and " + std::to_string(problems.size() - 1) +
+                                                                           " more problems; "
+                                                                           "run mvhr check)"
+                                                                     : ""));
+  SceneBundle b;
+  const SceneGroundTruth gt = read_scene_ground_truth(dir);
+  const nlohmann::json scene = nlohmann::json::parse(read_file(dir + "/scene.json"));
+  b.name = gt.name;
+  b.source = scene.value("source", "synthetic");
+  for (const auto& [k, v] : scene.items())
+    if (k != "name" && k != "views" && k != "source") b.extra[k] = v;
+  const std::vector<geom::Camera> cams = geom::read_cameras(dir + "/cameras.json");
+  for (const std::string& v : gt.views) {
+    b.cameras.push_back(*find_camera(cams, v));
+    BundleView view;
+    view.name = v;
+    const std::string vd = dir + "/views/" + v;
+    cv::Mat img = cv::imread(vd + "/image.png", cv::IMREAD_COLOR);
+    cv::cvtColor(img, view.image, cv::COLOR_BGR2RGB);
+    view.backbone = read_exr(vd + "/backbone.exr");
+    view.instances = read_instance_map(vd + "/instances.png");
+    b.views.push_back(std::move(view));
+  }
+  b.gt_cameras = gt.cameras;
+  b.joint_set = gt.joint_set;
+  b.persons = gt.persons;
+  const std::string kp_path = dir + "/gt/keypoints2d.json";
+  if (fs::exists(kp_path)) {
+    const nlohmann::json kp = nlohmann::json::parse(read_file(kp_path));
+    for (const auto& [view, per] : kp.items())
+      for (const auto& [id, joints] : per.items()) {
+        std::vector<Keypoint2d> v;
+        for (const auto& k : joints) {
+          if (!k.is_array() || k.size() != 3)
+            throw std::runtime_error(kp_path + ": \"" + view + "." + id + "\": expected [u, v, visible] per joint");
+          v.push_back({k[0].get<double>(), k[1].get<double>(), k[2].get<int>()});
+        }
+        b.keypoints2d[view][std::stoi(id)] = v;
+      }
+  }
+  if (fs::exists(dir + "/gt/occlusion.json"))
+    b.occlusion = nlohmann::json::parse(read_file(dir + "/gt/occlusion.json"));
+  if (fs::exists(dir + "/gt/frame.json"))
+    b.frame = sim3_from_json(nlohmann::json::parse(read_file(dir + "/gt/frame.json")), dir + "/gt/frame.json");
+  return b;
+}
+
+}  // namespace mvhr::scene

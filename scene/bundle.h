@@ -1,0 +1,57 @@
+// Scene bundles (DESIGN.md "Scene bundle"): one multi-view frame on disk — the method's inputs (estimated cameras,
+// images, backbone maps) and the ground truth — with a writer, a reader and a validator that names every problem.
+#pragma once
+
+#include <map>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "geom/camera.h"
+#include "geom/se3.h"
+#include "scene/exr.h"
+#include "scene/ground_truth.h"
+
+namespace mvhr::scene {
+
+struct Keypoint2d {
+  double u = 0, v = 0;  // image-plane coordinates (pixel centres at +0.5)
+  int visible = 0;      // 0 or 1
+};
+
+struct BundleView {
+  std::string name;
+  cv::Mat image;          // CV_8UC3, RGB order, camera size
+  FloatImage backbone;    // feature resolution: "Z", "conf", "geo.NNN", optional "pose.NNN", "app.NNN"
+  InstanceMap instances;  // [H, W] at image resolution; 0 background, k = person id
+};
+
+struct SceneBundle {
+  std::string name;
+  std::string source = "synthetic";                 // synthetic | egohumans | ocmotion
+  nlohmann::json extra = nlohmann::json::object();  // further scene.json keys, kept as they are
+  std::vector<geom::Camera> cameras;                // estimated by the backbone (the method's input)
+  std::vector<BundleView> views;                    // in the order of cameras (same names)
+  // Ground truth.
+  std::vector<geom::Camera> gt_cameras;
+  std::string joint_set = "smpl24";
+  std::vector<GtPerson> persons;
+  std::map<std::string, std::map<int, std::vector<Keypoint2d>>> keypoints2d;  // view → person id → joints
+  std::optional<nlohmann::json> occlusion;                                    // {"views": {...}, "severe": bool}
+  std::optional<geom::Sim3> frame;  // synthetic: estimated frame → true world
+};
+
+// Writes every file of the layout (each atomically). Throws std::invalid_argument when the bundle is inconsistent
+// (a view without a camera, an image of the wrong size, ...), std::runtime_error on I/O failure.
+void write_bundle(const std::string& dir, const SceneBundle& bundle);
+
+// Reads a bundle; throws std::runtime_error naming the file and field of the first problem found by validate.
+SceneBundle read_bundle(const std::string& dir);
+
+// Every problem of a bundle, each naming the file and the field ("views/cam01/image.png: size 128x128 disagrees
+// with cameras.json camera 'cam01' (256x256)"). Empty when the bundle is valid.
+std::vector<std::string> validate_bundle(const std::string& dir);
+
+}  // namespace mvhr::scene

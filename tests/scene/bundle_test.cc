@@ -1,0 +1,133 @@
+// Bundle write → read round trip and the validator's messages on broken bundles.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <opencv2/imgcodecs.hpp>
+
+#include "scene/bundle.h"
+
+namespace mvhr::scene {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+
+SceneBundle small_bundle() {
+  SceneBundle b;
+  b.name = "tiny";
+  b.extra["frame_index"] = 7;
+  for (int v = 0; v < 2; ++v) {
+    geom::Camera c;
+    c.name = "cam0" + std::to_string(v + 1);
+    c.width = 16;
+    c.height = 12;
+    c.fx = c.fy = 20;
+    c.cx = 8;
+    c.cy = 6;
+    c.R.setIdentity();
+    c.t = Eigen::Vector3d(0.5 * v, 0, 3);
+    b.cameras.push_back(c);
+    geom::Camera g = c;
+    g.t.x() += 0.01;
+    b.gt_cameras.push_back(g);
+    BundleView view;
+    view.name = c.name;
+    view.image = cv::Mat(12, 16, CV_8UC3);
+    for (int i = 0; i < 12; ++i)
+      for (int j = 0; j < 16; ++j)
+        view.image.at<cv::Vec3b>(i, j) = cv::Vec3b(uchar(10 * i), uchar(j * 9), uchar(v * 100));
+    view.backbone.width = 4;
+    view.backbone.height = 3;
+    for (const char* ch : {"Z", "conf", "geo.000", "geo.001", "pose.000"})
+      view.backbone.channels[ch] = std::vector<float>(12, 1.5f + float(v));
+    view.instances = InstanceMap::Zero(12, 16);
+    view.instances.block(2, 3, 5, 4).setConstant(1);
+    b.views.push_back(view);
+    b.keypoints2d[c.name][1] = std::vector<Keypoint2d>(24, Keypoint2d{4.5, 3.5, 1});
+  }
+  GtPerson p;
+  p.id = 1;
+  p.joints3d = Eigen::MatrixX3d::Constant(24, 3, 0.25);
+  SmplParams s;
+  s.global_orient = {0.1, 0, 0};
+  s.body_pose.assign(69, 0.0);
+  s.betas.assign(10, 0.5);
+  s.transl = {0, 0.9, 0};
+  p.smpl = s;
+  b.persons.push_back(p);
+  b.occlusion = nlohmann::json{{"views", {{"cam01", {{"1", 0.0}}}, {"cam02", {{"1", 0.6}}}}}, {"severe", false}};
+  geom::Sim3 f;
+  f.s = 2;
+  b.frame = f;
+  return b;
+}
+
+class BundleTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = (fs::temp_directory_path() / ("mvhr_bundle_" + std::to_string(::getpid()) + "_" +
+                                         ::testing::UnitTest::GetInstance()->current_test_info()->name()))
+               .string();
+    fs::remove_all(dir_);
+    write_bundle(dir_, small_bundle());
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  std::string dir_;
+};
+
+TEST_F(BundleTest, RoundTrip) {
+  const SceneBundle a = small_bundle();
+  EXPECT_TRUE(validate_bundle(dir_).empty());
+  const SceneBundle b = read_bundle(dir_);
+  EXPECT_EQ(b.name, "tiny");
+  EXPECT_EQ(b.extra["frame_index"], 7);
+  ASSERT_EQ(b.views.size(), 2u);
+  for (std::size_t v = 0; v < 2; ++v) {
+    EXPECT_EQ(cv::norm(a.views[v].image, b.views[v].image, cv::NORM_INF), 0) << v;
+    EXPECT_EQ(b.views[v].backbone.channels, a.views[v].backbone.channels);
+    EXPECT_EQ(b.views[v].instances, a.views[v].instances);
+    EXPECT_EQ(b.cameras[v].t, a.cameras[v].t);
+    EXPECT_EQ(b.gt_cameras[v].t, a.gt_cameras[v].t);
+  }
+  EXPECT_EQ(b.persons[0].smpl->betas, a.persons[0].smpl->betas);
+  EXPECT_EQ(b.keypoints2d.at("cam02").at(1).size(), 24u);
+  EXPECT_EQ((*b.occlusion)["severe"], false);
+  EXPECT_EQ(b.frame->s, 2);
+}
+
+TEST_F(BundleTest, ValidationNamesFileAndField) {
+  cv::imwrite(dir_ + "/views/cam01/image.png", cv::Mat(8, 8, CV_8UC3, cv::Scalar(0, 0, 0)));
+  FloatImage no_z;
+  no_z.width = 4;
+  no_z.height = 3;
+  no_z.channels["conf"] = std::vector<float>(12, 1.f);
+  no_z.channels["geo.000"] = std::vector<float>(12, 1.f);
+  write_exr(dir_ + "/views/cam02/backbone.exr", no_z);
+  InstanceMap m = InstanceMap::Zero(12, 16);
+  m(0, 0) = 5;
+  write_instance_map(dir_ + "/views/cam02/instances.png", m);
+  const std::vector<std::string> p = validate_bundle(dir_);
+  EXPECT_THAT(p, ::testing::Contains(
+                     HasSubstr("cam01/image.png: size 8x8 disagrees with cameras.json camera 'cam01' (16x12)")));
+  EXPECT_THAT(p, ::testing::Contains(HasSubstr("cam02/backbone.exr: no \"Z\" channel")));
+  EXPECT_THAT(p, ::testing::Contains(HasSubstr("cam02/instances.png: person id 5 is not in gt/persons.json")));
+  EXPECT_THAT([&] { read_bundle(dir_); }, ::testing::ThrowsMessage<std::runtime_error>(HasSubstr("more problems")));
+  fs::remove_all(dir_ + "/views/cam02");
+  EXPECT_THAT(validate_bundle(dir_), ::testing::Contains(HasSubstr("cam02: missing view folder")));
+}
+
+TEST_F(BundleTest, WriterRejectsInconsistentBundles) {
+  SceneBundle b = small_bundle();
+  b.views[1].image = cv::Mat(5, 5, CV_8UC3);
+  EXPECT_THAT([&] { write_bundle(dir_ + "_bad", b); }, ::testing::ThrowsMessage<std::invalid_argument>(
+                                                           HasSubstr("view 'cam02': image must be 8-bit RGB 16x12")));
+  b = small_bundle();
+  b.cameras.pop_back();
+  EXPECT_THROW(write_bundle(dir_ + "_bad", b), std::invalid_argument);
+  EXPECT_FALSE(fs::exists(dir_ + "_bad"));
+}
+
+}  // namespace
+}  // namespace mvhr::scene
