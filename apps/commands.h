@@ -26,6 +26,7 @@ int cmd_fit(std::span<const std::string> args);
 int cmd_bench(std::span<const std::string> args);
 int cmd_ckpt(std::span<const std::string> args);
 int cmd_eval(std::span<const std::string> args);
+int cmd_check(std::span<const std::string> args);
 
 // Every subcommand, in the order "mvhr --help" lists them (defined in apps/commands.cc). An explicit table, not
 // static self-registration: the commands live in a static library, whose unreferenced objects the linker drops.

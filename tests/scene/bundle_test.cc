@@ -131,3 +131,21 @@ TEST_F(BundleTest, WriterRejectsInconsistentBundles) {
 
 }  // namespace
 }  // namespace mvhr::scene
+
+#include "scene/preview.h"
+
+namespace mvhr::scene {
+namespace {
+
+TEST_F(BundleTest, PreviewsAreWrittenAndShowTheMask) {
+  const std::vector<std::string> files = write_previews(read_bundle(dir_), dir_ + "/check");
+  ASSERT_EQ(files.size(), 4u);
+  const cv::Mat overlay = cv::imread(dir_ + "/check/cam01_overlay.png");
+  const cv::Mat original = cv::imread(dir_ + "/views/cam01/image.png");
+  ASSERT_EQ(overlay.size(), original.size());
+  EXPECT_GT(cv::norm(overlay(cv::Rect(3, 2, 4, 5)), original(cv::Rect(3, 2, 4, 5)), cv::NORM_INF), 0);  // tinted
+  EXPECT_EQ(cv::imread(dir_ + "/check/cam02_depth.png").cols, 16);
+}
+
+}  // namespace
+}  // namespace mvhr::scene
