@@ -294,3 +294,25 @@ TEST(PersonMetrics, GaAndPaAreInvariantToASimilarityOfThePrediction) {
 
 }  // namespace
 }  // namespace mvhr::eval
+
+namespace mvhr::eval {
+namespace {
+
+// s-TE and s-CCA@10 by hand, with a given (identity) alignment: one of three centres 0.3 m off.
+TEST(CameraMetrics, TranslationErrorByHand) {
+  std::vector<Camera> gt = {cam(Eigen::Matrix3d::Identity(), Eigen::Vector3d(0, 0, 0)),
+                            cam(Eigen::Matrix3d::Identity(), Eigen::Vector3d(-2, 0, 0)),
+                            cam(Eigen::Matrix3d::Identity(), Eigen::Vector3d(0, -2, 0))};
+  std::vector<Camera> pred = gt;
+  pred[2].t.z() -= 0.3;  // centre c = −Rᵀt moves by 0.3 along z
+  CameraAlignment id;
+  id.scene_scale = 2.0;  // 0.10 · L = 0.2 < 0.3: that camera is not "close"
+  const CameraMetrics m = camera_metrics(pred, gt, id);
+  EXPECT_NEAR(m.sTE, 0.1, 1e-12);
+  EXPECT_NEAR(m.sCCA10, 2.0 / 3.0, 1e-12);
+  id.scene_scale = 4.0;  // 0.4 > 0.3
+  EXPECT_NEAR(camera_metrics(pred, gt, id).sCCA10, 1.0, 1e-12);
+}
+
+}  // namespace
+}  // namespace mvhr::eval
