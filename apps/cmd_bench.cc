@@ -10,6 +10,7 @@
 #include "apps/commands.h"
 #include "bench/autodiff/autodiff_cases.h"
 #include "bench/bench_util.h"
+#include "bench/smpl/smpl_cases.h"
 #include "util/atomic_file.h"
 #include "util/log.h"
 
@@ -66,16 +67,59 @@ int bench_autodiff(std::span<const std::string> args) {
   return 0;
 }
 
+int bench_smpl(std::span<const std::string> args) {
+  std::string names;
+  for (const auto& n : bench::smpl_case_names()) names += "  " + n + "\n";
+  ArgParser p("mvhr bench smpl",
+              "Times the SMPL body model (float32, random SMPL-shaped arrays: 6890 vertices, 207 pose blend shapes,\n"
+              "10 betas; 6D pose, translation, scale) for 1, 4 and 16 persons, forward and forward + backward.");
+  p.option("cases", "A,B", "comma-separated case names (default: all)")
+      .option("reps", "N", "timed repetitions per case", "20")
+      .option("warmup", "N", "untimed repetitions first", "3")
+      .option("threads", "N", "OpenMP/Eigen threads", "2")
+      .option("out", "FILE", "also write the JSON here")
+      .epilog("cases:\n" + names);
+  const ParsedArgs a = p.parse(args);
+  if (a.help_requested()) return print_help(p);
+  const long long reps = a.get_int("reps"), warmup = a.get_int("warmup"), threads = a.get_int("threads");
+  if (reps < 1) throw UsageError("--reps must be >= 1, got " + std::to_string(reps));
+  if (warmup < 0) throw UsageError("--warmup must be >= 0, got " + std::to_string(warmup));
+  if (threads < 1) throw UsageError("--threads must be >= 1, got " + std::to_string(threads));
+  std::vector<std::string> cases = a.has("cases") ? split_commas(a.get("cases")) : bench::smpl_case_names();
+  for (const auto& c : cases) {
+    bool known = false;
+    for (const auto& n : bench::smpl_case_names()) known = known || n == c;
+    if (!known) throw UsageError("--cases: unknown case '" + c + "'; known: " + names);
+  }
+  bench::set_threads(int(threads));
+  nlohmann::json results = nlohmann::json::array();
+  for (const auto& name : cases) {
+    MVHR_LOG(INFO) << "bench smpl: " << name << " (" << reps << " reps)";
+    auto step = bench::make_smpl_case(name);
+    results.push_back(bench::time_it(name, step, int(reps), int(warmup)).to_json());
+  }
+  nlohmann::json out = {
+      {"suite", "smpl"}, {"threads", threads}, {"eigen_simd", Eigen::SimdInstructionSetsInUse()}, {"results", results}};
+  const std::string text = out.dump(1);
+  std::cout << text << std::endl;
+  if (auto path = a.get_optional("out")) write_file_atomic(*path, text + "\n");
+  return 0;
+}
+
 }  // namespace
 
 int cmd_bench(std::span<const std::string> args) {
-  const std::string suites = "autodiff";
+  const std::string suites = "autodiff, smpl, splat";
   if (args.empty() || args[0] == "--help" || args[0] == "-h") {
     std::cout << "usage: mvhr bench SUITE [options]\n\nRuns a benchmark suite and prints JSON results.\n\n"
-                 "suites:\n  autodiff  the autodiff engine (mvhr bench autodiff --help)\n";
+                 "suites:\n  autodiff  the autodiff engine (mvhr bench autodiff --help)\n"
+                 "  smpl      the SMPL body model (mvhr bench smpl --help)\n"
+                 "  splat     the Gaussian splatting rasterizer (mvhr bench splat --help)\n";
     return args.empty() ? 2 : 0;
   }
   if (args[0] == "autodiff") return bench_autodiff(args.subspan(1));
+  if (args[0] == "smpl") return bench_smpl(args.subspan(1));
+  if (args[0] == "splat") return bench_splat(args.subspan(1));
   throw UsageError("unknown benchmark suite '" + args[0] + "'; known: " + suites);
 }
 

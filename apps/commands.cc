@@ -12,7 +12,9 @@ constexpr std::array kCommands = {
     CommandInfo{"config", "check a YAML config and print it fully resolved (defaults, overrides)", &cmd_config},
     CommandInfo{"check", "validate scene bundles and write preview pictures", &cmd_check},
     CommandInfo{"eval", "score predictions.json against ground-truth bundles (cameras, MPJPE, AIDP)", &cmd_eval},
-    CommandInfo{"bench", "benchmark suites printed as JSON (autodiff)", &cmd_bench},
+    CommandInfo{"bench", "benchmark suites printed as JSON (autodiff, splat, smpl)", &cmd_bench},
+    CommandInfo{"smpl", "pose an SMPL-layout body model (JSON/OBJ/PLY out); write the generated test body", &cmd_smpl},
+    CommandInfo{"render", "render a 3DGS .ply from a camera of a cameras.json to EXR/PNG", &cmd_render},
     CommandInfo{"ckpt", "checkpoint tools: export parameters as .npz, list tensors", &cmd_ckpt},
 };
 }  // namespace

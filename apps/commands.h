@@ -25,6 +25,9 @@ int cmd_config(std::span<const std::string> args);
 int cmd_fit(std::span<const std::string> args);
 int cmd_bench(std::span<const std::string> args);
 int cmd_ckpt(std::span<const std::string> args);
+int cmd_render(std::span<const std::string> args);
+int bench_splat(std::span<const std::string> args);  // `mvhr bench splat` (apps/bench_splat.cc)
+int cmd_smpl(std::span<const std::string> args);
 int cmd_eval(std::span<const std::string> args);
 int cmd_check(std::span<const std::string> args);
 

@@ -1,0 +1,895 @@
+#include "splat/rasterize.h"
+
+#include <omp.h>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <numeric>
+#include <span>
+#include <stdexcept>
+#include <type_traits>
+#include <vector>
+
+#include "autodiff/op_helpers.h"
+#include "autodiff/parallel.h"
+#include "geom/se3.h"
+#include "splat/sh.h"
+
+namespace mvhr::splat {
+
+using ad::Index;
+
+std::string RasterizeOptions::validate() const {
+  if (sh_degree < -1 || sh_degree > 3) return "sh_degree = " + std::to_string(sh_degree) + ": must be -1 or in 0..3";
+  for (int c = 0; c < 3; ++c)
+    if (!std::isfinite(background[std::size_t(c)]))
+      return "background[" + std::to_string(c) + "] = " + std::to_string(background[std::size_t(c)]) +
+             ": must be finite";
+  return "";
+}
+
+namespace {
+
+using Mat3d = Eigen::Matrix3d;
+using Vec3d = Eigen::Vector3d;
+
+// D = ∂(J_l(φ)·ρ)/∂φ (the same formula as geom/projection.cc, which keeps it private).
+Mat3d translation_jacobian(const Vec3d& phi, const Vec3d& rho) {
+  const double th2 = phi.squaredNorm();
+  double A, B, dA, dB;
+  if (th2 < 2.5e-3) {
+    A = 0.5 - th2 / 24 + th2 * th2 / 720;
+    B = 1.0 / 6 - th2 / 120 + th2 * th2 / 5040;
+    dA = -1.0 / 12 + th2 / 180 - th2 * th2 / 6720;
+    dB = -1.0 / 60 + th2 / 1260 - th2 * th2 / 60480;
+  } else {
+    const double th = std::sqrt(th2), s = std::sin(th), h = std::sin(0.5 * th);
+    const double one_minus_cos = 2 * h * h;
+    A = one_minus_cos / th2;
+    B = (th - s) / (th2 * th);
+    dA = (th * s - 2 * one_minus_cos) / (th2 * th2);
+    dB = (one_minus_cos * th - 3 * (th - s)) / (th2 * th2 * th);
+  }
+  const Vec3d pxr = phi.cross(rho), pxpxr = phi.cross(pxr);
+  return -A * geom::hat(rho) + dA * pxr * phi.transpose() +
+         B * (phi.dot(rho) * Mat3d::Identity() + phi * rho.transpose() - 2 * rho * phi.transpose()) +
+         dB * pxpxr * phi.transpose();
+}
+
+// The camera as the kernels see it: the effective extrinsics and what the δ-gradient needs.
+struct CamParams {
+  int width = 0, height = 0;
+  double fx = 0, fy = 0, cx = 0, cy = 0;
+  Mat3d R0, Rd, R, J_l, D;  // R = Rd·R0 (effective); J_l, D for δ
+  Vec3d t0, t, center;      // t = Rd·t0 + J_l ρ; center = −Rᵀt
+  bool has_delta = false;
+};
+
+CamParams make_cam(const geom::Camera& c, const double* delta) {
+  CamParams p;
+  p.width = c.width;
+  p.height = c.height;
+  p.fx = c.fx;
+  p.fy = c.fy;
+  p.cx = c.cx;
+  p.cy = c.cy;
+  p.R0 = c.R;
+  p.t0 = c.t;
+  p.Rd.setIdentity();
+  p.J_l.setIdentity();
+  p.D.setZero();
+  p.R = c.R;
+  p.t = c.t;
+  if (delta) {
+    p.has_delta = true;
+    const Vec3d rho(delta[0], delta[1], delta[2]), phi(delta[3], delta[4], delta[5]);
+    p.Rd = geom::so3_exp(phi);
+    p.J_l = geom::so3_left_jacobian(phi);
+    p.D = translation_jacobian(phi, rho);
+    p.R = p.Rd * c.R;
+    p.t = p.Rd * c.t + p.J_l * rho;
+  }
+  p.center = -(p.R.transpose() * p.t);
+  return p;
+}
+
+// Borrowed input values (rows per Gaussian).
+template <class T>
+struct Inputs {
+  Index n = 0;
+  int K = 1, degree = 0, F = 0, D = 4;  // D = rendered channels: 3 + F + 1 (depth)
+  const T *means = nullptr, *log_scales = nullptr, *quats = nullptr, *opac = nullptr, *sh = nullptr, *feat = nullptr;
+};
+
+// One projected Gaussian. x0 > x1 marks a culled one.
+template <class T>
+struct Proj {
+  T mx, my;      // mean2d
+  T ca, cb, cc;  // conic [[ca, cb], [cb, cc]] = Σ'⁻¹
+  T op;          // effective opacity (× compensation)
+  T sigma_max;   // ln(255·op) + slack: beyond it α < 1/255 for sure
+  T depth;
+  int x0, x1, y0, y1;  // inclusive pixel box of the pixel centres within the extent, clipped to the image
+};
+
+template <class T>
+using M3 = Eigen::Matrix<T, 3, 3>;
+template <class T>
+using V3 = Eigen::Matrix<T, 3, 1>;
+
+template <class T>
+M3<T> quat_to_rotmat(T w, T x, T y, T z) {
+  M3<T> R;
+  R << T(1) - T(2) * (y * y + z * z), T(2) * (x * y - w * z), T(2) * (x * z + w * y),  //
+      T(2) * (x * y + w * z), T(1) - T(2) * (x * x + z * z), T(2) * (y * z - w * x),   //
+      T(2) * (x * z - w * y), T(2) * (y * z + w * x), T(1) - T(2) * (x * x + y * y);
+  return R;
+}
+
+// Everything the forward pass computes for one Gaussian, kept for its VJP.
+template <class T>
+struct ProjWork {
+  bool visible = false;
+  V3<T> m, p, qh, s, dir, vdir;
+  T qnorm, z, ux, uy, sig, comp, A, B, C, A0, C0, det, det0;
+  bool clamp_x, clamp_y;
+  M3<T> Rq, M, Sig, Sc;
+  Eigen::Matrix<T, 2, 3> J;
+  T rgb_raw[3];
+  T basis[16];
+};
+
+// Projects Gaussian i (forward). Writes proj and its D colour channels; fills work when non-null.
+template <class T>
+void project_one(const Inputs<T>& in, const CamParams& cam, const M3<T>& Rc, const V3<T>& tc, const V3<T>& center,
+                 bool antialiased, Index i, Proj<T>& out, T* colour, ProjWork<T>* work) {
+  out.x0 = 1;
+  out.x1 = 0;
+  ProjWork<T> local;
+  ProjWork<T>& w = work ? *work : local;
+  w.visible = false;
+  w.m = V3<T>(in.means[3 * i], in.means[3 * i + 1], in.means[3 * i + 2]);
+  w.p = Rc * w.m + tc;
+  w.z = w.p.z();
+  if (!(w.z > T(kNear))) return;
+  const T fx = T(cam.fx), fy = T(cam.fy), cx = T(cam.cx), cy = T(cam.cy);
+  const T* q = in.quats + 4 * i;
+  w.qnorm = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+  if (!(w.qnorm > T(0))) return;
+  const T qw = q[0] / w.qnorm, qx = q[1] / w.qnorm, qy = q[2] / w.qnorm, qz = q[3] / w.qnorm;
+  w.Rq = quat_to_rotmat(qw, qx, qy, qz);
+  w.s = V3<T>(std::exp(in.log_scales[3 * i]), std::exp(in.log_scales[3 * i + 1]), std::exp(in.log_scales[3 * i + 2]));
+  w.M = w.Rq * w.s.asDiagonal();
+  w.Sig = w.M * w.M.transpose();
+  w.Sc = Rc * w.Sig * Rc.transpose();
+  const T W = T(cam.width), H = T(cam.height);
+  const T tan_x = T(0.5) * W / fx, tan_y = T(0.5) * H / fy;
+  const T lim_xp = (W - cx) / fx + T(kFovClamp - 1) * tan_x, lim_xn = cx / fx + T(kFovClamp - 1) * tan_x;
+  const T lim_yp = (H - cy) / fy + T(kFovClamp - 1) * tan_y, lim_yn = cy / fy + T(kFovClamp - 1) * tan_y;
+  const T rx = w.p.x() / w.z, ry = w.p.y() / w.z;
+  w.ux = std::clamp(rx, -lim_xn, lim_xp);
+  w.uy = std::clamp(ry, -lim_yn, lim_yp);
+  w.clamp_x = w.ux != rx;
+  w.clamp_y = w.uy != ry;
+  w.J << fx / w.z, T(0), -fx * w.ux / w.z, T(0), fy / w.z, -fy * w.uy / w.z;
+  const Eigen::Matrix<T, 2, 2> S2 = w.J * w.Sc * w.J.transpose();
+  w.A0 = S2(0, 0);
+  w.C0 = S2(1, 1);
+  w.B = T(0.5) * (S2(0, 1) + S2(1, 0));
+  w.A = w.A0 + T(kDilation);
+  w.C = w.C0 + T(kDilation);
+  w.det = w.A * w.C - w.B * w.B;
+  if (!(w.det > T(0))) return;
+  w.det0 = w.A0 * w.C0 - w.B * w.B;
+  w.comp = antialiased ? std::sqrt(std::max(T(0), w.det0 / w.det)) : T(1);
+  w.sig = T(1) / (T(1) + std::exp(-in.opac[i]));
+  const T o = w.sig * w.comp;
+  if (!(o >= T(kAlphaMin))) return;
+  out.ca = w.C / w.det;
+  out.cb = -w.B / w.det;
+  out.cc = w.A / w.det;
+  out.op = o;
+  out.sigma_max = std::log(T(255) * o) + T(1e-3);
+  out.mx = fx * w.p.x() / w.z + cx;
+  out.my = fy * w.p.y() / w.z + cy;
+  out.depth = w.z;
+  const T e = std::min(T(kMaxExtent), std::sqrt(T(2) * std::log(T(255) * o)));
+  const T ext_x = std::ceil(e * std::sqrt(w.A)), ext_y = std::ceil(e * std::sqrt(w.C));
+  // Pixel centres j + 0.5 with |mx − (j + 0.5)| ≤ ext_x.
+  const T fx0 = std::ceil(out.mx - ext_x - T(0.5)), fx1 = std::floor(out.mx + ext_x - T(0.5));
+  const T fy0 = std::ceil(out.my - ext_y - T(0.5)), fy1 = std::floor(out.my + ext_y - T(0.5));
+  if (!(fx1 >= T(0) && fx0 <= W - T(1) && fy1 >= T(0) && fy0 <= H - T(1))) return;
+  out.x0 = int(std::max(T(0), fx0));
+  out.x1 = int(std::min(W - T(1), fx1));
+  out.y0 = int(std::max(T(0), fy0));
+  out.y1 = int(std::min(H - T(1), fy1));
+  // Colour channels: RGB from SH, the features, the depth.
+  w.vdir = w.m - center;
+  const T vn = w.vdir.norm();
+  w.dir = vn > T(0) ? V3<T>(w.vdir / vn) : V3<T>(T(0), T(0), T(1));
+  sh_basis<T>(in.degree, w.dir.x(), w.dir.y(), w.dir.z(), w.basis, nullptr);
+  const int nb = sh_coeffs(in.degree);
+  const T* shi = in.sh + Index(in.K) * 3 * i;
+  for (int c = 0; c < 3; ++c) {
+    T v = T(0.5);
+    for (int k = 0; k < nb; ++k) v += w.basis[k] * shi[3 * k + c];
+    w.rgb_raw[c] = v;
+    colour[c] = std::max(T(0), v);
+  }
+  for (int f = 0; f < in.F; ++f) colour[3 + f] = in.feat[Index(in.F) * i + f];
+  colour[3 + in.F] = w.z;
+  w.visible = true;
+}
+
+// The per-call geometry: projected Gaussians, colours and tile lists (all in the tape's arena).
+template <class T>
+struct Frame {
+  Index n = 0;
+  int D = 4, tiles_x = 0, tiles_y = 0;
+  std::span<Proj<T>> proj;            // [N]
+  std::span<T> colours;               // [N, D]
+  std::span<std::int32_t> tile_off;   // [tiles + 1]
+  std::span<std::int32_t> tile_list;  // [intersections] Gaussian ids, per tile front to back
+  std::span<std::int32_t> vis;        // [visible] ids in depth order
+  std::span<std::int32_t> g_off;      // [visible + 1] offsets into g_slots
+  std::span<std::int32_t> g_slots;    // [intersections] positions in tile_list of each visible Gaussian
+};
+
+template <class U, class T>
+std::span<U> arena_array(ad::Tape<T>& tape, Index n) {
+  static_assert(alignof(U) <= 64);
+  const Index elems = std::max<Index>(1, (n * Index(sizeof(U)) + Index(sizeof(T)) - 1) / Index(sizeof(T)));
+  T* mem = tape.alloc(ad::Shape{elems}).data();
+  return {reinterpret_cast<U*>(mem), std::size_t(n)};
+}
+
+// Sorts ids by (depth, id). The ids come in increasing order, so a stable sort on depth alone breaks ties by index.
+// float: LSD radix sort on the bits of the (positive) depth, 4 passes of 8 bits; double: std::sort on pairs.
+template <class T>
+void sort_by_depth(ad::Tape<T>& tape, const Proj<T>* proj, std::span<std::int32_t> ids) {
+  const Index n = Index(ids.size());
+  if constexpr (std::is_same_v<T, float>) {
+    std::span<std::uint64_t> a = arena_array<std::uint64_t>(tape, n), b = arena_array<std::uint64_t>(tape, n);
+    for (Index k = 0; k < n; ++k) {
+      std::uint32_t bits;
+      std::memcpy(&bits, &proj[ids[std::size_t(k)]].depth, sizeof(bits));  // depth > 0.01: bits are monotone
+      a[std::size_t(k)] = (std::uint64_t(bits) << 32) | std::uint32_t(ids[std::size_t(k)]);
+    }
+    for (int pass = 0; pass < 4; ++pass) {
+      const int shift = 32 + 8 * pass;
+      std::size_t count[257] = {0};
+      for (Index k = 0; k < n; ++k) ++count[((a[std::size_t(k)] >> shift) & 255) + 1];
+      for (int d = 0; d < 256; ++d) count[d + 1] += count[d];
+      for (Index k = 0; k < n; ++k) b[count[(a[std::size_t(k)] >> shift) & 255]++] = a[std::size_t(k)];
+      std::swap(a, b);
+    }
+    for (Index k = 0; k < n; ++k) ids[std::size_t(k)] = std::int32_t(a[std::size_t(k)] & 0xffffffffu);
+  } else {
+    std::span<std::pair<T, std::int32_t>> keys = arena_array<std::pair<T, std::int32_t>>(tape, n);
+    for (Index k = 0; k < n; ++k) keys[std::size_t(k)] = {proj[ids[std::size_t(k)]].depth, ids[std::size_t(k)]};
+    std::sort(keys.begin(), keys.end());
+    for (Index k = 0; k < n; ++k) ids[std::size_t(k)] = keys[std::size_t(k)].second;
+  }
+}
+
+// Projects every Gaussian and bins the visible ones into tiles (depth order, ties by index).
+template <class T>
+Frame<T> build_frame(ad::Tape<T>& tape, const Inputs<T>& in, const CamParams& cam, bool antialiased,
+                     RasterizeStats* stats) {
+  Frame<T> f;
+  f.n = in.n;
+  f.D = in.D;
+  f.tiles_x = (cam.width + kTileSize - 1) / kTileSize;
+  f.tiles_y = (cam.height + kTileSize - 1) / kTileSize;
+  const Index ntiles = Index(f.tiles_x) * f.tiles_y;
+  f.proj = arena_array<Proj<T>>(tape, in.n);
+  f.colours = arena_array<T>(tape, in.n * in.D);
+  const M3<T> Rc = cam.R.cast<T>();
+  const V3<T> tc = cam.t.cast<T>(), center = cam.center.cast<T>();
+  Proj<T>* proj = f.proj.data();
+  T* colours = f.colours.data();
+  ad::parallel_for(in.n, 400, [&](Index s, Index e) {
+    for (Index i = s; i < e; ++i)
+      project_one(in, cam, Rc, tc, center, antialiased, i, proj[i], colours + i * in.D,
+                  static_cast<ProjWork<T>*>(nullptr));
+  });
+  // Visible Gaussians in (depth, index) order.
+  Index nvis = 0;
+  for (Index i = 0; i < in.n; ++i) nvis += proj[i].x0 <= proj[i].x1;
+  f.vis = arena_array<std::int32_t>(tape, nvis);
+  {
+    Index k = 0;
+    for (Index i = 0; i < in.n; ++i)
+      if (proj[i].x0 <= proj[i].x1) f.vis[std::size_t(k++)] = std::int32_t(i);
+  }
+  sort_by_depth(tape, proj, f.vis);
+  // Count intersections per tile, then fill in depth order.
+  f.tile_off = arena_array<std::int32_t>(tape, ntiles + 1);
+  std::fill(f.tile_off.begin(), f.tile_off.end(), 0);
+  f.g_off = arena_array<std::int32_t>(tape, nvis + 1);
+  Index total = 0;
+  for (Index k = 0; k < nvis; ++k) {
+    const Proj<T>& P = proj[f.vis[std::size_t(k)]];
+    const int tx0 = P.x0 / kTileSize, tx1 = P.x1 / kTileSize, ty0 = P.y0 / kTileSize, ty1 = P.y1 / kTileSize;
+    f.g_off[std::size_t(k)] = std::int32_t(total);
+    for (int ty = ty0; ty <= ty1; ++ty)
+      for (int tx = tx0; tx <= tx1; ++tx) ++f.tile_off[std::size_t(ty * f.tiles_x + tx + 1)];
+    total += Index(tx1 - tx0 + 1) * (ty1 - ty0 + 1);
+  }
+  if (total > Index(INT32_MAX)) throw std::invalid_argument("rasterize: more than 2^31 tile intersections");
+  f.g_off[std::size_t(nvis)] = std::int32_t(total);
+  for (Index t = 0; t < ntiles; ++t) f.tile_off[std::size_t(t + 1)] += f.tile_off[std::size_t(t)];
+  f.tile_list = arena_array<std::int32_t>(tape, total);
+  f.g_slots = arena_array<std::int32_t>(tape, total);
+  std::span<std::int32_t> cursor = arena_array<std::int32_t>(tape, ntiles);
+  std::copy(f.tile_off.begin(), f.tile_off.end() - 1, cursor.begin());
+  for (Index k = 0; k < nvis; ++k) {
+    const std::int32_t g = f.vis[std::size_t(k)];
+    const Proj<T>& P = proj[g];
+    const int tx0 = P.x0 / kTileSize, tx1 = P.x1 / kTileSize, ty0 = P.y0 / kTileSize, ty1 = P.y1 / kTileSize;
+    std::int32_t j = f.g_off[std::size_t(k)];
+    for (int ty = ty0; ty <= ty1; ++ty)
+      for (int tx = tx0; tx <= tx1; ++tx) {
+        const std::int32_t slot = cursor[std::size_t(ty * f.tiles_x + tx)]++;
+        f.tile_list[std::size_t(slot)] = g;
+        f.g_slots[std::size_t(j++)] = slot;
+      }
+  }
+  if (stats) {
+    stats->visible = nvis;
+    stats->intersections = total;
+  }
+  return f;
+}
+
+constexpr int kTilePixels = kTileSize * kTileSize;
+
+// The tile lists visit Gaussians in depth order, i.e. scattered in memory: fetch a few ahead.
+constexpr int kPrefetch = 4;
+template <class T>
+inline void prefetch_gaussian(const Frame<T>& f, std::int32_t g) {
+  __builtin_prefetch(&f.proj[std::size_t(g)]);
+  __builtin_prefetch(f.colours.data() + Index(g) * f.D);
+}
+
+// One box row: for the pixel centres xa + j + 0.5 (j < 16; the caller reads only j inside the box) of a row at
+// offset dy, vis[j] = exp(−σ) and al[j] = min(0.99, o·vis[j]) where σ ≥ 0, σ ≤ σ_max and α ≥ 1/255, else 0.
+// Branch-free Eigen arrays of 16 lanes (one AVX-512 register in float); forward and backward
+// call the same code, so they make the same decisions.
+template <class T>
+[[gnu::always_inline]] inline void row_alpha(const Proj<T>& P, int xa, T dy, T* al, T* vis) {
+  using A = Eigen::Array<T, kTileSize, 1>;
+  static const A iota = A::LinSpaced(kTileSize, T(0), T(kTileSize - 1));
+  const T hca = T(0.5) * P.ca, bdy = P.cb * dy, cdy = T(0.5) * P.cc * dy * dy;
+  const A dx = (P.mx - (T(xa) + T(0.5))) - iota;
+  const A sigma = (hca * dx + bdy) * dx + cdy;
+  const A v = (-sigma.max(T(0))).exp();  // Eigen's vectorised exp (≈ 1 ulp)
+  const A a = (P.op * v).min(T(kAlphaMax));
+  const auto ok = (sigma >= T(0)) && (sigma <= P.sigma_max) && (a >= T(kAlphaMin));
+  Eigen::Map<A> al_map(al), vis_map(vis);
+  al_map = ok.select(a, A::Zero());
+  vis_map = v;
+}
+
+// Forward over one tile: writes the output pixels, T_final and the last contributor (list position + 1).
+template <class T>
+std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, int F, const T bg[3], T* scratch, T* out,
+                          T* T_final, std::int32_t* last) {
+  const int D = f.D, C = D + 1;
+  const int ox = (tile % f.tiles_x) * kTileSize, oy = (tile / f.tiles_x) * kTileSize;
+  const int tw = std::min(kTileSize, cam.width - ox), th = std::min(kTileSize, cam.height - oy);
+  T* Tc = scratch;                 // [256]
+  T* acc = scratch + kTilePixels;  // [256, D] pixel-major: one contiguous run per blend
+  std::int32_t lastk[kTilePixels];
+  bool done[kTilePixels];
+  for (int p = 0; p < kTilePixels; ++p) {
+    Tc[p] = T(1);
+    lastk[p] = 0;
+    done[p] = false;
+  }
+  std::fill(acc, acc + Index(D) * kTilePixels, T(0));
+  int ndone = 0;
+  const int npix = tw * th;
+  std::int64_t pairs = 0;
+  const std::int32_t b = f.tile_off[std::size_t(tile)], e = f.tile_off[std::size_t(tile) + 1];
+  const T tmin = T(kTransmittanceMin);
+  for (std::int32_t k = b; k < e && ndone < npix; ++k) {
+    if (k + kPrefetch < e) prefetch_gaussian(f, f.tile_list[std::size_t(k + kPrefetch)]);
+    const std::int32_t g = f.tile_list[std::size_t(k)];
+    const Proj<T>& P = f.proj[std::size_t(g)];
+    const T* col = f.colours.data() + Index(g) * D;
+    const int xa = std::max(P.x0, ox), xb = std::min(P.x1, ox + tw - 1);
+    const int ya = std::max(P.y0, oy), yb = std::min(P.y1, oy + th - 1);
+    T al[kTileSize], vis[kTileSize];
+    for (int y = ya; y <= yb; ++y) {
+      row_alpha(P, xa, P.my - (T(y) + T(0.5)), al, vis);
+      const int lp0 = (y - oy) * kTileSize + (xa - ox);
+      for (int j = 0; j <= xb - xa; ++j) {
+        const T a = al[j];
+        const int lp = lp0 + j;
+        if (a == T(0) || done[lp]) continue;
+        const T nt = Tc[lp] * (T(1) - a);
+        if (nt <= tmin) {
+          done[lp] = true;
+          ++ndone;
+          continue;
+        }
+        const T wgt = a * Tc[lp];
+        for (int c = 0; c < D; ++c) acc[lp * D + c] += wgt * col[c];
+        Tc[lp] = nt;
+        lastk[lp] = k - b + 1;
+        ++pairs;
+      }
+    }
+  }
+  (void)F;
+  for (int y = 0; y < th; ++y)
+    for (int x = 0; x < tw; ++x) {
+      const int lp = y * kTileSize + x;
+      const Index pix = Index(oy + y) * cam.width + (ox + x);
+      T* o = out + pix * C;
+      for (int c = 0; c < D; ++c) o[c] = acc[lp * D + c];
+      for (int c = 0; c < 3; ++c) o[c] += Tc[lp] * bg[c];
+      o[D] = T(1) - Tc[lp];
+      T_final[pix] = Tc[lp];
+      last[pix] = lastk[lp];
+    }
+  return pairs;
+}
+
+// Gradient slot per intersection: dmx, dmy, dca, dcb, dcc, dop, dcol[D].
+constexpr int kSlotGeom = 6;
+
+// Backward over one tile: writes every slot of the tile's intersections.
+template <class T>
+void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg[3], bool detach, const T* dL_dout,
+                   const T* T_final, const std::int32_t* last, T* scratch, T* slots) {
+  const int D = f.D, C = D + 1, SW = kSlotGeom + D;
+  const int ox = (tile % f.tiles_x) * kTileSize, oy = (tile / f.tiles_x) * kTileSize;
+  const int tw = std::min(kTileSize, cam.width - ox), th = std::min(kTileSize, cam.height - oy);
+  T* Tc = scratch;                    // [256] transmittance after the current splat
+  T* Tf = Tc + kTilePixels;           // [256] T_final
+  T* gbg = Tf + kTilePixels;          // [256] (dL/dalpha − Σ G_c bg_c)·T_final
+  T* G = gbg + kTilePixels;           // [256, D] dL/d(rendered channel)
+  T* S = G + Index(D) * kTilePixels;  // [256, D] Σ_{j>i} c_j w_j
+  std::int32_t lastk[kTilePixels];
+  for (int p = 0; p < kTilePixels; ++p) {
+    lastk[p] = 0;
+    Tc[p] = Tf[p] = T(1);
+    gbg[p] = T(0);
+  }
+  std::fill(G, G + Index(D) * kTilePixels, T(0));
+  std::fill(S, S + Index(D) * kTilePixels, T(0));
+  for (int y = 0; y < th; ++y)
+    for (int x = 0; x < tw; ++x) {
+      const int lp = y * kTileSize + x;
+      const Index pix = Index(oy + y) * cam.width + (ox + x);
+      const T* g = dL_dout + pix * C;
+      for (int c = 0; c < D; ++c) G[lp * D + c] = g[c];
+      Tc[lp] = Tf[lp] = T_final[pix];
+      lastk[lp] = last[pix];
+      gbg[lp] = (g[D] - (g[0] * bg[0] + g[1] * bg[1] + g[2] * bg[2])) * T_final[pix];
+    }
+  const std::int32_t b = f.tile_off[std::size_t(tile)], e = f.tile_off[std::size_t(tile) + 1];
+  const T amax = T(kAlphaMax);
+  T dcol[256];
+  // Entries behind every pixel's last contributor get zero slots and are not visited.
+  std::int32_t max_last = 0;
+  for (int p = 0; p < kTilePixels; ++p) max_last = std::max(max_last, lastk[p]);
+  for (std::int32_t k = b + max_last; k < e; ++k) std::fill(slots + Index(k) * SW, slots + Index(k + 1) * SW, T(0));
+  for (std::int32_t k = b + max_last - 1; k >= b; --k) {
+    if (k - kPrefetch >= b) prefetch_gaussian(f, f.tile_list[std::size_t(k - kPrefetch)]);
+    const std::int32_t g = f.tile_list[std::size_t(k)];
+    const std::int32_t kk = k - b;
+    const Proj<T>& P = f.proj[std::size_t(g)];
+    const T* col = f.colours.data() + Index(g) * D;
+    const int xa = std::max(P.x0, ox), xb = std::min(P.x1, ox + tw - 1);
+    const int ya = std::max(P.y0, oy), yb = std::min(P.y1, oy + th - 1);
+    T dmx = 0, dmy = 0, dca = 0, dcb = 0, dcc = 0, dop = 0;
+    for (int c = 0; c < D; ++c) dcol[c] = T(0);
+    T al[kTileSize], vis[kTileSize];
+    for (int y = ya; y <= yb; ++y) {
+      const T dy = P.my - (T(y) + T(0.5));
+      row_alpha(P, xa, dy, al, vis);
+      const int lp0 = (y - oy) * kTileSize + (xa - ox);
+      const T base = P.mx - (T(xa) + T(0.5));
+      for (int j = 0; j <= xb - xa; ++j) {
+        const T a = al[j];
+        const int lp = lp0 + j;
+        if (a == T(0) || kk >= lastk[lp]) continue;
+        const T dx = base - T(j);
+        const T araw = P.op * vis[j];
+        const T ra = T(1) / (T(1) - a);
+        const T Ti = Tc[lp] * ra;
+        const T wgt = a * Ti;
+        T dLda = gbg[lp] * ra;
+        for (int c = 0; c < D; ++c) {
+          const T Gc = G[lp * D + c];
+          T& Sc = S[lp * D + c];
+          dcol[c] += wgt * Gc;
+          dLda += Gc * (col[c] * Ti - Sc * ra);
+          Sc += col[c] * wgt;
+        }
+        Tc[lp] = Ti;
+        if (!detach && araw < amax) {  // the 0.99 clamp has zero gradient
+          dop += dLda * vis[j];
+          const T dsig = -dLda * a;
+          dmx += dsig * (P.ca * dx + P.cb * dy);
+          dmy += dsig * (P.cb * dx + P.cc * dy);
+          dca += T(0.5) * dsig * dx * dx;
+          dcb += dsig * dx * dy;  // b is one scalar: dσ/db = dx·dy
+          dcc += T(0.5) * dsig * dy * dy;
+        }
+      }
+    }
+    T* sl = slots + Index(k) * SW;
+    sl[0] = dmx;
+    sl[1] = dmy;
+    sl[2] = dca;
+    sl[3] = dcb;
+    sl[4] = dcc;
+    sl[5] = dop;
+    for (int c = 0; c < D; ++c) sl[kSlotGeom + c] = dcol[c];
+  }
+}
+
+// Camera gradient partial: dL/dR (effective, 9) and dL/dt (3).
+struct CamGrad {
+  double v[12] = {0};
+  CamGrad& operator+=(const CamGrad& o) {
+    for (int k = 0; k < 12; ++k) v[k] += o.v[k];
+    return *this;
+  }
+};
+
+template <class T>
+class RasterizeCtx final : public ad::BackwardCtx<T> {
+ public:
+  RasterizeCtx(const std::array<int, 7>& ids, const CamParams& cam, const RasterizeOptions& opt, int degree, int K,
+               int F, Index n, std::span<T> T_final, std::span<std::int32_t> last, const Frame<T>& f)
+      : ids_(ids),
+        cam_(cam),
+        opt_(opt),
+        degree_(degree),
+        K_(K),
+        F_(F),
+        n_(n),
+        T_final_(T_final),
+        last_(last),
+        tile_off_(f.tile_off),
+        tile_list_(f.tile_list),
+        vis_(f.vis),
+        g_off_(f.g_off),
+        g_slots_(f.g_slots) {}
+  void backward(ad::Tape<T>& tape, int out) override;
+  const char* name() const override { return "splat::rasterize"; }
+
+ private:
+  std::array<int, 7> ids_;  // means, log_scales, quats, opacity_logits, sh, features, pose_delta (−1: absent)
+  CamParams cam_;
+  RasterizeOptions opt_;
+  int degree_, K_, F_;
+  Index n_;
+  std::span<T> T_final_;          // [H·W]
+  std::span<std::int32_t> last_;  // [H·W]
+  std::span<std::int32_t> tile_off_, tile_list_, vis_, g_off_, g_slots_;
+};
+
+template <class T>
+Inputs<T> inputs_from_tape(ad::Tape<T>& tape, const std::array<int, 7>& ids, int degree, int K, int F) {
+  Inputs<T> in;
+  in.means = tape.value(ids[0]).data();
+  in.n = tape.value(ids[0]).rows();
+  in.log_scales = tape.value(ids[1]).data();
+  in.quats = tape.value(ids[2]).data();
+  in.opac = tape.value(ids[3]).data();
+  in.sh = tape.value(ids[4]).data();
+  in.feat = ids[5] >= 0 ? tape.value(ids[5]).data() : nullptr;
+  in.degree = degree;
+  in.K = K;
+  in.F = F;
+  in.D = 3 + F + 1;
+  return in;
+}
+
+template <class T>
+void RasterizeCtx<T>::backward(ad::Tape<T>& tape, int out) {
+  const ad::TensorRef<T> dout = tape.grad(out);
+  if (dout.empty()) return;
+  const Inputs<T> in = inputs_from_tape(tape, ids_, degree_, K_, F_);
+  const int D = in.D;
+  // Recompute the projection (the tile lists are saved).
+  Frame<T> f;
+  f.n = n_;
+  f.D = D;
+  f.tiles_x = (cam_.width + kTileSize - 1) / kTileSize;
+  f.tiles_y = (cam_.height + kTileSize - 1) / kTileSize;
+  f.proj = arena_array<Proj<T>>(tape, n_);
+  f.colours = arena_array<T>(tape, n_ * D);
+  f.tile_off = tile_off_;
+  f.tile_list = tile_list_;
+  f.vis = vis_;
+  f.g_off = g_off_;
+  f.g_slots = g_slots_;
+  const M3<T> Rc = cam_.R.template cast<T>();
+  const V3<T> tc = cam_.t.template cast<T>(), center = cam_.center.template cast<T>();
+  {
+    Proj<T>* proj = f.proj.data();
+    T* colours = f.colours.data();
+    ad::parallel_for(n_, 400, [&](Index s, Index e) {
+      for (Index i = s; i < e; ++i)
+        project_one(in, cam_, Rc, tc, center, opt_.antialiased, i, proj[i], colours + i * D,
+                    static_cast<ProjWork<T>*>(nullptr));
+    });
+  }
+  // Per-tile backward into per-intersection slots (each slot written by one tile: deterministic).
+  const int SW = kSlotGeom + D;
+  const Index nisect = Index(tile_list_.size());
+  std::span<T> slots = arena_array<T>(tape, nisect * SW);
+  const int nthreads = std::max(1, omp_get_max_threads());
+  const Index scratch_size = Index(3 + 2 * D) * kTilePixels;
+  std::span<T> scratch = arena_array<T>(tape, scratch_size * nthreads);
+  const T bg[3] = {T(opt_.background[0]), T(opt_.background[1]), T(opt_.background[2])};
+  const int ntiles = f.tiles_x * f.tiles_y;
+  const bool detach = opt_.detach_geometry;
+#pragma omp parallel for schedule(dynamic, 1) if (ntiles > 1 && nthreads > 1)
+  for (int t = 0; t < ntiles; ++t) {
+    T* sc = scratch.data() + scratch_size * omp_get_thread_num();
+    backward_tile(f, cam_, t, bg, detach, dout.data(), T_final_.data(), last_.data(), sc, slots.data());
+  }
+  // Per Gaussian: sum its slots in tile order, then the projection VJP.
+  ad::TensorRef<T> g_means, g_ls, g_q, g_op, g_sh, g_feat, g_delta;
+  if (!detach) {
+    g_means = tape.grad_acc(ids_[0]);
+    g_ls = tape.grad_acc(ids_[1]);
+    g_q = tape.grad_acc(ids_[2]);
+    g_op = tape.grad_acc(ids_[3]);
+    if (ids_[6] >= 0) g_delta = tape.grad_acc(ids_[6]);
+  }
+  g_sh = tape.grad_acc(ids_[4]);
+  if (ids_[5] >= 0) g_feat = tape.grad_acc(ids_[5]);
+  const Index nvis = Index(vis_.size());
+  constexpr Index kBlock = 256;
+  const Index nblocks = (nvis + kBlock - 1) / kBlock;
+  std::span<CamGrad> cam_parts = arena_array<CamGrad>(tape, std::max<Index>(nblocks, 1));
+  const bool want_cam = !g_delta.empty();
+  const T fx = T(cam_.fx), fy = T(cam_.fy);
+  const int nb = sh_coeffs(degree_);
+#pragma omp parallel for schedule(dynamic, 4) if (nblocks > 1 && nthreads > 1)
+  for (Index blk = 0; blk < nblocks; ++blk) {
+    CamGrad cg;
+    T sums[kSlotGeom + 256];
+    for (Index kv = blk * kBlock; kv < std::min(nvis, (blk + 1) * kBlock); ++kv) {
+      const Index i = vis_[std::size_t(kv)];
+      std::fill(sums, sums + SW, T(0));
+      for (std::int32_t j = g_off_[std::size_t(kv)]; j < g_off_[std::size_t(kv) + 1]; ++j) {
+        const T* sl = slots.data() + Index(g_slots_[std::size_t(j)]) * SW;
+        for (int c = 0; c < SW; ++c) sums[c] += sl[c];
+      }
+      Proj<T> P;
+      T colour[256];
+      ProjWork<T> w;
+      project_one(in, cam_, Rc, tc, center, opt_.antialiased, i, P, colour, &w);
+      const T* dcol = sums + kSlotGeom;
+      // Colour: clamp max(0, ·), SH coefficients, direction.
+      T g_rgb[3];
+      for (int c = 0; c < 3; ++c) g_rgb[c] = w.rgb_raw[c] > T(0) ? dcol[c] : T(0);
+      T* gsh = g_sh.data() + Index(K_) * 3 * i;
+      for (int k = 0; k < nb; ++k)
+        for (int c = 0; c < 3; ++c) gsh[3 * k + c] += w.basis[k] * g_rgb[c];
+      if (!g_feat.empty())
+        for (int fi = 0; fi < F_; ++fi) g_feat[Index(F_) * i + fi] += dcol[3 + fi];
+      if (detach) continue;
+      V3<T> g_m = V3<T>::Zero(), g_p = V3<T>::Zero(), g_center = V3<T>::Zero();
+      if (nb > 1) {  // dL/ddir = Σ_k (Σ_c g_c sh_kc) ∇b_k; d dir/dv = (I − dir dirᵀ)/|v|
+        T basis[16], db[48];
+        sh_basis<T>(degree_, w.dir.x(), w.dir.y(), w.dir.z(), basis, db);
+        const T* shi = in.sh + Index(K_) * 3 * i;
+        V3<T> g_dir = V3<T>::Zero();
+        for (int k = 1; k < nb; ++k) {
+          const T gk = g_rgb[0] * shi[3 * k] + g_rgb[1] * shi[3 * k + 1] + g_rgb[2] * shi[3 * k + 2];
+          g_dir += gk * V3<T>(db[3 * k], db[3 * k + 1], db[3 * k + 2]);
+        }
+        const T vn = w.vdir.norm();
+        if (vn > T(0)) {
+          const V3<T> g_v = (g_dir - w.dir * w.dir.dot(g_dir)) / vn;
+          g_m += g_v;
+          g_center -= g_v;
+        }
+      }
+      g_p.z() += dcol[3 + F_];  // depth channel
+      // Opacity: o = sigmoid(l)·comp.
+      const T dop = sums[5];
+      g_op[i] += dop * w.comp * w.sig * (T(1) - w.sig);
+      const T g_comp = dop * w.sig;
+      // Conic → Σ': dL/dΣ' = −Q Gq Q (matrix form; Gq holds dL/db / 2 off the diagonal).
+      Eigen::Matrix<T, 2, 2> Q, Gq;
+      Q << P.ca, P.cb, P.cb, P.cc;
+      Gq << sums[2], T(0.5) * sums[3], T(0.5) * sums[3], sums[4];
+      Eigen::Matrix<T, 2, 2> G2 = -Q * Gq * Q;
+      if (opt_.antialiased && w.comp > T(0)) {  // d comp = comp/2 (tr(M0⁻¹ dΣ') − tr(Σ'⁻¹ dΣ'))
+        Eigen::Matrix<T, 2, 2> M0inv;
+        M0inv << w.C0 / w.det0, -w.B / w.det0, -w.B / w.det0, w.A0 / w.det0;
+        G2 += g_comp * w.comp * T(0.5) * (M0inv - Q);
+      }
+      // mean2d = (fx x/z + cx, fy y/z + cy).
+      const T z = w.z, z2 = z * z;
+      g_p.x() += sums[0] * fx / z;
+      g_p.y() += sums[1] * fy / z;
+      g_p.z() += -sums[0] * fx * w.p.x() / z2 - sums[1] * fy * w.p.y() / z2;
+      // Σ' = J Sc Jᵀ + εI: dL/dSc = Jᵀ G2 J, dL/dJ = 2 G2 J Sc.
+      const M3<T> G_Sc = w.J.transpose() * G2 * w.J;
+      const Eigen::Matrix<T, 2, 3> G_J = T(2) * G2 * w.J * w.Sc;
+      g_p.z() += -G_J(0, 0) * fx / z2 - G_J(1, 1) * fy / z2;
+      if (!w.clamp_x) {
+        g_p.x() += -G_J(0, 2) * fx / z2;
+        g_p.z() += G_J(0, 2) * T(2) * fx * w.p.x() / (z2 * z);
+      } else {
+        g_p.z() += G_J(0, 2) * fx * w.ux / z2;
+      }
+      if (!w.clamp_y) {
+        g_p.y() += -G_J(1, 2) * fy / z2;
+        g_p.z() += G_J(1, 2) * T(2) * fy * w.p.y() / (z2 * z);
+      } else {
+        g_p.z() += G_J(1, 2) * fy * w.uy / z2;
+      }
+      // Sc = R Σ Rᵀ; Σ = M Mᵀ, M = R_q diag(s).
+      const M3<T> G_Sig = Rc.transpose() * G_Sc * Rc;
+      const M3<T> G_M = T(2) * G_Sig * w.M;
+      const M3<T> G_Rq = G_M * w.s.asDiagonal();
+      for (int j = 0; j < 3; ++j) {
+        const T gs = G_M.col(j).dot(w.Rq.col(j));
+        g_ls[3 * i + j] += gs * w.s[j];
+      }
+      {
+        const T* q = in.quats + 4 * i;
+        const T qw = q[0] / w.qnorm, qx = q[1] / w.qnorm, qy = q[2] / w.qnorm, qz = q[3] / w.qnorm;
+        const M3<T>& G = G_Rq;
+        const T gw = T(2) * (-qz * G(0, 1) + qy * G(0, 2) + qz * G(1, 0) - qx * G(1, 2) - qy * G(2, 0) + qx * G(2, 1));
+        const T gx = T(2) * (qy * G(0, 1) + qz * G(0, 2) + qy * G(1, 0) - T(2) * qx * G(1, 1) - qw * G(1, 2) +
+                             qz * G(2, 0) + qw * G(2, 1) - T(2) * qx * G(2, 2));
+        const T gy = T(2) * (-T(2) * qy * G(0, 0) + qx * G(0, 1) + qw * G(0, 2) + qx * G(1, 0) + qz * G(1, 2) -
+                             qw * G(2, 0) + qz * G(2, 1) - T(2) * qy * G(2, 2));
+        const T gz = T(2) * (-T(2) * qz * G(0, 0) - qw * G(0, 1) + qx * G(0, 2) + qw * G(1, 0) - T(2) * qz * G(1, 1) +
+                             qy * G(1, 2) + qx * G(2, 0) + qy * G(2, 1));
+        const T dot = qw * gw + qx * gx + qy * gy + qz * gz;  // normalisation: (g − q̂(q̂·g))/|q|
+        g_q[4 * i] += (gw - qw * dot) / w.qnorm;
+        g_q[4 * i + 1] += (gx - qx * dot) / w.qnorm;
+        g_q[4 * i + 2] += (gy - qy * dot) / w.qnorm;
+        g_q[4 * i + 3] += (gz - qz * dot) / w.qnorm;
+      }
+      // p = R m + t.
+      g_m += Rc.transpose() * g_p;
+      for (int k = 0; k < 3; ++k) g_means[3 * i + k] += g_m[k];
+      if (want_cam) {  // dL/dR += 2 G_Sc R Σ + g_p mᵀ − t g_cᵀ; dL/dt += g_p − R g_c
+        const M3<T> G_R = T(2) * G_Sc * Rc * w.Sig + g_p * w.m.transpose() - tc * g_center.transpose();
+        const V3<T> G_t = g_p - Rc * g_center;
+        for (int r = 0; r < 3; ++r)
+          for (int c = 0; c < 3; ++c) cg.v[3 * r + c] += double(G_R(r, c));
+        for (int r = 0; r < 3; ++r) cg.v[9 + r] += double(G_t[r]);
+      }
+    }
+    cam_parts[std::size_t(blk)] = cg;
+  }
+  if (want_cam) {
+    CamGrad total;
+    for (Index blk = 0; blk < nblocks; ++blk) total += cam_parts[std::size_t(blk)];
+    Mat3d G_R;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) G_R(r, c) = total.v[3 * r + c];
+    const Vec3d G_t(total.v[9], total.v[10], total.v[11]);
+    // R = Rd R0, t = Rd t0 + J_l ρ. dL/dρ = J_lᵀ G_t; dL/dφ = J_lᵀ ω + Dᵀ G_t, with ω the left-perturbation
+    // gradient of Rd: A = (G_R R0ᵀ + G_t t0ᵀ) Rdᵀ, ω = (A21 − A12, A02 − A20, A10 − A01).
+    const Mat3d A = (G_R * cam_.R0.transpose() + G_t * cam_.t0.transpose()) * cam_.Rd.transpose();
+    const Vec3d omega(A(2, 1) - A(1, 2), A(0, 2) - A(2, 0), A(1, 0) - A(0, 1));
+    const Vec3d g_rho = cam_.J_l.transpose() * G_t;
+    const Vec3d g_phi = cam_.J_l.transpose() * omega + cam_.D.transpose() * G_t;
+    for (int k = 0; k < 3; ++k) {
+      g_delta[k] += T(g_rho[k]);
+      g_delta[3 + k] += T(g_phi[k]);
+    }
+  }
+}
+
+int sh_degree_of(Index K) {
+  for (int d = 0; d <= 3; ++d)
+    if (sh_coeffs(d) == K) return d;
+  return -1;
+}
+
+}  // namespace
+
+template <class T>
+ad::Var<T> rasterize(const GaussianVars<T>& g, const geom::Camera& camera, const ad::Var<T>& pose_delta,
+                     const RasterizeOptions& opt, RasterizeStats* stats) {
+  static constexpr const char* kOp = "splat::rasterize";
+  ad::Tape<T>& tape = ad::same_tape(kOp, g.means, g.log_scales, g.quats, g.opacity_logits, g.sh);
+  if (const std::string msg = opt.validate(); !msg.empty())
+    throw std::invalid_argument(std::string(kOp) + ": invalid options: " + msg);
+  if (const std::string msg = camera.validate(); !msg.empty())
+    throw std::invalid_argument(std::string(kOp) + ": camera \"" + camera.name + "\": " + msg);
+  const ad::Shape& ms = g.means.shape();
+  if (ms.rank() != 2 || ms[1] != 3) ad::shape_error(kOp, "means", "[N, 3]", ms);
+  const Index n = ms[0];
+  const std::string N = std::to_string(n);
+  if (g.log_scales.shape() != ad::Shape{n, 3})
+    ad::shape_error(kOp, "log_scales", "[" + N + ", 3]", g.log_scales.shape());
+  if (g.quats.shape() != ad::Shape{n, 4}) ad::shape_error(kOp, "quats", "[" + N + ", 4]", g.quats.shape());
+  const ad::Shape& os = g.opacity_logits.shape();
+  if (!(os == ad::Shape{n} || os == ad::Shape{n, 1}))
+    ad::shape_error(kOp, "opacity_logits", "[" + N + "] or [" + N + ", 1]", os);
+  const ad::Shape& ss = g.sh.shape();
+  if (ss.rank() != 3 || ss[0] != n || ss[2] != 3 || sh_degree_of(ss[1]) < 0)
+    ad::shape_error(kOp, "sh", "[" + N + ", K, 3] with K in {1, 4, 9, 16}", ss);
+  const int K = int(ss[1]);
+  const int max_degree = sh_degree_of(K);
+  if (opt.sh_degree > max_degree)
+    throw std::invalid_argument(std::string(kOp) + ": sh_degree = " + std::to_string(opt.sh_degree) +
+                                " but sh holds only degree " + std::to_string(max_degree));
+  const int degree = opt.sh_degree < 0 ? max_degree : opt.sh_degree;
+  int F = 0;
+  if (g.features.valid()) {
+    ad::same_tape(kOp, g.means, g.features);
+    const ad::Shape& fs = g.features.shape();
+    if (fs.rank() != 2 || fs[0] != n) ad::shape_error(kOp, "features", "[" + N + ", F]", fs);
+    F = int(fs[1]);
+    if (F > 240)
+      throw std::invalid_argument(std::string(kOp) + ": at most 240 feature channels, got " + std::to_string(F));
+  }
+  double dv[6];
+  const bool has_delta = pose_delta.valid();
+  if (has_delta) {
+    ad::same_tape(kOp, g.means, pose_delta);
+    const ad::Shape& ds = pose_delta.shape();
+    if (!(ds == ad::Shape{6}) && !(ds == ad::Shape{1, 6}))
+      ad::shape_error(kOp, "pose_delta", "[6] (or an empty Var)", ds);
+    for (int k = 0; k < 6; ++k) dv[k] = double(pose_delta.value()[k]);
+    for (int k = 0; k < 6; ++k)
+      if (!std::isfinite(dv[k])) throw std::invalid_argument(std::string(kOp) + ": pose_delta must be finite");
+  }
+  const CamParams cam = make_cam(camera, has_delta ? dv : nullptr);
+  std::array<int, 7> ids = {g.means.id(),
+                            g.log_scales.id(),
+                            g.quats.id(),
+                            g.opacity_logits.id(),
+                            g.sh.id(),
+                            g.features.valid() ? g.features.id() : -1,
+                            has_delta ? pose_delta.id() : -1};
+  const Inputs<T> in = inputs_from_tape(tape, ids, degree, K, F);
+  const Frame<T> f = build_frame(tape, in, cam, opt.antialiased, stats);
+
+  const int H = camera.height, W = camera.width, C = in.D + 1;
+  ad::TensorRef<T> out = tape.alloc(ad::Shape{H, W, C});
+  std::span<T> T_final = arena_array<T>(tape, Index(H) * W);
+  std::span<std::int32_t> last = arena_array<std::int32_t>(tape, Index(H) * W);
+  const int nthreads = std::max(1, omp_get_max_threads());
+  const Index scratch_size = Index(1 + in.D) * kTilePixels;
+  std::span<T> scratch = arena_array<T>(tape, scratch_size * nthreads);
+  const T bg[3] = {T(opt.background[0]), T(opt.background[1]), T(opt.background[2])};
+  const int ntiles = f.tiles_x * f.tiles_y;
+  std::int64_t pairs = 0;
+#pragma omp parallel for schedule(dynamic, 1) reduction(+ : pairs) if (ntiles > 1 && nthreads > 1)
+  for (int t = 0; t < ntiles; ++t) {
+    T* sc = scratch.data() + scratch_size * omp_get_thread_num();
+    pairs += forward_tile(f, cam, t, F, bg, sc, out.data(), T_final.data(), last.data());
+  }
+  if (stats) stats->pairs = pairs;
+
+  ad::Var<T> inputs_arr[7] = {g.means, g.log_scales, g.quats, g.opacity_logits, g.sh};
+  int ni = 5;
+  if (g.features.valid()) inputs_arr[ni++] = g.features;
+  if (has_delta) inputs_arr[ni++] = pose_delta;
+  ad::Var<T> result = tape.template record_n<RasterizeCtx<T>>(
+      out, std::span<const ad::Var<T>>(inputs_arr, std::size_t(ni)), ids, cam, opt, degree, K, F, n, T_final, last, f);
+  return result;
+}
+
+template ad::Var<float> rasterize(const GaussianVars<float>&, const geom::Camera&, const ad::Var<float>&,
+                                  const RasterizeOptions&, RasterizeStats*);
+template ad::Var<double> rasterize(const GaussianVars<double>&, const geom::Camera&, const ad::Var<double>&,
+                                   const RasterizeOptions&, RasterizeStats*);
+
+}  // namespace mvhr::splat

@@ -1,0 +1,329 @@
+#include "splat/rasterize.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <omp.h>
+
+#include <numeric>
+
+#include "autodiff/gradcheck.h"
+#include "autodiff/ops_elementwise.h"
+#include "autodiff/ops_reduce.h"
+#include "tests/splat/reference.h"
+
+namespace mvhr::splat {
+namespace {
+
+using ad::Index;
+using ad::Shape;
+using ad::Taped;
+using ad::Tensord;
+using ad::Vard;
+using testing::random_scene;
+using testing::reference_render;
+using testing::SceneTensors;
+using testing::test_camera;
+
+std::vector<Tensord> as_inputs(const SceneTensors& s) {
+  std::vector<Tensord> v = {s.means, s.log_scales, s.quats, s.opacity_logits, s.sh};
+  if (!s.features.empty()) v.push_back(s.features);
+  if (!s.delta.empty()) v.push_back(s.delta);
+  return v;
+}
+
+// Builds the op on inputs in as_inputs order.
+Vard render_inputs(std::span<const Vard> x, bool has_features, bool has_delta, const geom::Camera& cam,
+                   const RasterizeOptions& opt, RasterizeStats* stats = nullptr) {
+  GaussianVars<double> g{x[0], x[1], x[2], x[3], x[4], {}};
+  std::size_t k = 5;
+  if (has_features) g.features = x[k++];
+  Vard delta = has_delta ? x[k] : Vard();
+  return rasterize(g, cam, delta, opt, stats);
+}
+
+std::vector<double> fast_render(const SceneTensors& s, const geom::Camera& cam, const RasterizeOptions& opt,
+                                RasterizeStats* stats = nullptr) {
+  Taped tape;
+  std::vector<Tensord> in = as_inputs(s);
+  std::vector<Vard> x;
+  for (auto& t : in) x.push_back(tape.constant(t));
+  Vard out = render_inputs(x, !s.features.empty(), !s.delta.empty(), cam, opt, stats);
+  return {out.value().data(), out.value().data() + out.value().numel()};
+}
+
+double max_abs_diff(const std::vector<double>& a, const std::vector<double>& b) {
+  EXPECT_EQ(a.size(), b.size());
+  double m = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) m = std::max(m, std::abs(a[i] - b[i]));
+  return m;
+}
+
+struct Case {
+  int n, K, F;
+  bool delta, antialiased;
+  double scale;
+  std::array<double, 3> bg;
+};
+
+class RasterizeVsReference : public ::testing::TestWithParam<Case> {};
+
+TEST_P(RasterizeVsReference, ImagesAgree) {
+  const Case c = GetParam();
+  for (std::uint64_t seed = 1; seed <= 3; ++seed) {
+    const SceneTensors s = random_scene(c.n, c.K, c.F, seed, c.delta, c.scale);
+    const geom::Camera cam = test_camera(40, 36);
+    RasterizeOptions opt;
+    opt.antialiased = c.antialiased;
+    opt.background = c.bg;
+    RasterizeStats st;
+    const std::vector<double> fast = fast_render(s, cam, opt, &st), ref = reference_render(s, cam, opt);
+    // Same algorithm, same order of every per-pixel sum, both in double: only round-off in the projection
+    // (Eigen quaternion/inverse vs closed forms) differs, ~1e-15 relative.
+    EXPECT_LT(max_abs_diff(fast, ref), 1e-10) << "seed " << seed;
+    EXPECT_GT(st.pairs, 0);
+    EXPECT_GT(st.intersections, 0);
+    const int C = 3 + c.F + 2;
+    double mean_alpha = 0;
+    for (std::size_t p = 0; p < ref.size() / std::size_t(C); ++p)
+      mean_alpha += ref[p * std::size_t(C) + std::size_t(C - 1)];
+    EXPECT_GT(mean_alpha / double(ref.size() / std::size_t(C)), 0.05) << "scene too empty to test anything";
+  }
+}
+
+// Reference gradients: central differences of the reference rasterizer; analytic: the op's backward (double).
+TEST_P(RasterizeVsReference, GradientsAgree) {
+  const Case c = GetParam();
+  const SceneTensors s = random_scene(c.n, c.K, c.F, 11, c.delta, c.scale);
+  const geom::Camera cam = test_camera(24, 20);
+  RasterizeOptions opt;
+  opt.antialiased = c.antialiased;
+  opt.background = c.bg;
+  const int C = 3 + c.F + 2;
+  Tensord wts(Shape{20, 24, C});
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> U(-1, 1);
+  for (Index k = 0; k < wts.numel(); ++k) wts[k] = U(rng);
+  std::vector<Tensord> in = as_inputs(s);
+  Taped tape;
+  std::vector<Vard> x;
+  for (auto& t : in) x.push_back(tape.input(t));
+  Vard out = render_inputs(x, !s.features.empty(), !s.delta.empty(), cam, opt);
+  tape.backward(ad::sum(out * tape.constant(wts)));
+  auto loss_of = [&](const std::vector<Tensord>& v) {
+    SceneTensors t;
+    t.means = v[0], t.log_scales = v[1], t.quats = v[2], t.opacity_logits = v[3], t.sh = v[4];
+    std::size_t k = 5;
+    if (!s.features.empty()) t.features = v[k++];
+    if (!s.delta.empty()) t.delta = v[k];
+    const std::vector<double> img = reference_render(t, cam, opt);
+    double L = 0;
+    for (std::size_t i = 0; i < img.size(); ++i) L += wts[Index(i)] * img[i];
+    return L;
+  };
+  const double eps = 1e-6;
+  for (std::size_t a = 0; a < in.size(); ++a) {
+    const ad::TensorRef<double> g = x[a].grad();
+    for (Index e = 0; e < in[a].numel(); ++e) {
+      std::vector<Tensord> p = in, m = in;
+      p[a][e] += eps;
+      m[a][e] -= eps;
+      const double num = (loss_of(p) - loss_of(m)) / (2 * eps);
+      const double ana = g.empty() ? 0.0 : g[e];
+      // Central differences: truncation O(eps²) and cancellation ~1e-16·|L|/eps ≈ 1e-9 with |L| ~ 10.
+      EXPECT_NEAR(ana, num, 2e-6 + 1e-5 * std::abs(num)) << "input " << a << " element " << e;
+    }
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Scenes, RasterizeVsReference,
+                         ::testing::Values(Case{20, 1, 0, false, false, 0.08, {0, 0, 0}},
+                                           Case{20, 16, 2, true, false, 0.08, {0.2, 0.5, 0.9}},
+                                           Case{16, 9, 1, true, true, 0.12, {0, 0, 0}},
+                                           Case{12, 4, 0, false, false, 0.3, {0.1, 0.1, 0.1}}));
+
+TEST(Rasterize, DenseSceneMatchesReferenceIncludingEarlyStop) {
+  // Many overlapping, opaque Gaussians: most pixels stop at T ≤ 1e-4 and the 0.99 clamp is active.
+  SceneTensors s = random_scene(300, 4, 1, 3, false, 0.25);
+  for (Index i = 0; i < s.opacity_logits.numel(); ++i) s.opacity_logits[i] = 6.0;
+  const geom::Camera cam = test_camera(48, 40);
+  const std::vector<double> fast = fast_render(s, cam, {}), ref = reference_render(s, cam, {});
+  EXPECT_LT(max_abs_diff(fast, ref), 1e-10);  // round-off only (double, same order)
+  const int C = 3 + 1 + 2;
+  int stopped = 0;
+  for (std::size_t p = 0; p < fast.size() / C; ++p) stopped += fast[p * C + C - 1] > 1 - 1e-3;
+  EXPECT_GT(stopped, 100);
+}
+
+TEST(Rasterize, FloatMatchesDouble) {
+  const SceneTensors s = random_scene(40, 9, 2, 7, false);
+  const geom::Camera cam = test_camera(40, 36);
+  const std::vector<double> ref = reference_render(s, cam, {});
+  ad::Tapef tape;
+  auto f = [](const Tensord& t) { return t.cast<float>(); };
+  ad::Tensorf m = f(s.means), l = f(s.log_scales), q = f(s.quats), o = f(s.opacity_logits), sh = f(s.sh),
+              fe = f(s.features);
+  GaussianVars<float> g{tape.constant(m), tape.constant(l),  tape.constant(q),
+                        tape.constant(o), tape.constant(sh), tape.constant(fe)};
+  ad::Varf out = rasterize(g, cam, ad::Varf());
+  // float32 round-off ~1e-6 relative; a pixel whose α sits within round-off of 1/255 may flip by ≤ 1/255·|c|, so
+  // compare the mean error and allow rare flips in the maximum.
+  double sum = 0, mx = 0;
+  for (Index k = 0; k < out.value().numel(); ++k) {
+    const double d = std::abs(double(out.value()[k]) - ref[std::size_t(k)]);
+    sum += d;
+    mx = std::max(mx, d);
+  }
+  EXPECT_LT(sum / double(out.value().numel()), 1e-5);
+  EXPECT_LT(mx, 2e-2);
+}
+
+// The shared gradient checker (double) on every parameter group, the camera included.
+TEST(Rasterize, GradientCheckEveryGroup) {
+  for (bool aa : {false, true}) {
+    const SceneTensors s = random_scene(8, 16, 2, 21, true, 0.1);
+    const geom::Camera cam = test_camera(20, 18);
+    RasterizeOptions opt;
+    opt.antialiased = aa;
+    opt.background = {0.3, 0.2, 0.1};
+    auto fn = [&](Taped&, std::span<const Vard> x) { return render_inputs(x, true, true, cam, opt); };
+    ad::GradCheckOptions go;
+    go.rtol = 1e-5;  // smooth away from the α ≥ 1/255 and T thresholds; central differences with eps = 1e-6
+    go.atol = 1e-7;
+    const ad::GradCheckResult r = ad::check_gradients(fn, as_inputs(s), go);
+    EXPECT_TRUE(r.ok) << "antialiased " << aa << "\n" << r.report;
+    EXPECT_GT(r.checked, 8 * (3 + 3 + 4 + 1 + 48 + 2));
+  }
+}
+
+TEST(Rasterize, DetachGeometryGivesGradientsToColoursOnly) {
+  const SceneTensors s = random_scene(10, 4, 2, 4, true);
+  const geom::Camera cam = test_camera(24, 20);
+  RasterizeOptions opt;
+  opt.detach_geometry = true;
+  std::vector<Tensord> in = as_inputs(s);
+  Taped tape;
+  std::vector<Vard> x;
+  for (auto& t : in) x.push_back(tape.input(t));
+  Vard out = render_inputs(x, true, true, cam, opt);
+  tape.backward(ad::sum(out));
+  for (int a : {0, 1, 2, 3, 6}) {
+    const auto g = x[std::size_t(a)].grad();
+    for (Index k = 0; k < g.numel(); ++k) EXPECT_EQ(g[k], 0.0) << "input " << a;
+  }
+  double fsum = 0;
+  for (Index k = 0; k < x[5].grad().numel(); ++k) fsum += std::abs(x[5].grad()[k]);
+  EXPECT_GT(fsum, 0);
+  // The image itself is unchanged by the option.
+  EXPECT_EQ(max_abs_diff(fast_render(s, cam, opt), fast_render(s, cam, {})), 0.0);
+}
+
+TEST(Rasterize, TransmittanceInUnitIntervalAndBehindCameraContributesNothing) {
+  SceneTensors s = random_scene(60, 4, 0, 9, false, 0.2);
+  const geom::Camera cam = test_camera(40, 36);
+  const std::vector<double> img = fast_render(s, cam, {});
+  const int C = 5;
+  for (std::size_t p = 0; p < img.size() / C; ++p) {
+    EXPECT_GE(img[p * C + 4], 0.0);
+    EXPECT_LE(img[p * C + 4], 1.0);
+  }
+  // Move Gaussian 5 behind the camera (z_c < 0, mirrored): the image equals the image without it.
+  SceneTensors behind = s, without = s;
+  behind.means[3 * 5] *= -1;
+  behind.means[3 * 5 + 1] *= -1;
+  behind.means[3 * 5 + 2] *= -1;
+  without.opacity_logits[5] = -50;  // o < 1/255: culled
+  EXPECT_EQ(max_abs_diff(fast_render(behind, cam, {}), fast_render(without, cam, {})), 0.0);
+  // Its gradient is zero.
+  std::vector<Tensord> in = as_inputs(behind);
+  Taped tape;
+  std::vector<Vard> x;
+  for (auto& t : in) x.push_back(tape.input(t));
+  tape.backward(ad::sum(render_inputs(x, false, false, cam, {})));
+  for (std::size_t a = 0; a < 5; ++a) {
+    const auto g = x[a].grad();
+    const Index cols = g.numel() / 60;
+    for (Index k = 0; k < cols; ++k) EXPECT_EQ(g[5 * cols + k], 0.0) << "input " << a;
+  }
+}
+
+TEST(Rasterize, PermutingGaussiansDoesNotChangeTheImage) {
+  const SceneTensors s = random_scene(50, 9, 3, 13, false, 0.15);
+  const geom::Camera cam = test_camera(40, 36);
+  std::vector<int> perm(50);
+  std::iota(perm.begin(), perm.end(), 0);
+  std::shuffle(perm.begin(), perm.end(), std::mt19937_64(3));
+  SceneTensors p = s;
+  auto permute = [&](const Tensord& src, Tensord& dst) {
+    const Index cols = src.numel() / 50;
+    for (int i = 0; i < 50; ++i)
+      for (Index k = 0; k < cols; ++k) dst[i * cols + k] = src[perm[std::size_t(i)] * cols + k];
+  };
+  permute(s.means, p.means);
+  permute(s.log_scales, p.log_scales);
+  permute(s.quats, p.quats);
+  permute(s.opacity_logits, p.opacity_logits);
+  permute(s.sh, p.sh);
+  permute(s.features, p.features);
+  // Depths are distinct, so the blending order is the same: identical sums, bit for bit.
+  EXPECT_EQ(max_abs_diff(fast_render(s, cam, {}), fast_render(p, cam, {})), 0.0);
+}
+
+TEST(Rasterize, GradientsAreIdenticalAcrossThreadCounts) {
+  const SceneTensors s = random_scene(400, 4, 2, 17, true, 0.1);
+  const geom::Camera cam = test_camera(96, 80);
+  auto grads = [&](int threads) {
+    omp_set_num_threads(threads);
+    std::vector<Tensord> in = as_inputs(s);
+    Taped tape;
+    std::vector<Vard> x;
+    for (auto& t : in) x.push_back(tape.input(t));
+    tape.backward(ad::sum(render_inputs(x, true, true, cam, {})));
+    std::vector<double> all;
+    for (auto& v : x) all.insert(all.end(), v.grad().data(), v.grad().data() + v.grad().numel());
+    return all;
+  };
+  const int prev = omp_get_max_threads();
+  const std::vector<double> a = grads(1), b = grads(2), c = grads(2);
+  omp_set_num_threads(prev);
+  EXPECT_EQ(a, b);  // per-intersection slots summed in tile order, camera in fixed blocks
+  EXPECT_EQ(b, c);
+}
+
+TEST(Rasterize, SteadyStateMakesNoArenaAllocation) {
+  const SceneTensors s = random_scene(300, 9, 4, 23, true, 0.1);
+  const geom::Camera cam = test_camera(80, 64);
+  std::vector<Tensord> in = as_inputs(s);
+  Taped tape;
+  std::int64_t after_warmup = 0;
+  for (int step = 0; step < 4; ++step) {
+    tape.reset();
+    std::vector<Vard> x;
+    for (auto& t : in) x.push_back(tape.input(t));
+    tape.backward(ad::sum(render_inputs(x, true, true, cam, {})));
+    if (step == 1) after_warmup = tape.arena().system_allocations();
+  }
+  // Scratch, saved state and gradient slots all live in the tape's arena, reused after the first steps.
+  EXPECT_EQ(tape.arena().system_allocations(), after_warmup);
+}
+
+TEST(Rasterize, RejectsBadShapes) {
+  Taped tape;
+  Tensord m(Shape{3, 3}), l(Shape{3, 3}), q(Shape{3, 3}), o(Shape{3}), sh(Shape{3, 1, 3});
+  GaussianVars<double> g{tape.constant(m), tape.constant(l), tape.constant(q), tape.constant(o), tape.constant(sh), {}};
+  EXPECT_THROW(
+      {
+        try {
+          rasterize(g, test_camera(), Vard());
+        } catch (const std::invalid_argument& e) {
+          EXPECT_THAT(e.what(), ::testing::HasSubstr("quats must be [3, 4], got [3, 3]"));
+          throw;
+        }
+      },
+      std::invalid_argument);
+  RasterizeOptions bad;
+  bad.sh_degree = 5;
+  EXPECT_FALSE(bad.validate().empty());
+}
+
+}  // namespace
+}  // namespace mvhr::splat

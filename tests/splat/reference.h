@@ -1,0 +1,180 @@
+// A slow, obviously correct 3DGS reference rasterizer for the tests: double precision, no tiles, no boxes; every
+// pixel loops over all Gaussians in (depth, index) order. Written independently of splat/rasterize.cc (Eigen
+// quaternions, Eigen inverses, geom::perturb_camera, the 3DGS SH formula spelled out).
+#pragma once
+
+#include <Eigen/Dense>
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <random>
+#include <vector>
+
+#include "autodiff/tensor.h"
+#include "geom/camera.h"
+#include "geom/projection.h"
+#include "splat/rasterize.h"
+#include "splat/sh.h"
+
+namespace mvhr::splat::testing {
+
+// The op's inputs as tensors, in the order the tests hand them to check_gradients.
+struct SceneTensors {
+  ad::Tensord means, log_scales, quats, opacity_logits, sh, features, delta;  // features/delta may be empty
+};
+
+inline Eigen::Vector3d ref_sh_colour(int degree, const double* sh, const Eigen::Vector3d& d) {
+  const double x = d.x(), y = d.y(), z = d.z();
+  Eigen::Vector3d r;
+  for (int c = 0; c < 3; ++c) {
+    auto s = [&](int k) { return sh[3 * k + c]; };
+    double v = kShC0 * s(0);
+    if (degree > 0) v += -kShC1 * y * s(1) + kShC1 * z * s(2) - kShC1 * x * s(3);
+    if (degree > 1) {
+      const double xx = x * x, yy = y * y, zz = z * z, xy = x * y, yz = y * z, xz = x * z;
+      v += kShC2[0] * xy * s(4) + kShC2[1] * yz * s(5) + kShC2[2] * (2 * zz - xx - yy) * s(6) + kShC2[3] * xz * s(7) +
+           kShC2[4] * (xx - yy) * s(8);
+      if (degree > 2)
+        v += kShC3[0] * y * (3 * xx - yy) * s(9) + kShC3[1] * xy * z * s(10) +
+             kShC3[2] * y * (4 * zz - xx - yy) * s(11) + kShC3[3] * z * (2 * zz - 3 * xx - 3 * yy) * s(12) +
+             kShC3[4] * x * (4 * zz - xx - yy) * s(13) + kShC3[5] * z * (xx - yy) * s(14) +
+             kShC3[6] * x * (xx - 3 * yy) * s(15);
+    }
+    r[c] = std::max(0.0, v + 0.5);
+  }
+  return r;
+}
+
+// The reference image [H, W, 3 + F + 2] (RenderLayout order).
+inline std::vector<double> reference_render(const SceneTensors& s, const geom::Camera& cam0,
+                                            const RasterizeOptions& opt) {
+  geom::Camera cam = cam0;
+  if (!s.delta.empty()) {
+    geom::Vector6d d;
+    for (int k = 0; k < 6; ++k) d[k] = s.delta[k];
+    cam = geom::perturb_camera(cam0, d);
+  }
+  const int n = int(s.means.rows()), K = int(s.sh.shape()[1]);
+  const int F = s.features.empty() ? 0 : int(s.features.cols());
+  int degree = 0;
+  while ((degree + 1) * (degree + 1) < K) ++degree;
+  if (opt.sh_degree >= 0) degree = opt.sh_degree;
+  struct G {
+    Eigen::Vector2d mean;
+    Eigen::Matrix2d conic;
+    double o, z;
+    std::vector<double> colour;
+    int index;
+  };
+  std::vector<G> gs;
+  const Eigen::Vector3d center = cam.center();
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d m(s.means[3 * i], s.means[3 * i + 1], s.means[3 * i + 2]);
+    const Eigen::Vector3d p = cam.R * m + cam.t;
+    if (p.z() <= kNear) continue;
+    const Eigen::Matrix3d Rq =
+        Eigen::Quaterniond(s.quats[4 * i], s.quats[4 * i + 1], s.quats[4 * i + 2], s.quats[4 * i + 3])
+            .normalized()
+            .toRotationMatrix();
+    Eigen::Vector3d sc;
+    for (int k = 0; k < 3; ++k) sc[k] = std::exp(s.log_scales[3 * i + k]);
+    const Eigen::Matrix3d Sigma = Rq * sc.array().square().matrix().asDiagonal() * Rq.transpose();
+    const Eigen::Matrix3d Sc = cam.R * Sigma * cam.R.transpose();
+    const double W = cam.width, H = cam.height;
+    const double tx = 0.5 * W / cam.fx, ty = 0.5 * H / cam.fy;
+    const double ux = std::clamp(p.x() / p.z(), -(cam.cx / cam.fx + 0.3 * tx), (W - cam.cx) / cam.fx + 0.3 * tx);
+    const double uy = std::clamp(p.y() / p.z(), -(cam.cy / cam.fy + 0.3 * ty), (H - cam.cy) / cam.fy + 0.3 * ty);
+    Eigen::Matrix<double, 2, 3> J;
+    J << cam.fx / p.z(), 0, -cam.fx * ux / p.z(), 0, cam.fy / p.z(), -cam.fy * uy / p.z();
+    const Eigen::Matrix2d S2raw = J * Sc * J.transpose();
+    const Eigen::Matrix2d S2 = S2raw + kDilation * Eigen::Matrix2d::Identity();
+    const double comp = opt.antialiased ? std::sqrt(std::max(0.0, S2raw.determinant() / S2.determinant())) : 1.0;
+    const double o = comp / (1 + std::exp(-s.opacity_logits[i]));
+    if (o < kAlphaMin) continue;
+    G g;
+    g.mean = Eigen::Vector2d(cam.fx * p.x() / p.z() + cam.cx, cam.fy * p.y() / p.z() + cam.cy);
+    g.conic = S2.inverse();
+    g.o = o;
+    g.z = p.z();
+    g.index = i;
+    const Eigen::Vector3d rgb = ref_sh_colour(degree, s.sh.data() + 3 * K * i, (m - center).normalized());
+    g.colour = {rgb[0], rgb[1], rgb[2]};
+    for (int f = 0; f < F; ++f) g.colour.push_back(s.features[F * i + f]);
+    g.colour.push_back(p.z());
+    gs.push_back(g);
+  }
+  std::sort(gs.begin(), gs.end(),
+            [](const G& a, const G& b) { return a.z < b.z || (a.z == b.z && a.index < b.index); });
+  const int D = 3 + F + 1, C = D + 1;
+  std::vector<double> img(std::size_t(cam.width) * cam.height * C, 0.0);
+  for (int r = 0; r < cam.height; ++r)
+    for (int c = 0; c < cam.width; ++c) {
+      double T = 1;
+      double* o = &img[(std::size_t(r) * cam.width + c) * C];
+      for (const G& g : gs) {
+        const Eigen::Vector2d d = g.mean - Eigen::Vector2d(c + 0.5, r + 0.5);
+        const double sigma = 0.5 * d.dot(g.conic * d);
+        if (sigma < 0) continue;
+        const double alpha = std::min(kAlphaMax, g.o * std::exp(-sigma));
+        if (alpha < kAlphaMin) continue;
+        if (T * (1 - alpha) <= kTransmittanceMin) break;
+        for (int k = 0; k < D; ++k) o[k] += alpha * T * g.colour[std::size_t(k)];
+        T *= 1 - alpha;
+      }
+      for (int k = 0; k < 3; ++k) o[k] += T * opt.background[std::size_t(k)];
+      o[D] = 1 - T;
+    }
+  return img;
+}
+
+// A seeded random scene in front of `cam`: some Gaussians behind the camera and some off-image.
+inline SceneTensors random_scene(int n, int K, int F, std::uint64_t seed, bool with_delta, double scale = 0.08) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> U(0, 1);
+  std::normal_distribution<double> N01(0, 1);
+  SceneTensors s;
+  s.means = ad::Tensord(ad::Shape{n, 3});
+  s.log_scales = ad::Tensord(ad::Shape{n, 3});
+  s.quats = ad::Tensord(ad::Shape{n, 4});
+  s.opacity_logits = ad::Tensord(ad::Shape{n});
+  s.sh = ad::Tensord(ad::Shape{n, K, 3});
+  for (int i = 0; i < n; ++i) {
+    const double z = 1.5 + 2.5 * U(rng);
+    s.means[3 * i] = (U(rng) * 1.3 - 0.65) * z * 0.8;
+    s.means[3 * i + 1] = (U(rng) * 1.3 - 0.65) * z * 0.8;
+    s.means[3 * i + 2] = z;
+    for (int k = 0; k < 3; ++k) s.log_scales[3 * i + k] = std::log(scale) + 0.4 * N01(rng);
+    for (int k = 0; k < 4; ++k) s.quats[4 * i + k] = N01(rng);
+    const double o = 0.15 + 0.75 * U(rng);
+    s.opacity_logits[i] = std::log(o / (1 - o));
+    for (int k = 0; k < K; ++k)
+      for (int c = 0; c < 3; ++c) s.sh[(i * K + k) * 3 + c] = (k == 0 ? 1.0 : 0.3) * (U(rng) * 2 - 1);
+  }
+  if (n > 2) s.means[3 * 1 + 2] = -1.0;  // behind the camera
+  if (F > 0) {
+    s.features = ad::Tensord(ad::Shape{n, F});
+    for (ad::Index k = 0; k < s.features.numel(); ++k) s.features[k] = U(rng) * 2 - 1;
+  }
+  if (with_delta) {
+    s.delta = ad::Tensord(ad::Shape{6});
+    for (int k = 0; k < 6; ++k) s.delta[k] = 0.02 * (U(rng) * 2 - 1);
+  }
+  return s;
+}
+
+inline geom::Camera test_camera(int width = 40, int height = 36) {
+  geom::Camera c;
+  c.name = "test";
+  c.width = width;
+  c.height = height;
+  c.fx = 0.9 * width;
+  c.fy = 0.95 * width;
+  c.cx = 0.5 * width + 0.7;
+  c.cy = 0.5 * height - 0.4;
+  c.R = Eigen::AngleAxisd(0.05, Eigen::Vector3d(0.3, 1, 0.1).normalized()).toRotationMatrix();
+  c.t = Eigen::Vector3d(0.02, -0.03, 0.1);
+  return c;
+}
+
+}  // namespace mvhr::splat::testing
