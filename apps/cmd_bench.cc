@@ -3,6 +3,8 @@
 #include <omp.h>
 
 #include <Eigen/Core>
+#include <algorithm>
+#include <functional>
 #include <iostream>
 #include <sstream>
 
@@ -26,15 +28,21 @@ std::vector<std::string> split_commas(const std::string& s) {
   return out;
 }
 
-int bench_autodiff(std::span<const std::string> args) {
+// A suite of named cases, each built by make(name) as a step closure, timed by bench::time_it.
+struct CaseSuite {
+  std::string name, summary;
+  std::vector<std::string> cases;
+  std::function<std::function<void()>(const std::string&)> make;
+  std::string default_reps, default_warmup;
+};
+
+int run_case_suite(const CaseSuite& suite, std::span<const std::string> args) {
   std::string names;
-  for (const auto& n : bench::autodiff_case_names()) names += "  " + n + "\n";
-  ArgParser p("mvhr bench autodiff",
-              "Times the autodiff cases (float32): MLP 128-256-256-64 training steps, the prototype contrastive\n"
-              "loss, and 6D rotations + the SMPL kinematic chain; medians after a warm-up.");
+  for (const auto& n : suite.cases) names += "  " + n + "\n";
+  ArgParser p("mvhr bench " + suite.name, suite.summary);
   p.option("cases", "A,B", "comma-separated case names (default: all)")
-      .option("reps", "N", "timed repetitions per case", "7")
-      .option("warmup", "N", "untimed repetitions first", "2")
+      .option("reps", "N", "timed repetitions per case", suite.default_reps)
+      .option("warmup", "N", "untimed repetitions first", suite.default_warmup)
       .option("threads", "N", "OpenMP/Eigen threads", "2")
       .option("out", "FILE", "also write the JSON here")
       .epilog("cases:\n" + names);
@@ -44,20 +52,18 @@ int bench_autodiff(std::span<const std::string> args) {
   if (reps < 1) throw UsageError("--reps must be >= 1, got " + std::to_string(reps));
   if (warmup < 0) throw UsageError("--warmup must be >= 0, got " + std::to_string(warmup));
   if (threads < 1) throw UsageError("--threads must be >= 1, got " + std::to_string(threads));
-  std::vector<std::string> cases = a.has("cases") ? split_commas(a.get("cases")) : bench::autodiff_case_names();
-  for (const auto& c : cases) {
-    bool known = false;
-    for (const auto& n : bench::autodiff_case_names()) known = known || n == c;
-    if (!known) throw UsageError("--cases: unknown case '" + c + "'; known: " + names);
-  }
+  const std::vector<std::string> cases = a.has("cases") ? split_commas(a.get("cases")) : suite.cases;
+  for (const auto& c : cases)
+    if (std::find(suite.cases.begin(), suite.cases.end(), c) == suite.cases.end())
+      throw UsageError("--cases: unknown case '" + c + "'; known:\n" + names);
   bench::set_threads(int(threads));
   nlohmann::json results = nlohmann::json::array();
   for (const auto& name : cases) {
-    MVHR_LOG(INFO) << "bench autodiff: " << name << " (" << reps << " reps)";
-    auto step = bench::make_autodiff_case(name);
+    MVHR_LOG(INFO) << "bench " << suite.name << ": " << name << " (" << reps << " reps)";
+    auto step = suite.make(name);
     results.push_back(bench::time_it(name, step, int(reps), int(warmup)).to_json());
   }
-  nlohmann::json out = {{"suite", "autodiff"},
+  nlohmann::json out = {{"suite", suite.name},
                         {"threads", threads},
                         {"eigen_simd", Eigen::SimdInstructionSetsInUse()},
                         {"results", results}};
@@ -67,43 +73,22 @@ int bench_autodiff(std::span<const std::string> args) {
   return 0;
 }
 
+int bench_autodiff(std::span<const std::string> args) {
+  return run_case_suite({"autodiff",
+                         "Times the autodiff cases (float32): MLP 128-256-256-64 training steps, the prototype "
+                         "contrastive\nloss, and 6D rotations + the SMPL kinematic chain; medians after a warm-up.",
+                         bench::autodiff_case_names(), bench::make_autodiff_case, "7", "2"},
+                        args);
+}
+
 int bench_smpl(std::span<const std::string> args) {
-  std::string names;
-  for (const auto& n : bench::smpl_case_names()) names += "  " + n + "\n";
-  ArgParser p("mvhr bench smpl",
-              "Times the SMPL body model (float32, random SMPL-shaped arrays: 6890 vertices, 207 pose blend shapes,\n"
-              "10 betas; 6D pose, translation, scale) for 1, 4 and 16 persons, forward and forward + backward.");
-  p.option("cases", "A,B", "comma-separated case names (default: all)")
-      .option("reps", "N", "timed repetitions per case", "20")
-      .option("warmup", "N", "untimed repetitions first", "3")
-      .option("threads", "N", "OpenMP/Eigen threads", "2")
-      .option("out", "FILE", "also write the JSON here")
-      .epilog("cases:\n" + names);
-  const ParsedArgs a = p.parse(args);
-  if (a.help_requested()) return print_help(p);
-  const long long reps = a.get_int("reps"), warmup = a.get_int("warmup"), threads = a.get_int("threads");
-  if (reps < 1) throw UsageError("--reps must be >= 1, got " + std::to_string(reps));
-  if (warmup < 0) throw UsageError("--warmup must be >= 0, got " + std::to_string(warmup));
-  if (threads < 1) throw UsageError("--threads must be >= 1, got " + std::to_string(threads));
-  std::vector<std::string> cases = a.has("cases") ? split_commas(a.get("cases")) : bench::smpl_case_names();
-  for (const auto& c : cases) {
-    bool known = false;
-    for (const auto& n : bench::smpl_case_names()) known = known || n == c;
-    if (!known) throw UsageError("--cases: unknown case '" + c + "'; known: " + names);
-  }
-  bench::set_threads(int(threads));
-  nlohmann::json results = nlohmann::json::array();
-  for (const auto& name : cases) {
-    MVHR_LOG(INFO) << "bench smpl: " << name << " (" << reps << " reps)";
-    auto step = bench::make_smpl_case(name);
-    results.push_back(bench::time_it(name, step, int(reps), int(warmup)).to_json());
-  }
-  nlohmann::json out = {
-      {"suite", "smpl"}, {"threads", threads}, {"eigen_simd", Eigen::SimdInstructionSetsInUse()}, {"results", results}};
-  const std::string text = out.dump(1);
-  std::cout << text << std::endl;
-  if (auto path = a.get_optional("out")) write_file_atomic(*path, text + "\n");
-  return 0;
+  return run_case_suite(
+      {"smpl",
+       "Times the SMPL body model (float32, random SMPL-shaped arrays: 6890 vertices, 207 pose blend "
+       "shapes,\n10 betas; 6D pose, translation, scale) for 1, 4 and 16 persons, forward and forward + "
+       "backward.",
+       bench::smpl_case_names(), bench::make_smpl_case, "20", "3"},
+      args);
 }
 
 }  // namespace
