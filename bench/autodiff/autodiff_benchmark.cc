@@ -1,37 +1,8 @@
 // Google Benchmark for the autodiff cases (same code as `mvhr bench autodiff`).
 //   build/autodiff_benchmark --benchmark_filter=mlp65536_train
-#include <benchmark/benchmark.h>
-
-#include "bench/alloc_counter.h"
 #include "bench/autodiff/autodiff_cases.h"
-#include "bench/bench_util.h"
-
-namespace {
-
-void run_case(benchmark::State& state, const std::string& name) {
-  mvhr::bench::set_threads(2);
-  auto step = mvhr::bench::make_autodiff_case(name);
-  step();  // warm-up: first touch of the arena and Eigen's buffers
-  step();
-  const auto a0 = mvhr::bench::allocation_count();
-  for (auto _ : state) {
-    step();
-    benchmark::ClobberMemory();
-  }
-  state.counters["allocs_per_step"] =
-      benchmark::Counter(double(mvhr::bench::allocation_count() - a0) / double(state.iterations()));
-}
-
-}  // namespace
+#include "bench/gbench_cases.h"
 
 int main(int argc, char** argv) {
-  for (const std::string& name : mvhr::bench::autodiff_case_names())
-    benchmark::RegisterBenchmark(name.c_str(), [name](benchmark::State& s) { run_case(s, name); })
-        ->Unit(benchmark::kMillisecond)
-        ->MinWarmUpTime(0.2)
-        ->UseRealTime();
-  benchmark::Initialize(&argc, argv);
-  benchmark::RunSpecifiedBenchmarks();
-  benchmark::Shutdown();
-  return 0;
+  return mvhr::bench::run_gbench_cases(argc, argv, mvhr::bench::autodiff_case_names(), mvhr::bench::make_autodiff_case);
 }
