@@ -16,6 +16,11 @@ CrossModalFusion<T>::CrossModalFusion(ad::ParameterStore<T>& store, const std::s
   for (int h : o.hidden) spec.dims.push_back(h);
   spec.dims.push_back(F);
   mlp_ = ad::Mlp<T>(store, name, spec, seed);
+  // The residual starts at zero (last layer zero), so f̃ = f at initialisation and the stage-1 decoding is intact
+  // when stage 2 starts from its checkpoint.
+  const std::string last = name + ".layers." + std::to_string(spec.dims.size() - 2);
+  store.get(last + ".weight").value.fill(T(0));
+  if (auto* b = store.find(last + ".bias")) b->value.fill(T(0));
 }
 
 template <class T>

@@ -51,6 +51,12 @@ TEST(CrossModalFusion, ResidualPerTokenWithViewWeights) {
   CrossModalFusion<double> fuse(store, "fuse_mlp", 3, 2, o, 1);
   ad::Taped tape;
   const ad::Tensord f = ad::random_tensor(ad::Shape{3, 3}, 1), g = ad::random_tensor(ad::Shape{2, 2}, 2);
+  // At initialisation the residual is zero (last layer zero): f̃ = f, so stage 2 starts from stage 1's decoding.
+  const ad::Vard init = fuse.forward(tape, tape.constant(f), tape.constant(g), std::vector<std::int32_t>{0, 2});
+  for (int k = 0; k < 9; ++k) EXPECT_EQ(init.value()[k], f[k]);
+  // Trained-like parameters for the rest of the test.
+  std::uint64_t seed = 10;
+  for (ad::Parameter<double>* q : store.all()) q->value = ad::random_tensor(q->value.shape(), seed++);
   // Token 1 has two identical samples: with δ = 0 its update equals one sample's MLP output (weights ½ + ½).
   ad::Tensord g2(ad::Shape{2, 2}, {g[0], g[1], g[0], g[1]});
   const ad::Vard two = fuse.forward(tape, tape.constant(f), tape.constant(g2), std::vector<std::int32_t>{1, 1});
