@@ -1,4 +1,5 @@
 #include "train/stage2.h"
+#include "train/stage2_model.h"
 
 #include <omp.h>
 
@@ -26,22 +27,12 @@
 
 namespace mvhr::train {
 
-namespace {
-
 using ad::Index;
 using ad::Tensorf;
 using ad::Varf;
 
-// A scene with everything stage 2 needs that does not change during training.
-struct Stage2Scene {
-  Stage1Scene s1;
-  fusion::Samples samples;             // every visible (token, view) pair, all tokens
-  std::vector<std::int32_t> labels3d;  // per token: majority instance id over its visible projections (0 none)
-  std::vector<std::vector<std::int32_t>> instance_pixels;  // per view: pixels with an instance id > 0
-  std::vector<std::int32_t> person3d;  // per token: ground-truth person within eval.distance (eval scenes)
-};
-
-std::vector<const fusion::RowMatrixXf*> maps_of(const ViewData& v, const SamplingOptions& o, const std::string& where) {
+static std::vector<const fusion::RowMatrixXf*> maps_of(const ViewData& v, const SamplingOptions& o,
+                                                       const std::string& where) {
   std::vector<const fusion::RowMatrixXf*> m;
   if (o.use_pose) {
     if (v.pose.cols() == 0)
@@ -109,43 +100,29 @@ Stage2Scene make_stage2_scene(const Stage2Options& o, const std::string& dir, co
   return c;
 }
 
-std::vector<Stage2Scene> load_scenes(const Stage2Options& o, const std::string& split, int max,
-                                     const smpl::BodyModel<double>* model) {
+std::vector<Stage2Scene> load_stage2_scenes(const Stage2Options& o, const std::string& split, int max,
+                                            const smpl::BodyModel<double>* model) {
   return load_scenes_parallel<Stage2Scene>(o.data.dir, read_split(o.data.dir, split, max),
                                            [&](const std::string& dir) { return make_stage2_scene(o, dir, model); });
 }
 
-// The networks of stage 2.
-struct Model {
-  ad::ParameterStore<float> store;
-  fusion::GaussianHead<float> head;
-  fusion::CrossModalFusion<float> fuse;
-  ad::Mlp<float> embed, proj;
-  Model(const Stage2Options& o, Index F, Index G) {
-    const std::uint64_t seed = std::uint64_t(o.train.seed);
-    head = fusion::GaussianHead<float>(store, "gaussian_head", F, o.head, o.fusion.sigma, seed);
-    if (o.enhance) fuse = fusion::CrossModalFusion<float>(store, "fuse_mlp", F, G, o.cross_modal, seed + 1);
-    auto spec = [](Index in, const EmbedOptions& e) {
-      ad::MlpSpec s;
-      s.dims.push_back(in);
-      for (int h : e.hidden) s.dims.push_back(h);
-      s.dims.push_back(e.dim);
-      return s;
-    };
-    embed = ad::Mlp<float>(store, "embed_mlp", spec(F, o.embed), seed + 2);
-    proj = ad::Mlp<float>(store, "proj_mlp", spec(G, o.projection), seed + 3);
-  }
-};
+Stage2Model::Stage2Model(const Stage2Options& o, Index F, Index G) {
+  const std::uint64_t seed = std::uint64_t(o.train.seed);
+  head = fusion::GaussianHead<float>(store, "gaussian_head", F, o.head, o.fusion.sigma, seed);
+  if (o.enhance) fuse = fusion::CrossModalFusion<float>(store, "fuse_mlp", F, G, o.cross_modal, seed + 1);
+  auto spec = [](Index in, const EmbedOptions& e) {
+    ad::MlpSpec s;
+    s.dims.push_back(in);
+    for (int h : e.hidden) s.dims.push_back(h);
+    s.dims.push_back(e.dim);
+    return s;
+  };
+  embed = ad::Mlp<float>(store, "embed_mlp", spec(F, o.embed), seed + 2);
+  proj = ad::Mlp<float>(store, "proj_mlp", spec(G, o.projection), seed + 3);
+}
 
-struct Forward {
-  fusion::GaussianParams<float> g;
-  Varf e;                             // [T, D] unit embeddings
-  std::vector<std::int32_t> human;    // human tokens (h > τ_h under the pre-fusion head)
-  std::vector<std::int32_t> samples;  // indices into Stage2Scene::samples of human tokens
-};
-
-Forward forward(ad::Tapef& tape, const Model& m, const Stage2Scene& c, const Stage2Options& o) {
-  Forward out;
+Stage2Forward stage2_forward(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o) {
+  Stage2Forward out;
   const Varf f = tape.constant(c.s1.f), p = tape.constant(c.s1.p);
   {  // H from the current head on the un-enhanced features (a decision, no gradient)
     auto guard = tape.no_grad();
@@ -167,19 +144,105 @@ Forward forward(ad::Tapef& tape, const Model& m, const Stage2Scene& c, const Sta
     }
     ft = m.fuse.forward(tape, f, tape.constant_copy(gs.ref()), tok);
   }
+  out.ft = ft;
   out.g = m.head.forward(tape, ft, p);
   out.e = ad::l2_normalize_rows(m.embed.forward(tape, ft));
   return out;
 }
+
+// For the instance maps, tokens just below τ_h (silhouette borders) take the label of the nearest clustered token
+// within the link radius; the rendered human mask decides where a person is.
+static std::vector<std::int32_t> spread_labels(const Stage2Scene& c, const Stage2Forward& F,
+                                               const std::vector<std::int32_t>& labels,
+                                               const std::vector<std::int32_t>& cl, const Stage2Options& o) {
+  std::vector<std::int32_t> out = labels;
+  const Index T = c.s1.f.rows();
+  const float r2 = float(o.cluster.link_radius * o.cluster.link_radius);
+  for (Index t = 0; t < T; ++t) {
+    if (out[std::size_t(t)] > 0 || F.g.human.value()[t] < 0.5f * float(o.sampling.tau_h)) continue;
+    float best = r2;
+    for (std::size_t k = 0; k < F.human.size(); ++k) {
+      if (cl[k] <= 0) continue;
+      const Index u = F.human[k];
+      float d2 = 0;
+      for (int a = 0; a < 3; ++a)
+        d2 += (c.s1.p[t * 3 + a] - c.s1.p[u * 3 + a]) * (c.s1.p[t * 3 + a] - c.s1.p[u * 3 + a]);
+      if (d2 < best) best = d2, out[std::size_t(t)] = cl[k];
+    }
+  }
+  return out;
+}
+
+// Renders the one-hot of the token labels (0 = none) with the colour pass's weights; per pixel the arg-max where the
+// rendered human mask > 0.5.
+std::vector<scene::InstanceMap> render_instance_maps(ad::Tapef& tape, const fusion::GaussianParams<float>& g,
+                                                     const std::vector<std::int32_t>& labels,
+                                                     const std::vector<ViewData>& views) {
+  const Index T = g.human.shape()[0];
+  const int P = labels.empty() ? 0 : std::max(0, int(*std::max_element(labels.begin(), labels.end())));
+  Tensorf onehot(ad::Shape{T, P + 1});
+  for (Index t = 0; t < T; ++t) {
+    onehot[t * onehot.cols()] = g.human.value()[t];  // channel 0: the human mask
+    if (labels[std::size_t(t)] > 0) onehot[t * onehot.cols() + labels[std::size_t(t)]] = 1.f;
+  }
+  const Varf feat = tape.constant_copy(onehot.ref());
+  std::vector<scene::InstanceMap> maps;
+  for (const ViewData& v : views) {
+    const Varf out = splat::rasterize<float>({g.means, g.log_scales, g.quats, g.opacity_logits, g.sh, feat}, v.camera,
+                                             Varf(), splat::RasterizeOptions{});
+    const Index C = out.shape()[2];
+    scene::InstanceMap map = scene::InstanceMap::Zero(v.camera.height, v.camera.width);
+    for (int i = 0; i < v.camera.height; ++i)
+      for (int j = 0; j < v.camera.width; ++j) {
+        const float* px = out.value().data() + (Index(i) * v.camera.width + j) * C;
+        if (px[3] <= 0.5f || P == 0) continue;
+        int best = 0;
+        float bv = 0;
+        for (int k = 1; k <= P; ++k)
+          if (px[3 + k] > bv) bv = px[3 + k], best = k;
+        map(i, j) = std::uint16_t(best);
+      }
+    maps.push_back(std::move(map));
+  }
+  return maps;
+}
+
+SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o) {
+  tape.reset();
+  auto guard = tape.no_grad();
+  const Stage2Forward F = stage2_forward(tape, m, c, o);
+  const Index T = c.s1.f.rows(), D = F.e.shape()[1];
+  SceneInstances r;
+  r.labels.assign(std::size_t(T), 0);
+  Eigen::MatrixXf e(Index(F.human.size()), D);
+  Eigen::MatrixX3f x(Index(F.human.size()), 3);
+  Eigen::VectorXf w(Index(F.human.size()));
+  for (std::size_t k = 0; k < F.human.size(); ++k) {
+    const Index t = F.human[k];
+    for (Index d = 0; d < D; ++d) e(Index(k), d) = F.e.value()[t * D + d];
+    for (int a = 0; a < 3; ++a) x(Index(k), a) = c.s1.p[t * 3 + a];
+    w[Index(k)] = F.g.human.value()[t];
+  }
+  const std::vector<std::int32_t> cl = contrastive::cluster_embeddings(e, x, w, o.cluster);
+  int P = 0;
+  for (std::size_t k = 0; k < F.human.size(); ++k) {
+    r.labels[std::size_t(F.human[k])] = cl[k];
+    P = std::max(P, int(cl[k]));
+  }
+  r.view_maps = render_instance_maps(tape, F.g, spread_labels(c, F, r.labels, cl, o), c.s1.sample.views);
+  return r;
+}
+
+namespace {
 
 struct Losses {
   Varf total;
   std::map<std::string, double> values;
 };
 
-Losses stage2_loss(ad::Tapef& tape, const Model& m, const Stage2Scene& c, const Stage2Options& o, double ramp,
+Losses stage2_loss(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o, double ramp,
                    std::mt19937_64& rng) {
-  const Forward F = forward(tape, m, c, o);
+  const Stage2Forward F = stage2_forward(tape, m, c, o);
   const fusion::GaussianParams<float>& g = F.g;
   const SceneSample& s = c.s1.sample;
   splat::RasterizeOptions ro, re;
@@ -266,77 +329,6 @@ Losses stage2_loss(ad::Tapef& tape, const Model& m, const Stage2Scene& c, const 
 }
 
 // ---- instances and association --------------------------------------------------------------------------------
-
-struct SceneInstances {
-  std::vector<std::int32_t> labels;           // per token, 0..P
-  std::vector<scene::InstanceMap> view_maps;  // predicted instance maps
-};
-
-SceneInstances instances(ad::Tapef& tape, const Model& m, const Stage2Scene& c, const Stage2Options& o) {
-  tape.reset();
-  auto guard = tape.no_grad();
-  const Forward F = forward(tape, m, c, o);
-  const Index T = c.s1.f.rows(), D = F.e.shape()[1];
-  SceneInstances r;
-  r.labels.assign(std::size_t(T), 0);
-  Eigen::MatrixXf e(Index(F.human.size()), D);
-  Eigen::MatrixX3f x(Index(F.human.size()), 3);
-  Eigen::VectorXf w(Index(F.human.size()));
-  for (std::size_t k = 0; k < F.human.size(); ++k) {
-    const Index t = F.human[k];
-    for (Index d = 0; d < D; ++d) e(Index(k), d) = F.e.value()[t * D + d];
-    for (int a = 0; a < 3; ++a) x(Index(k), a) = c.s1.p[t * 3 + a];
-    w[Index(k)] = F.g.human.value()[t];
-  }
-  const std::vector<std::int32_t> cl = contrastive::cluster_embeddings(e, x, w, o.cluster);
-  int P = 0;
-  for (std::size_t k = 0; k < F.human.size(); ++k) {
-    r.labels[std::size_t(F.human[k])] = cl[k];
-    P = std::max(P, int(cl[k]));
-  }
-  // For the instance maps, tokens just below τ_h (silhouette borders) take the label of the nearest clustered
-  // token within the link radius; the rendered human mask decides where a person is.
-  std::vector<std::int32_t> render_labels = r.labels;
-  const float r2 = float(o.cluster.link_radius * o.cluster.link_radius);
-  for (Index t = 0; t < T; ++t) {
-    if (render_labels[std::size_t(t)] > 0 || F.g.human.value()[t] < 0.5f * float(o.sampling.tau_h)) continue;
-    float best = r2;
-    for (std::size_t k = 0; k < F.human.size(); ++k) {
-      if (cl[k] <= 0) continue;
-      const Index u = F.human[k];
-      float d2 = 0;
-      for (int a = 0; a < 3; ++a)
-        d2 += (c.s1.p[t * 3 + a] - c.s1.p[u * 3 + a]) * (c.s1.p[t * 3 + a] - c.s1.p[u * 3 + a]);
-      if (d2 < best) best = d2, render_labels[std::size_t(t)] = cl[k];
-    }
-  }
-  // Render the one-hot of ℓ with the colour weights; arg-max where the rendered human mask > 0.5.
-  Tensorf onehot(ad::Shape{T, std::max(1, P) + 1});
-  for (Index t = 0; t < T; ++t) {
-    onehot[t * onehot.cols()] = F.g.human.value()[t];  // channel 0: the human mask
-    if (render_labels[std::size_t(t)] > 0) onehot[t * onehot.cols() + render_labels[std::size_t(t)]] = 1.f;
-  }
-  const Varf feat = tape.constant_copy(onehot.ref());
-  const fusion::GaussianParams<float>& g = F.g;
-  for (const ViewData& v : c.s1.sample.views) {
-    const Varf out = splat::rasterize<float>({g.means, g.log_scales, g.quats, g.opacity_logits, g.sh, feat}, v.camera,
-                                             Varf(), splat::RasterizeOptions{});
-    const Index C = out.shape()[2];
-    scene::InstanceMap map = scene::InstanceMap::Zero(v.camera.height, v.camera.width);
-    for (int i = 0; i < v.camera.height; ++i)
-      for (int j = 0; j < v.camera.width; ++j) {
-        const float* px = out.value().data() + (Index(i) * v.camera.width + j) * C;
-        if (px[3] <= 0.5f || P == 0) continue;
-        int best = 0;
-        float bv = 0;
-        for (int k = 1; k <= P; ++k)
-          if (px[3 + k] > bv) bv = px[3 + k], best = k;
-        map(i, j) = std::uint16_t(best);
-      }
-    r.view_maps.push_back(std::move(map));
-  }
-  return r;
-}
 
 double purity(const std::vector<std::int32_t>& labels, const std::vector<std::int32_t>& person3d) {
   std::map<int, std::map<int, int>> counts;
@@ -516,9 +508,9 @@ Stage2Result run_stage2(const Stage2Options& o, const std::string& resolved_yaml
   run.write_provenance(o.train.seed, omp_get_max_threads(), {{"task", "stage2"}, {"init_from", o.init_from}});
   const smpl::BodyModel<double> body(smpl::load_smpl_model(o.data.body_model_path()));
   MVHR_LOG(INFO) << "stage2: loading " << o.data.dir;
-  std::vector<Stage2Scene> train_scenes = load_scenes(o, "train", o.data.max_train_scenes, nullptr);
+  std::vector<Stage2Scene> train_scenes = load_stage2_scenes(o, "train", o.data.max_train_scenes, nullptr);
   const Index F = train_scenes[0].s1.f.cols(), G = train_scenes[0].samples.g.cols();
-  Model m(o, F, G);
+  Stage2Model m(o, F, G);
   if (!resume) {
     const ad::Checkpoint c = ad::Checkpoint::load(o.init_from);
     const ad::InitFromReport r = ad::init_from(c, m.store);
@@ -549,14 +541,21 @@ Stage2Result run_stage2(const Stage2Options& o, const std::string& resolved_yaml
   const int max_eval = o.eval_split == "test"
                            ? o.data.max_test_scenes
                            : (o.eval_split == "val" ? o.data.max_val_scenes : o.data.max_train_scenes);
-  const std::vector<Stage2Scene> eval_scenes = load_scenes(o, o.eval_split, max_eval, &body);
-  eval::ViewIdentities ours, reid, noscl;
+  const std::vector<Stage2Scene> eval_scenes = load_stage2_scenes(o, o.eval_split, max_eval, &body);
+  eval::ViewIdentities ours, reid, noscl, oracle;
   std::vector<std::int32_t> all_labels, all_person;
   for (const Stage2Scene& c : eval_scenes) {
-    const SceneInstances inst = instances(tape, m, c, o);
+    const SceneInstances inst = scene_instances(tape, m, c, o);
     append(ours, c.s1.sample.name, ids_from_maps(c, inst.view_maps));
     append(reid, c.s1.sample.name, pose_reid(c));
     append(noscl, c.s1.sample.name, no_scl(c, std::uint64_t(o.train.seed) + 17));
+    {  // bound of the rendering: the 3D labels (instance-mask majority) rendered the same way
+      tape.reset();
+      auto guard = tape.no_grad();
+      const Stage2Forward F = stage2_forward(tape, m, c, o);
+      append(oracle, c.s1.sample.name,
+             ids_from_maps(c, render_instance_maps(tape, F.g, c.labels3d, c.s1.sample.views)));
+    }
     // Purity per scene (cluster ids are per scene): offset them to keep scenes apart.
     const std::int32_t off = all_labels.empty() ? 0 : *std::max_element(all_labels.begin(), all_labels.end());
     for (std::size_t t = 0; t < inst.labels.size(); ++t) {
@@ -578,10 +577,14 @@ Stage2Result run_stage2(const Stage2Options& o, const std::string& resolved_yaml
   fill(ours, res.ours);
   fill(reid, res.pose_reid);
   fill(noscl, res.no_scl);
+  fill(oracle, res.oracle);
   res.ours.purity = purity(all_labels, all_person);
   const nlohmann::json assoc = {
       {"methods",
-       {{"ours", assoc_json(res.ours)}, {"pose_reid", assoc_json(res.pose_reid)}, {"no_scl", assoc_json(res.no_scl)}}},
+       {{"ours", assoc_json(res.ours)},
+        {"pose_reid", assoc_json(res.pose_reid)},
+        {"no_scl", assoc_json(res.no_scl)},
+        {"oracle_labels", assoc_json(res.oracle)}}},
       {"split", o.eval_split},
       {"scenes", eval_scenes.size()},
       {"provenance", {{"git_revision", git_revision()}, {"config_hash", hash}, {"steps", lr.steps_done}}}};
@@ -595,6 +598,7 @@ Stage2Result run_stage2(const Stage2Options& o, const std::string& resolved_yaml
   row("ours (spatial contrastive embeddings)", res.ours, true);
   row("pose-aware ReID (pose.* descriptors, NN matching)", res.pose_reid, false);
   row("w/o SCL (shuffled per-view masks linked by tokens)", res.no_scl, false);
+  row("bound: 3D labels from the masks, rendered as ours", res.oracle, false);
   write_file_atomic(run.file("association.md"), table);
   return res;
 }

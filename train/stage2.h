@@ -109,7 +109,7 @@ struct Stage2Result {
   std::int64_t steps_done = 0;
   bool interrupted = false;
   double seconds = 0;
-  AssociationResult ours, pose_reid, no_scl;
+  AssociationResult ours, pose_reid, no_scl, oracle;  // oracle: the 3D labels rendered as ours (a bound)
 };
 
 // Trains from init_from and evaluates association on eval_split: writes association.json / association.md,

@@ -1,0 +1,66 @@
+// The stage-2 model as later stages use it: a scene's fixed inputs (tokens, map samples, 3D labels), the networks
+// (g_θ, fuse_mlp, embed_mlp, the projection head), the forward pass and the instances (clusters, instance maps).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "autodiff/nn.h"
+#include "fusion/cross_modal.h"
+#include "fusion/gaussian_head.h"
+#include "fusion/reproject.h"
+#include "scene/masks.h"
+#include "smpl/lbs.h"
+#include "train/stage1.h"
+#include "train/stage2.h"
+
+namespace mvhr::train {
+
+// A scene with everything stage 2 needs that does not change during training.
+struct Stage2Scene {
+  Stage1Scene s1;
+  fusion::Samples samples;             // every visible (token, view) pair, all tokens
+  std::vector<std::int32_t> labels3d;  // per token: majority instance id over its visible projections (0 none)
+  std::vector<std::vector<std::int32_t>> instance_pixels;  // per view: pixels with an instance id > 0
+  std::vector<std::int32_t> person3d;  // per token: ground-truth person within eval.distance (when a model is given)
+};
+
+// Loads a bundle; `model` (optional) gives person3d from the ground-truth bodies.
+Stage2Scene make_stage2_scene(const Stage2Options& o, const std::string& dir, const smpl::BodyModel<double>* model);
+std::vector<Stage2Scene> load_stage2_scenes(const Stage2Options& o, const std::string& split, int max,
+                                            const smpl::BodyModel<double>* model);
+
+// The networks of stage 2 ("gaussian_head.", "fuse_mlp.", "embed_mlp.", "proj_mlp." in one store).
+struct Stage2Model {
+  ad::ParameterStore<float> store;
+  fusion::GaussianHead<float> head;
+  fusion::CrossModalFusion<float> fuse;
+  ad::Mlp<float> embed, proj;
+  // F: token feature width, G: width of a sampled map vector.
+  Stage2Model(const Stage2Options& o, ad::Index F, ad::Index G);
+};
+
+struct Stage2Forward {
+  fusion::GaussianParams<float> g;    // decoded from the enhanced features
+  ad::Varf ft;                        // [T, F] enhanced features f̃
+  ad::Varf e;                         // [T, D] unit embeddings
+  std::vector<std::int32_t> human;    // human tokens (h > τ_h under the pre-fusion head)
+  std::vector<std::int32_t> samples;  // indices into Stage2Scene::samples of human tokens
+};
+Stage2Forward stage2_forward(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o);
+
+struct SceneInstances {
+  std::vector<std::int32_t> labels;           // per token, 0..P (clusters of the human tokens' embeddings)
+  std::vector<scene::InstanceMap> view_maps;  // predicted instance maps, one per view
+};
+// Clusters the human tokens' embeddings and renders the per-view instance maps (no gradient; resets the tape).
+SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o);
+
+// Renders the one-hot of token labels (0 = none) with the colour pass's weights; per pixel the arg-max where the
+// rendered human mask > 0.5.
+std::vector<scene::InstanceMap> render_instance_maps(ad::Tapef& tape, const fusion::GaussianParams<float>& g,
+                                                     const std::vector<std::int32_t>& labels,
+                                                     const std::vector<ViewData>& views);
+
+}  // namespace mvhr::train
