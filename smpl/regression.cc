@@ -1,0 +1,178 @@
+#include "smpl/regression.h"
+
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include "autodiff/op_helpers.h"
+#include "autodiff/ops.h"
+
+namespace mvhr::smpl {
+
+namespace {
+
+std::string check_pooling_options(const PersonPoolingOptions& o) {
+  for (std::size_t k = 0; k < o.hidden.size(); ++k)
+    if (o.hidden[k] <= 0) return "hidden[" + std::to_string(k) + "] = " + std::to_string(o.hidden[k]) + ": must be > 0";
+  if (o.token_dim <= 0) return "token_dim = " + std::to_string(o.token_dim) + ": must be > 0";
+  if (!(o.gamma > 0)) return "gamma = " + std::to_string(o.gamma) + ": must be > 0";
+  if (!(o.s_min >= 0)) return "s_min = " + std::to_string(o.s_min) + ": must be >= 0";
+  if (!(o.eps > 0)) return "eps = " + std::to_string(o.eps) + ": must be > 0";
+  return "";
+}
+
+std::string check_head_options(const SmplHeadOptions& o) {
+  for (std::size_t k = 0; k < o.hidden.size(); ++k)
+    if (o.hidden[k] <= 0) return "hidden[" + std::to_string(k) + "] = " + std::to_string(o.hidden[k]) + ": must be > 0";
+  if (!(o.scale_eps > 0 && o.scale_eps < 1))
+    return "scale_eps = " + std::to_string(o.scale_eps) + ": must be in (0, 1)";
+  if (o.num_betas < 1 || o.num_betas > 300) return "num_betas = " + std::to_string(o.num_betas) + ": must be in 1..300";
+  return "";
+}
+
+}  // namespace
+
+template <class T>
+std::vector<std::int32_t> PooledPersons<T>::valid_rows() const {
+  std::vector<std::int32_t> rows;
+  for (std::size_t p = 0; p < valid.size(); ++p)
+    if (valid[p]) rows.push_back(std::int32_t(p));
+  return rows;
+}
+
+// ---- PersonPooling ----------------------------------------------------------------------------------------------
+
+template <class T>
+PersonPooling<T>::PersonPooling(ad::ParameterStore<T>& store, const std::string& name, ad::Index feature_dim,
+                                const PersonPoolingOptions& o, std::uint64_t seed)
+    : options_(o), F_(feature_dim) {
+  if (std::string err = check_pooling_options(o); !err.empty())
+    throw std::invalid_argument("PersonPooling " + name + ": Invalid configuration. " + err);
+  if (feature_dim <= 0)
+    throw std::invalid_argument("PersonPooling " + name + ": feature_dim must be > 0, got " +
+                                std::to_string(feature_dim));
+  ad::MlpSpec spec;
+  spec.dims.push_back(feature_dim + 3);
+  for (int h : o.hidden) spec.dims.push_back(h);
+  spec.dims.push_back(o.token_dim);
+  mlp_ = ad::Mlp<T>(store, name, spec, seed);
+}
+
+template <class T>
+PooledPersons<T> PersonPooling<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& f, const ad::Var<T>& p,
+                                           const ad::Var<T>& h, std::span<const std::int32_t> labels,
+                                           int num_persons) const {
+  ad::same_tape("PersonPooling", f, p, h);
+  if (f.shape().rank() != 2 || f.shape()[1] != F_)
+    ad::shape_error("PersonPooling", "features", "[N, " + std::to_string(F_) + "]", f.shape());
+  const ad::Index N = f.shape()[0];
+  if (p.shape() != ad::Shape{N, 3})
+    ad::shape_error("PersonPooling", "positions", "[" + std::to_string(N) + ", 3]", p.shape());
+  if (h.shape() != ad::Shape{N} && h.shape() != ad::Shape{N, 1})
+    ad::shape_error("PersonPooling", "human", "[" + std::to_string(N) + "] or [" + std::to_string(N) + ", 1]",
+                    h.shape());
+  if (ad::Index(labels.size()) != N)
+    throw std::invalid_argument("PersonPooling: labels has " + std::to_string(labels.size()) +
+                                " entries, features has " + std::to_string(N) + " rows");
+  if (num_persons < 0)
+    throw std::invalid_argument("PersonPooling: num_persons must be >= 0, got " + std::to_string(num_persons));
+  std::vector<std::int32_t> sel, seg;  // person tokens and their rows ℓ − 1
+  for (std::size_t i = 0; i < labels.size(); ++i) {
+    if (labels[i] < 0 || labels[i] > num_persons)
+      throw std::invalid_argument("PersonPooling: labels[" + std::to_string(i) + "] = " + std::to_string(labels[i]) +
+                                  " outside 0.." + std::to_string(num_persons));
+    if (labels[i] > 0) {
+      sel.push_back(std::int32_t(i));
+      seg.push_back(labels[i] - 1);
+    }
+  }
+  PooledPersons<T> out;
+  const ad::Index P = num_persons, D = options_.token_dim;
+  if (P == 0) return out;
+  out.validity.assign(std::size_t(P), 0.0);
+  out.valid.assign(std::size_t(P), 0);
+  if (sel.empty()) {  // nobody has tokens: zeros, no gradient
+    out.tokens = tape.constant(tape.alloc_zero(ad::Shape{P, D}));
+    out.centroids = tape.constant(tape.alloc_zero(ad::Shape{P, 3}));
+    out.weight_sums = tape.constant(tape.alloc_zero(ad::Shape{P, 1}));
+    return out;
+  }
+  const T eps = T(options_.eps);
+  const ad::Var<T> h_sel = ad::gather_rows(ad::reshape(h, ad::Shape{N, 1}), sel);  // [M, 1]
+  const ad::Var<T> w = options_.gamma == 1.0 ? h_sel : ad::pow(h_sel, T(options_.gamma));
+  const ad::Var<T> p_sel = ad::gather_rows(p, sel);  // [M, 3]
+  const ad::Var<T> W = ad::segment_sum(w, seg, P);   // [P, 1] s_p
+  // c_p = Σ w p / Σ w; the denominator is clamped at ε so that a person without weight gets 0, not NaN.
+  const ad::Var<T> c = ad::segment_sum(w * p_sel, seg, P) / ad::clamp(W, eps, std::numeric_limits<T>::max());
+  const ad::Var<T> rel = p_sel - ad::gather_rows(c, seg);                                  // [M, 3]
+  const ad::Var<T> d = mlp_.forward(tape, ad::concat({ad::gather_rows(f, sel), rel}, 1));  // [M, D]
+  out.tokens = ad::segment_sum(w * d, seg, P) / (W + eps);
+  out.centroids = c;
+  out.weight_sums = W;
+  std::vector<int> count(std::size_t(P), 0);
+  for (std::int32_t k : seg) ++count[std::size_t(k)];
+  const ad::TensorRef<T> Wv = W.value();
+  for (ad::Index k = 0; k < P; ++k) {
+    const double s = double(Wv[k]);
+    out.validity[std::size_t(k)] = s;
+    out.valid[std::size_t(k)] = count[std::size_t(k)] > 0 && s >= options_.s_min && s >= options_.eps;
+  }
+  return out;
+}
+
+// ---- SmplHead ------------------------------------------------------------------------------------------------
+
+template <class T>
+SmplHead<T>::SmplHead(ad::ParameterStore<T>& store, const std::string& name, ad::Index in_dim, const SmplHeadOptions& o,
+                      std::uint64_t seed)
+    : options_(o), in_dim_(in_dim) {
+  if (std::string err = check_head_options(o); !err.empty())
+    throw std::invalid_argument("SmplHead " + name + ": Invalid configuration. " + err);
+  if (in_dim <= 0)
+    throw std::invalid_argument("SmplHead " + name + ": in_dim must be > 0, got " + std::to_string(in_dim));
+  ad::Index z_dim = in_dim;
+  if (!o.hidden.empty()) {
+    ad::MlpSpec spec;
+    spec.dims.push_back(in_dim);
+    for (int h : o.hidden) spec.dims.push_back(h);
+    spec.output = ad::Activation::kRelu;  // z is the last hidden layer
+    mlp_ = ad::Mlp<T>(store, name + ".mlp", spec, seed);
+    has_mlp_ = true;
+    z_dim = o.hidden.back();
+  }
+  pose_ = ad::Linear<T>(store, name + ".pose", z_dim, 6 * kNumJoints, true, ad::Init::kZeros, seed);
+  betas_ = ad::Linear<T>(store, name + ".betas", z_dim, o.num_betas, true, ad::Init::kZeros, seed);
+  transl_ = ad::Linear<T>(store, name + ".transl", z_dim, 3, true, ad::Init::kZeros, seed);
+  scale_ = ad::Linear<T>(store, name + ".scale", z_dim, 1, true, ad::Init::kZeros, seed);
+  ad::Tensor<T>& pose_bias = store.get(name + ".pose.bias").value;
+  for (int j = 0; j < kNumJoints; ++j)
+    for (int k = 0; k < 6; ++k) pose_bias[j * 6 + k] = T(kIdentity6d[k]);
+  // softplus(b) + ε = 1  ⇔  b = log(e^(1−ε) − 1).
+  store.get(name + ".scale.bias").value[0] = T(std::log(std::expm1(1.0 - o.scale_eps)));
+}
+
+template <class T>
+SmplHeadOutputs<T> SmplHead<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& t, const ad::Var<T>& c) const {
+  ad::same_tape("SmplHead", t, c);
+  if (t.shape().rank() != 2 || t.shape()[1] != in_dim_)
+    ad::shape_error("SmplHead", "tokens", "[P, " + std::to_string(in_dim_) + "]", t.shape());
+  const ad::Index P = t.shape()[0];
+  if (c.shape() != ad::Shape{P, 3})
+    ad::shape_error("SmplHead", "centroids", "[" + std::to_string(P) + ", 3]", c.shape());
+  const ad::Var<T> z = has_mlp_ ? mlp_.forward(tape, t) : t;
+  SmplHeadOutputs<T> out;
+  out.pose6d = pose_.forward(tape, z);
+  out.betas = betas_.forward(tape, z);
+  out.transl = c + transl_.forward(tape, z);
+  out.scale = ad::softplus(scale_.forward(tape, z)) + T(options_.scale_eps);
+  return out;
+}
+
+template struct PooledPersons<float>;
+template struct PooledPersons<double>;
+template class PersonPooling<float>;
+template class PersonPooling<double>;
+template class SmplHead<float>;
+template class SmplHead<double>;
+
+}  // namespace mvhr::smpl

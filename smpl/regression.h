@@ -1,0 +1,120 @@
+// Stage-3 regression: PersonPooling ψ (confidence-weighted pooling of each person's tokens into one descriptor
+// t_p) and SmplHead ρ (t_p → SMPL 6D pose, betas, translation, scale), both on the tape, feeding body_forward.
+//
+//   w_i = h_i^γ;  c_p = Σ_{ℓ_i=p} w_i p_i / Σ_{ℓ_i=p} w_i;  d_i = pool_mlp([f̃_i ; p_i − c_{ℓ_i}]);
+//   t_p = Σ_{ℓ_i=p} w_i d_i / (Σ_{ℓ_i=p} w_i + ε);  s_p = Σ_{ℓ_i=p} w_i, person p valid when it has tokens and
+//   s_p ≥ max(s_min, ε) (below ε its centroid is undefined).
+//   z_p = smpl_mlp(t_p);  θ_p = W_θ z_p + b_θ (24 × 6D);  β_p = W_β z_p + b_β;  transl_p = c_p + W_t z_p + b_t;
+//   scale_p = softplus(W_s z_p + b_s) + scale_eps.
+// At initialisation the heads' weights are zero and their biases give identity rotations, zero betas, zero offset
+// and scale 1 (so the first step's gradient reaches only the heads, not z_p or the pooling).
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "autodiff/nn.h"
+#include "smpl/lbs.h"
+#include "util/options.h"
+
+namespace mvhr::smpl {
+
+struct PersonPoolingOptions {
+  std::vector<int> hidden = {64};  // pool_mlp hidden widths (relu)
+  int token_dim = 64;              // width of d_i and t_p
+  double gamma = 1.0;              // w_i = h_i^γ
+  double s_min = 1.0;              // a person is valid when s_p = Σ w_i ≥ s_min
+  double eps = 1e-6;               // ε in t_p = Σ w d / (Σ w + ε)
+  template <class V>
+  void visit(V& v) {
+    v("hidden", hidden, "pool_mlp hidden widths", Positive{});
+    v("token_dim", token_dim, "width of the pooled person descriptor t_p", Positive{});
+    v("gamma", gamma, "exponent γ of the token weights w = h^γ", Positive{});
+    v("s_min", s_min, "smallest total weight Σ w of a valid person", NonNegative{});
+    v("eps", eps, "ε in t = Σ w d / (Σ w + ε)", Positive{});
+  }
+};
+
+// The pooled persons p = 1..P, stored in rows p − 1.
+template <class T>
+struct PooledPersons {
+  ad::Var<T> tokens;                // [P, token_dim] t_p (rows of persons without tokens are 0)
+  ad::Var<T> centroids;             // [P, 3] c_p; the denominator is max(Σ w, ε), so a person without tokens gets 0
+  ad::Var<T> weight_sums;           // [P, 1] s_p = Σ w_i, on the tape (for losses that weight persons)
+  std::vector<double> validity;     // [P] s_p values
+  std::vector<std::uint8_t> valid;  // [P] 1 when the person has tokens and s_p ≥ max(s_min, ε)
+  std::vector<std::int32_t> valid_rows() const;  // rows p − 1 of the valid persons, ascending (for gather_rows)
+  int num_persons() const { return int(validity.size()); }
+};
+
+template <class T>
+class PersonPooling {
+ public:
+  PersonPooling() = default;
+  // Parameters "<name>.layers.<k>": [F + 3] → hidden → token_dim. Throws std::invalid_argument for bad options.
+  PersonPooling(ad::ParameterStore<T>& store, const std::string& name, ad::Index feature_dim,
+                const PersonPoolingOptions& options, std::uint64_t seed);
+  // features f̃ [N, F], positions p [N, 3], human confidences h [N] or [N, 1] (> 0 when γ < 1, where h^γ has an
+  // unbounded derivative at 0), labels ℓ [N] in 0..num_persons (0 = not a person). Every Var may require a
+  // gradient. Persons without tokens get t_p = 0, c_p = 0, s_p = 0 (invalid). num_persons = 0 gives empty Vars
+  // and empty vectors. Throws std::invalid_argument naming the input for bad shapes or labels.
+  PooledPersons<T> forward(ad::Tape<T>& tape, const ad::Var<T>& features, const ad::Var<T>& positions,
+                           const ad::Var<T>& human, std::span<const std::int32_t> labels, int num_persons) const;
+  const PersonPoolingOptions& options() const { return options_; }
+  ad::Index feature_dim() const { return F_; }
+
+ private:
+  PersonPoolingOptions options_;
+  ad::Index F_ = 0;
+  ad::Mlp<T> mlp_;
+};
+
+struct SmplHeadOptions {
+  std::vector<int> hidden = {128, 128};  // smpl_mlp widths (relu, also after the last): z_p has hidden.back()
+  double scale_eps = 1e-3;               // ε in scale = softplus(·) + ε
+  int num_betas = 10;                    // shape coefficients predicted (≤ the body model's)
+  template <class V>
+  void visit(V& v) {
+    v("hidden", hidden, "smpl_mlp hidden widths", Positive{});
+    v("scale_eps", scale_eps, "ε in scale = softplus(W z + b) + ε", InRange{0, 1, false, false});
+    v("num_betas", num_betas, "number of SMPL shape coefficients predicted", InRange{1, 300});
+  }
+};
+
+// Per-person SMPL parameters for P persons, in the layout BodyInputs takes.
+template <class T>
+struct SmplHeadOutputs {
+  ad::Var<T> pose6d;  // [P, 144] 24 × [R00 R10 R20 R01 R11 R21] (global orient first)
+  ad::Var<T> betas;   // [P, num_betas]
+  ad::Var<T> transl;  // [P, 3] = c_p + offset
+  ad::Var<T> scale;   // [P, 1] > scale_eps
+  BodyInputs<T> body_inputs() const { return {pose6d, betas, transl, scale}; }
+};
+
+template <class T>
+class SmplHead {
+ public:
+  SmplHead() = default;
+  // Parameters "<name>.mlp.layers.<k>" (in_dim → hidden...), then linear heads "<name>.pose", "<name>.betas",
+  // "<name>.transl", "<name>.scale" (each ".weight" zero, ".bias" the identity / zero / zero / softplus⁻¹(1 − ε)).
+  SmplHead(ad::ParameterStore<T>& store, const std::string& name, ad::Index in_dim, const SmplHeadOptions& options,
+           std::uint64_t seed);
+  // tokens t [P, in_dim], centroids c [P, 3] (PooledPersons, possibly gathered to the valid rows).
+  SmplHeadOutputs<T> forward(ad::Tape<T>& tape, const ad::Var<T>& tokens, const ad::Var<T>& centroids) const;
+  const SmplHeadOptions& options() const { return options_; }
+  ad::Index in_dim() const { return in_dim_; }
+
+ private:
+  SmplHeadOptions options_;
+  ad::Index in_dim_ = 0;
+  ad::Mlp<T> mlp_;  // empty when hidden is empty (z = t)
+  bool has_mlp_ = false;
+  ad::Linear<T> pose_, betas_, transl_, scale_;
+};
+
+// The 6D representation of the identity rotation, [1 0 0 0 1 0] (first two columns of I).
+inline constexpr double kIdentity6d[6] = {1, 0, 0, 0, 1, 0};
+
+}  // namespace mvhr::smpl
