@@ -13,6 +13,7 @@
 #include "geom/camera_io.h"
 #include "splat/rasterize.h"
 #include "splat/sh.h"
+#include "util/memory.h"
 
 namespace mvhr::bench {
 
@@ -124,17 +125,6 @@ const SplatScene& SplatCase::scene() const { return s_->scene; }
 namespace {
 double now_ms() {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-double peak_rss_mb() {
-  std::ifstream f("/proc/self/status");
-  std::string line;
-  while (std::getline(f, line))
-    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
-  return 0;
-}
-void reset_peak_rss() {
-  std::ofstream f("/proc/self/clear_refs");
-  if (f) f << "5";
 }
 }  // namespace
 
