@@ -106,12 +106,35 @@ void write_bundle(const std::string& dir, const SceneBundle& b) {
   if (b.frame) write_json(dir + "/gt/frame.json", sim3_to_json(*b.frame));
 }
 
+namespace {
+
+// The ground truth, or for a bundle without gt/ that need not have it, only scene.json's name and views.
+SceneGroundTruth ground_truth_or_scene(const std::string& dir, const ValidateOptions& options) {
+  if (options.require_ground_truth || fs::exists(dir + "/gt")) return read_scene_ground_truth(dir);
+  SceneGroundTruth gt;
+  const std::string path = dir + "/scene.json";
+  const nlohmann::json j = nlohmann::json::parse(read_file(path));
+  if (!j.contains("name") || !j["name"].is_string()) throw std::runtime_error(path + ": \"name\": expected a string");
+  if (!j.contains("views") || !j["views"].is_array())
+    throw std::runtime_error(path + ": \"views\": expected a list of view names");
+  gt.name = j["name"].get<std::string>();
+  gt.dir = dir;
+  for (const auto& v : j["views"]) {
+    if (!v.is_string()) throw std::runtime_error(path + ": \"views\": expected a list of view names");
+    gt.views.push_back(v.get<std::string>());
+  }
+  return gt;
+}
+
+}  // namespace
+
 std::vector<std::string> validate_bundle(const std::string& dir, const ValidateOptions& options) {
   std::vector<std::string> problems;
   auto problem = [&](const std::string& s) { problems.push_back(s); };
+  const bool has_gt = options.require_ground_truth || fs::exists(dir + "/gt");
   SceneGroundTruth gt;
   try {
-    gt = read_scene_ground_truth(dir);
+    gt = ground_truth_or_scene(dir, options);
   } catch (const std::exception& e) {
     problem(e.what());
     return problems;
@@ -133,7 +156,7 @@ std::vector<std::string> validate_bundle(const std::string& dir, const ValidateO
       problem(dir + "/cameras.json: no camera named '" + v + "' (listed in scene.json \"views\")");
       continue;
     }
-    if (!find_camera(gt.cameras, v)) problem(dir + "/gt/cameras.json: no camera named '" + v + "'");
+    if (has_gt && !find_camera(gt.cameras, v)) problem(dir + "/gt/cameras.json: no camera named '" + v + "'");
     if (!fs::exists(vd)) {
       problem(vd + ": missing view folder (listed in scene.json \"views\")");
       continue;
@@ -177,7 +200,7 @@ std::vector<std::string> validate_bundle(const std::string& dir, const ValidateO
         for (Eigen::Index k = 0; k < m.size(); ++k)
           if (m.data()[k] > 0) seen.insert(m.data()[k]);
         for (int id : seen)
-          if (!person_ids.count(id))
+          if (has_gt && !person_ids.count(id))
             problem(vd + "/instances.png: person id " + std::to_string(id) + " is not in gt/persons.json");
       } catch (const std::exception& e) {
         problem(e.what());
@@ -203,7 +226,7 @@ SceneBundle read_bundle(const std::string& dir, const ValidateOptions& options) 
                                                                            "run mvhr check)"
                                                                      : ""));
   SceneBundle b;
-  const SceneGroundTruth gt = read_scene_ground_truth(dir);
+  const SceneGroundTruth gt = ground_truth_or_scene(dir, options);
   const nlohmann::json scene = nlohmann::json::parse(read_file(dir + "/scene.json"));
   b.name = gt.name;
   b.source = scene.value("source", "synthetic");

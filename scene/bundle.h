@@ -53,6 +53,8 @@ void write_bundle(const std::string& dir, const SceneBundle& bundle);
 struct ValidateOptions {
   bool require_backbone = true;   // views/<v>/backbone.exr
   bool require_instances = true;  // views/<v>/instances.png
+  // gt/ (cameras.json, persons.json); false: a bundle without gt/ reads (inference), one with it is checked.
+  bool require_ground_truth = true;
 };
 
 // Reads a bundle; throws std::runtime_error naming the file and field of the first problem found by validate. A view
