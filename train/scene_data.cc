@@ -46,11 +46,18 @@ void prepare_stage(const DataOptions& data, int threads) {
 }
 
 SceneSample load_scene_sample(const std::string& dir, const DataOptions& data, const fusion::AggregateOptions& fo) {
-  const scene::SceneBundle b = scene::read_bundle(dir);
+  return sample_from_bundle(scene::read_bundle(dir), dir, data, fo);
+}
+
+SceneSample sample_from_bundle(const scene::SceneBundle& b, const std::string& dir, const DataOptions& data,
+                               const fusion::AggregateOptions& fo) {
   SceneSample s;
   s.name = b.name;
   s.dir = dir;
   s.frame = b.frame;
+  s.persons = b.persons;
+  s.keypoints2d = b.keypoints2d;
+  s.gt_cameras = b.gt_cameras;
   std::vector<fusion::RowMatrixXf> feats(b.views.size());
   std::vector<std::vector<float>> images(b.views.size());
   std::vector<fusion::ViewInput> inputs;

@@ -55,6 +55,10 @@ struct SceneSample {
   std::vector<std::int32_t> pair_i, pair_j;  // neighbour graph
   fusion::AggregateStats stats;
   std::optional<geom::Sim3> frame;  // estimated → true world (synthetic)
+  // Ground truth kept for stage 3's losses (empty when the bundle has none).
+  std::vector<scene::GtPerson> persons;                                              // joints in metres, true world
+  std::map<std::string, std::map<int, std::vector<scene::Keypoint2d>>> keypoints2d;  // view → person id → joints
+  std::vector<geom::Camera> gt_cameras;
 };
 
 // The scene names of one split of a dataset ("train" | "val" | "test"), at most max (0 = all). Throws
@@ -89,5 +93,8 @@ std::vector<T> load_scenes_parallel(const std::string& dataset_dir, const std::v
 // std::invalid_argument when its backbone maps have no geo.* channels.
 SceneSample load_scene_sample(const std::string& bundle_dir, const DataOptions& data,
                               const fusion::AggregateOptions& fusion);
+// The same on a bundle already read (inference times the lifting apart from the reading).
+SceneSample sample_from_bundle(const scene::SceneBundle& bundle, const std::string& bundle_dir, const DataOptions& data,
+                               const fusion::AggregateOptions& fusion);
 
 }  // namespace mvhr::train

@@ -53,8 +53,13 @@ static std::vector<const fusion::RowMatrixXf*> maps_of(const ViewData& v, const 
 }
 
 Stage2Scene make_stage2_scene(const Stage2Options& o, const std::string& dir, const smpl::BodyModel<double>* model) {
+  return make_stage2_scene(o, load_scene_sample(dir, o.data, o.fusion), model);
+}
+
+Stage2Scene make_stage2_scene(const Stage2Options& o, SceneSample sample, const smpl::BodyModel<double>* model) {
   Stage2Scene c;
-  c.s1 = make_stage1_scene(load_scene_sample(dir, o.data, o.fusion));
+  const std::string dir = sample.dir;
+  c.s1 = make_stage1_scene(std::move(sample));
   const SceneSample& s = c.s1.sample;
   std::vector<fusion::SampleView> views;
   for (const ViewData& v : s.views) {
@@ -207,10 +212,12 @@ std::vector<scene::InstanceMap> render_instance_maps(ad::Tapef& tape, const fusi
   return maps;
 }
 
-SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o) {
+SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o,
+                               Stage2Forward* forward_out) {
   tape.reset();
   auto guard = tape.no_grad();
   const Stage2Forward F = stage2_forward(tape, m, c, o);
+  if (forward_out) *forward_out = F;
   const Index T = c.s1.f.rows(), D = F.e.shape()[1];
   SceneInstances r;
   r.labels.assign(std::size_t(T), 0);

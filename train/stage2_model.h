@@ -28,6 +28,7 @@ struct Stage2Scene {
 
 // Loads a bundle; `model` (optional) gives person3d from the ground-truth bodies.
 Stage2Scene make_stage2_scene(const Stage2Options& o, const std::string& dir, const smpl::BodyModel<double>* model);
+Stage2Scene make_stage2_scene(const Stage2Options& o, SceneSample sample, const smpl::BodyModel<double>* model);
 std::vector<Stage2Scene> load_stage2_scenes(const Stage2Options& o, const std::string& split, int max,
                                             const smpl::BodyModel<double>* model);
 
@@ -55,7 +56,9 @@ struct SceneInstances {
   std::vector<scene::InstanceMap> view_maps;  // predicted instance maps, one per view
 };
 // Clusters the human tokens' embeddings and renders the per-view instance maps (no gradient; resets the tape).
-SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o);
+// forward_out (optional) receives the forward pass, valid until the tape is next reset.
+SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o,
+                               Stage2Forward* forward_out = nullptr);
 
 // Renders the one-hot of token labels (0 = none) with the colour pass's weights; per pixel the arg-max where the
 // rendered human mask > 0.5.

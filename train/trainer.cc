@@ -59,6 +59,7 @@ void TrainLoop::save_checkpoint() {
   ad::save_optimizer(c, adam_);
   c.meta["config_hash"] = hash_;
   c.meta["task"] = task_;
+  for (const auto& [k, v] : meta_.items()) c.meta[k] = v;
   ad::TrainerState st;
   st.step = step_;
   st.rng["data"] = ad::rng_state(data_rng_);

@@ -45,6 +45,8 @@ class TrainLoop {
   std::int64_t step() const { return step_; }
   std::mt19937_64& rng() { return rng_; }  // for the stage's own sampling (saved in checkpoints)
   void save_checkpoint();
+  // Extra checkpoint metadata (e.g. "model": the config of the networks, checked by mvhr infer).
+  void set_meta(const std::string& key, nlohmann::json value) { meta_[key] = std::move(value); }
 
  private:
   int next_scene();
@@ -62,6 +64,7 @@ class TrainLoop {
   std::mt19937_64 data_rng_, rng_;
   std::vector<std::int64_t> order_;
   std::int64_t cursor_ = 0;
+  nlohmann::json meta_ = nlohmann::json::object();
 };
 
 }  // namespace mvhr::train
