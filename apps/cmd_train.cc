@@ -6,6 +6,7 @@
 #include "train/config.h"
 #include "train/stage1.h"
 #include "train/stage2.h"
+#include "train/stage3.h"
 
 namespace mvhr::cli {
 
@@ -48,8 +49,25 @@ int cmd_train(std::span<const std::string> args) {
               << "run folder: " << r.run_dir << " (association.md)\n";
     return 0;
   }
-  if (stage != 1)
-    throw ConfigError(tree.source + ": stage " + std::to_string(stage) + " is not implemented in this build yet");
+  if (stage == 3) {
+    train::Stage3Options options;
+    bind(tree, options);
+    const train::Stage3Result r = train::run_stage3(options, to_yaml(options), a.flag("resume"), stop_after);
+    if (r.interrupted) {
+      std::cout << "interrupted after step " << r.steps_done << "; resume with: mvhr train --config ... --resume\n";
+      return 130;
+    }
+    auto mm = [](const std::optional<double>& v) { return v ? std::to_string(1000 * *v) + " mm" : std::string("n/a"); };
+    auto show = [](const std::optional<double>& v) { return v ? std::to_string(*v) : std::string("n/a"); };
+    std::cout << "stage 3: " << r.steps_done << " steps in " << r.seconds << " s\n"
+              << "persons (" << options.eval_split << "): CA-MPJPE " << mm(r.ca_mpjpe) << " GA " << mm(r.ga_mpjpe)
+              << " PA " << mm(r.pa_mpjpe) << "; triangulation CA " << mm(r.tri_ca_mpjpe) << " PA " << mm(r.tri_pa_mpjpe)
+              << "\n"
+              << "cameras: AE " << show(r.ae_before) << " -> " << show(r.ae_after) << " deg, s-TE "
+              << show(r.ste_before) << " -> " << show(r.ste_after) << " m\n"
+              << "run folder: " << r.run_dir << " (metrics.md)\n";
+    return 0;
+  }
   train::Stage1Options options;
   bind(tree, options);
   const train::Stage1Result r = train::run_stage1(options, to_yaml(options), a.flag("resume"), stop_after);

@@ -14,6 +14,8 @@ constexpr std::array kCommands = {
     CommandInfo{"synth", "generate a synthetic multi-view multi-person dataset (simulated backbone maps)", &cmd_synth},
     CommandInfo{"masks", "render instance masks of bundles from their ground-truth SMPL bodies", &cmd_masks},
     CommandInfo{"check", "validate scene bundles and write preview pictures", &cmd_check},
+    CommandInfo{"infer", "feed-forward inference of a trained model on bundles (predictions, meshes, overlays)",
+                &cmd_infer},
     CommandInfo{"eval", "score predictions.json against ground-truth bundles (cameras, MPJPE, AIDP)", &cmd_eval},
     CommandInfo{"bench", "benchmark suites printed as JSON (autodiff, splat, smpl)", &cmd_bench},
     CommandInfo{"smpl", "pose an SMPL-layout body model (JSON/OBJ/PLY out); write the generated test body", &cmd_smpl},

@@ -29,6 +29,7 @@ int cmd_render(std::span<const std::string> args);
 int bench_splat(std::span<const std::string> args);  // `mvhr bench splat` (apps/bench_splat.cc)
 int cmd_smpl(std::span<const std::string> args);
 int cmd_eval(std::span<const std::string> args);
+int cmd_infer(std::span<const std::string> args);
 int cmd_check(std::span<const std::string> args);
 int cmd_synth(std::span<const std::string> args);
 int cmd_train(std::span<const std::string> args);

@@ -6,6 +6,7 @@
 #include "train/options.h"
 #include "train/stage1.h"
 #include "train/stage2.h"
+#include "train/stage3.h"
 
 namespace mvhr::cli {
 
@@ -22,6 +23,8 @@ constexpr std::array kSchemas = {
     SchemaInfo{"stage2",
                "Stage2Options: sampling, fuse_mlp, embeddings, contrastive losses, clustering (train/stage2.h)",
                &resolve_as<train::Stage2Options>},
+    SchemaInfo{"stage3", "Stage3Options: person pooling, SMPL head, stage-3 losses, camera refinement (train/stage3.h)",
+               &resolve_as<train::Stage3Options>},
     SchemaInfo{"synth", "SynthOptions under synth: the synthetic dataset, mvhr synth (scene/synth.h)",
                &resolve_synth_schema},
 };

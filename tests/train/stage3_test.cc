@@ -1,0 +1,205 @@
+// Stages 1 → 2 → 3 and `mvhr infer` on a tiny generated dataset: an interrupted + resumed stage-3 run (with the
+// per-scene camera corrections) ends with the same parameters as an unbroken one; the evaluation writes
+// predictions that eval reads; inference from the checkpoint reproduces the run's own predictions, works on a
+// bundle without gt/, and rejects a config whose model differs from the checkpoint's, naming the key.
+#include "train/stage3.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <unistd.h>
+
+#include <filesystem>
+
+#include "autodiff/checkpoint.h"
+#include "eval/evaluate.h"
+#include "scene/synth.h"
+#include "smpl/test_body.h"
+#include "util/atomic_file.h"
+
+namespace mvhr::train {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+
+std::string tmp(const std::string& what) {
+  return (fs::temp_directory_path() / ("mvhr_stage3_test_" + what + "_" + std::to_string(::getpid()))).string();
+}
+
+// A 6-scene dataset at 64×64 with pose and appearance maps, and a stage-2 checkpoint trained on it for a few
+// steps (from a few stage-1 steps); made once per test process.
+struct Fixture {
+  std::string data, stage2_ckpt;
+};
+
+const Fixture& fixture() {
+  static const Fixture f = [] {
+    Fixture x;
+    x.data = tmp("data");
+    fs::remove_all(x.data);
+    scene::SynthOptions o;
+    o.scenes = 6;
+    o.width = o.height = 64;
+    o.max_persons = 2;
+    o.geo_channels = 6;
+    o.pose_channels = o.app_channels = 4;
+    o.split = {0.5, 0.25, 0.25};
+    o.stride = 4;
+    const smpl::SmplModelData body = smpl::make_test_body();
+    smpl::write_smpl_model(x.data + "/test_body.npz", body, false);
+    scene::generate_dataset(o, body, x.data, "test", "h");
+    const std::string out = tmp("chain");
+    fs::remove_all(out);
+    Stage1Options s1;
+    s1.name = "s1";
+    s1.data.dir = x.data;
+    s1.fusion.sigma = 0.04;
+    s1.fusion.min_weight = 0.05;
+    s1.head.hidden = {16};
+    s1.train.steps = 6;
+    s1.train.threads = 2;
+    s1.train.checkpoint_every = 0;
+    s1.train.out_dir = out;
+    s1.val_every = 0;
+    s1.previews = 0;
+    run_stage1(s1, to_yaml(s1), false);
+    Stage2Options s2;
+    s2.name = "s2";
+    s2.init_from = out + "/s1/checkpoint.ckpt";
+    s2.data = s1.data;
+    s2.fusion = s1.fusion;
+    s2.head = s1.head;
+    s2.sampling.tau_h = 0.3;
+    s2.embed.hidden = {16};
+    s2.projection.hidden = {16};
+    s2.cross_modal.hidden = {16};
+    s2.loss.pixels_per_view = 32;
+    s2.loss.ramp_steps = 0;
+    s2.train = s1.train;
+    run_stage2(s2, to_yaml(s2), false);
+    x.stage2_ckpt = out + "/s2/checkpoint.ckpt";
+    return x;
+  }();
+  return f;
+}
+
+Stage3Options tiny_options(const std::string& out, const std::string& name) {
+  const Fixture& f = fixture();
+  Stage3Options o;
+  o.name = name;
+  o.init_from = f.stage2_ckpt;
+  o.data.dir = f.data;
+  o.fusion.sigma = 0.04;
+  o.fusion.min_weight = 0.05;
+  o.head.hidden = {16};
+  o.sampling.tau_h = 0.3;
+  o.embed.hidden = {16};
+  o.projection.hidden = {16};
+  o.cross_modal.hidden = {16};
+  o.pooling.hidden = {16};
+  o.pooling.token_dim = 16;
+  o.pooling.s_min = 0.1;
+  o.smpl_head.hidden = {32};
+  o.refine.train = true;  // the corrections are part of the checkpoint and of exact resume
+  o.refine.test_time = true;
+  o.refine.test_steps = 3;
+  o.train.steps = 10;
+  o.train.lr = 1e-3;
+  o.train.threads = 2;
+  o.train.checkpoint_every = 0;
+  o.train.log_every = 1;
+  o.train.out_dir = out;
+  return o;
+}
+
+TEST(Stage3, ResumedRunEndsWithTheSameParametersAsAnUnbrokenOne) {
+  const std::string out = tmp("resume");
+  fs::remove_all(out);
+  Stage3Options a = tiny_options(out, "unbroken");
+  const Stage3Result ra = run_stage3(a, to_yaml(a), false);
+  EXPECT_EQ(ra.steps_done, 10);
+  Stage3Options b = tiny_options(out, "broken");
+  EXPECT_TRUE(run_stage3(b, to_yaml(b), false, 4).interrupted);
+  EXPECT_FALSE(run_stage3(b, to_yaml(b), true).interrupted);
+  const ad::Checkpoint ca = ad::Checkpoint::load(out + "/unbroken/checkpoint.ckpt");
+  const ad::Checkpoint cb = ad::Checkpoint::load(out + "/broken/checkpoint.ckpt");
+  int corrections = 0;
+  double moved = 0;
+  for (const auto& [name, t] : ca.tensors()) {
+    if (name.rfind("param/", 0) != 0) continue;
+    ASSERT_TRUE(cb.has(name)) << name;
+    const ad::Tensorf ta = ca.get<float>(name), tb = cb.get<float>(name);
+    ASSERT_EQ(ta.numel(), tb.numel()) << name;
+    for (ad::Index i = 0; i < ta.numel(); ++i) ASSERT_EQ(ta[i], tb[i]) << name << " " << i;
+    if (name.rfind("param/camera_refine.", 0) == 0) {
+      ++corrections;
+      for (ad::Index i = 0; i < ta.numel(); ++i) moved += std::abs(ta[i]);
+    }
+  }
+  EXPECT_EQ(corrections, 3) << "one correction per training scene";
+  EXPECT_GT(moved, 0) << "the corrections trained";
+}
+
+TEST(Stage3, EvaluationAndInferenceAgree) {
+  const std::string out = tmp("infer");
+  fs::remove_all(out);
+  const Stage3Options o = tiny_options(out, "run");
+  run_stage3(o, to_yaml(o), false);
+  const std::string run = out + "/run";
+  for (const char* f : {"metrics.json", "metrics.md", "baselines/triangulation/metrics.json",
+                        "baselines/no_refinement/metrics.json", "baselines/gt_labels/metrics.json"})
+    EXPECT_TRUE(fs::exists(run + "/" + f)) << f;
+  EXPECT_THAT(read_file(run + "/metrics.md"), HasSubstr("triangulation"));
+  const std::vector<std::string> preds = eval::find_predictions(run + "/predictions");
+  ASSERT_EQ(preds.size(), read_split(o.data.dir, "test").size()) << "the test split's scenes";
+  for (const std::string& p : preds) {
+    const eval::Predictions pr = eval::read_predictions(p);
+    EXPECT_EQ(pr.cameras.size(), 4u);
+    EXPECT_TRUE(pr.persons.has_value());
+    EXPECT_EQ(pr.view_instances.size(), 4u);
+    const std::string dir = fs::path(p).parent_path().string();
+    EXPECT_TRUE(fs::exists(dir + "/timing.json"));
+    EXPECT_TRUE(fs::exists(dir + "/gaussians.ply"));
+    EXPECT_TRUE(fs::exists(dir + "/overlays/" + pr.cameras[0].name + ".png"));
+    for (const auto& person : *pr.persons)
+      EXPECT_TRUE(fs::exists(dir + "/meshes/person_" + std::to_string(person.id) + ".obj"));
+  }
+  // Inference from the checkpoint, on copies of the test bundles without gt/: the same predictions.
+  const std::string bare = out + "/bare";
+  std::vector<std::string> dirs;
+  fs::create_directories(bare);
+  for (const std::string& p : preds) {
+    const std::string name = fs::path(p).parent_path().filename().string();
+    fs::copy(o.data.dir + "/" + name, bare + "/" + name, fs::copy_options::recursive);
+    fs::remove_all(bare + "/" + name + "/gt");
+    dirs.push_back(bare + "/" + name);
+  }
+  const InferResult r = run_inference(o, run + "/checkpoint.ckpt", dirs, out + "/pred");
+  EXPECT_EQ(r.scenes, int(preds.size()));
+  EXPECT_GT(r.mean_feedforward_s, 0);
+  for (const std::string& p : preds) {
+    const std::string name = fs::path(p).parent_path().filename().string();
+    const eval::Predictions a = eval::read_predictions(p);
+    const eval::Predictions b = eval::read_predictions(out + "/pred/" + name + "/predictions.json");
+    ASSERT_EQ(a.persons->size(), b.persons->size());
+    for (std::size_t k = 0; k < a.persons->size(); ++k)
+      EXPECT_LT(((*a.persons)[k].joints3d - (*b.persons)[k].joints3d).cwiseAbs().maxCoeff(), 1e-6);
+    for (std::size_t v = 0; v < a.cameras.size(); ++v)
+      EXPECT_LT((a.cameras[v].t - b.cameras[v].t).norm(), 1e-6) << "test-time refinement is deterministic";
+  }
+  // A config whose model differs from the checkpoint's is rejected with the key named.
+  Stage3Options other = o;
+  other.pooling.token_dim = 8;
+  try {
+    run_inference(other, run + "/checkpoint.ckpt", dirs, out + "/pred2");
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr("pooling.token_dim"));
+  }
+  // A stage-2 checkpoint is not a stage-3 one.
+  EXPECT_THROW(run_inference(o, fixture().stage2_ckpt, dirs, out + "/pred3"), std::runtime_error);
+}
+
+}  // namespace
+}  // namespace mvhr::train

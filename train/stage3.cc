@@ -1,0 +1,881 @@
+#include "train/stage3.h"
+
+#include <omp.h>
+
+#include <Eigen/Core>
+#include <Eigen/LU>
+#include <Eigen/SVD>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <random>
+#include <sstream>
+
+#include "autodiff/checkpoint.h"
+#include "autodiff/ops.h"
+#include "autodiff/optim.h"
+#include "eval/alignment.h"
+#include "eval/evaluate.h"
+#include "eval/triangulate.h"
+#include "geom/camera_io.h"
+#include "geom/projection.h"
+#include "geom/rotation.h"
+#include "smpl/model_io.h"
+#include "splat/rasterize.h"
+#include "train/config.h"
+#include "train/run_dir.h"
+#include "train/stage2_model.h"
+#include "train/trainer.h"
+#include "util/atomic_file.h"
+#include "util/log.h"
+#include "util/memory.h"
+#include "scene/exr.h"
+#include "smpl/mesh_io.h"
+#include "splat/ply.h"
+#include <opencv2/imgproc.hpp>
+#include <optional>
+#include <yaml-cpp/yaml.h>
+
+namespace mvhr::train {
+
+using ad::Index;
+using ad::Tensorf;
+using ad::Varf;
+
+Stage2Options Stage3Options::stage2() const {
+  Stage2Options o;
+  o.init_from = init_from;
+  o.data = data;
+  o.fusion = fusion;
+  o.head = head;
+  o.sampling = sampling;
+  o.enhance = enhance;
+  o.cross_modal = cross_modal;
+  o.embed = embed;
+  o.projection = projection;
+  o.cluster = cluster;
+  o.train = train;
+  o.eval = eval;
+  return o;
+}
+
+namespace {
+
+Tensorf copy_of(const ad::TensorRef<float>& r) {
+  return Tensorf(r.shape(), std::span<const float>(r.data(), std::size_t(r.numel())));
+}
+
+// One scene as stage 3 sees it: the frozen stage-2 outputs and the ground truth its losses read.
+struct Stage3Scene {
+  std::string name, dir;
+  std::vector<ViewData> views;  // estimated cameras, images, instance masks
+  Tensorf ft, p, h;             // [T, F] enhanced features, [T, 3] positions, [T, 1] human confidence
+  // The decoded Gaussians (values), for photometric camera refinement.
+  Tensorf means, log_scales, quats, opacity_logits, sh;
+  std::vector<std::int32_t> labels3d;  // training persons: 3D labels (ground-truth person ids), 0 none
+  int num_gt_labels = 0;               // max id in labels3d
+  SceneInstances inst;                 // clusters ℓ and the predicted instance maps
+  int num_clusters = 0;
+  geom::Sim3 frame;                          // estimated → true world
+  std::map<int, Eigen::MatrixX3d> joints;    // ground-truth person id → joints in the estimated frame
+  std::map<int, Eigen::MatrixX3d> joints_w;  // … in the true world (m)
+  std::map<std::string, std::map<int, std::vector<scene::Keypoint2d>>> keypoints2d;
+  std::vector<geom::Camera> gt_cameras;
+  std::vector<Eigen::Matrix3d> gt_root;  // ground-truth root rotations (true world), persons with SMPL
+};
+
+// The frozen stage-2 outputs of a scene (instances included); no ground truth is read.
+Stage3Scene make_stage3_scene(const Stage2Options& o2, Stage2Scene&& c, const Stage2Model& m, ad::Tapef& tape) {
+  Stage3Scene s;
+  const SceneSample& sample = c.s1.sample;
+  s.name = sample.name;
+  s.dir = sample.dir;
+  s.views = sample.views;
+  Stage2Forward F;
+  s.inst = scene_instances(tape, m, c, o2, &F);
+  for (std::int32_t l : s.inst.labels) s.num_clusters = std::max(s.num_clusters, int(l));
+  s.ft = copy_of(F.ft.value());
+  s.p = c.s1.p;
+  s.h = Tensorf(ad::Shape{F.g.human.shape()[0], 1});
+  for (Index t = 0; t < s.h.numel(); ++t) s.h[t] = F.g.human.value()[t];
+  s.means = copy_of(F.g.means.value());
+  s.log_scales = copy_of(F.g.log_scales.value());
+  s.quats = copy_of(F.g.quats.value());
+  s.opacity_logits = copy_of(F.g.opacity_logits.value());
+  s.sh = copy_of(F.g.sh.value());
+  tape.reset();
+  s.labels3d = c.labels3d;
+  for (std::int32_t l : s.labels3d) s.num_gt_labels = std::max(s.num_gt_labels, int(l));
+  return s;
+}
+
+// What the losses and the evaluation read: ground-truth joints (true world and estimated frame), 2D keypoints.
+void attach_ground_truth(Stage3Scene& s, const std::vector<scene::GtPerson>& persons,
+                         const std::map<std::string, std::map<int, std::vector<scene::Keypoint2d>>>& keypoints2d,
+                         const std::vector<geom::Camera>& gt_cameras, const std::optional<geom::Sim3>& frame) {
+  if (persons.empty()) throw std::runtime_error(s.dir + "/gt/persons.json: stage 3 needs ground-truth persons");
+  s.keypoints2d = keypoints2d;
+  s.gt_cameras = gt_cameras;
+  if (frame) {
+    s.frame = *frame;
+  } else {
+    std::vector<geom::Camera> est;
+    for (const ViewData& v : s.views) est.push_back(v.camera);
+    s.frame = eval::align_cameras(est, gt_cameras).sim;
+  }
+  const geom::Sim3 inv = s.frame.inverse();
+  for (const scene::GtPerson& q : persons) {
+    if (q.joints3d.rows() != smpl::kNumJoints)
+      throw std::runtime_error(s.dir + "/gt/persons.json: person " + std::to_string(q.id) + " has " +
+                               std::to_string(q.joints3d.rows()) + " joints; stage 3 trains on smpl24");
+    s.joints_w[q.id] = q.joints3d;
+    if (q.smpl && q.smpl->global_orient.size() == 3)
+      s.gt_root.push_back(geom::axis_angle_to_matrix(
+          Eigen::Vector3d(q.smpl->global_orient[0], q.smpl->global_orient[1], q.smpl->global_orient[2])));
+    s.joints[q.id] = inv.apply_rows(q.joints3d);
+  }
+}
+
+Stage3Scene make_training_scene(const Stage2Options& o2, Stage2Scene&& c, const Stage2Model& m, ad::Tapef& tape) {
+  const SceneSample& x = c.s1.sample;
+  const auto persons = x.persons;
+  const auto keypoints = x.keypoints2d;
+  const auto gt_cameras = x.gt_cameras;
+  const auto frame = x.frame;
+  Stage3Scene s = make_stage3_scene(o2, std::move(c), m, tape);
+  attach_ground_truth(s, persons, keypoints, gt_cameras, frame);
+  return s;
+}
+
+// The networks: the frozen stage-2 model, pool_mlp and the SMPL head in one store, and the per-scene camera
+// corrections ("camera_refine.<scene>", [V − 1, 6]: views 2..V; the first view is the frame).
+struct Stage3Model {
+  Stage2Model base;
+  smpl::PersonPooling<float> pool;
+  smpl::SmplHead<float> head;
+  Stage3Model(const Stage3Options& o, const Stage2Options& o2, Index F, Index G) : base(o2, F, G) {
+    const std::uint64_t seed = std::uint64_t(o.train.seed);
+    pool = smpl::PersonPooling<float>(base.store, "pool_mlp", F, o.pooling, seed + 4);
+    head = smpl::SmplHead<float>(base.store, "smpl_head", o.pooling.token_dim, o.smpl_head, seed + 5);
+  }
+  // The root rotation the pose head starts at (the other joints start at identity).
+  void set_initial_root(const Eigen::Matrix3d& R) {
+    ad::Parameter<float>& b = base.store.get("smpl_head.pose.bias");
+    const geom::Vector6d x = geom::matrix_to_rot6d(R);
+    for (int a = 0; a < 6; ++a) b.value[a] = float(x[a]);
+  }
+  // Sets the scale head's bias so the initial scale is s0.
+  void set_initial_scale(double s0, double eps) {
+    ad::Parameter<float>& b = base.store.get("smpl_head.scale.bias");
+    const double x = std::max(1e-6, s0 - eps);
+    b.value.fill(float(x > 20 ? x : std::log(std::expm1(x))));
+  }
+};
+
+struct Persons {
+  std::vector<int> ids;  // label of each predicted person (3D label id or cluster id)
+  smpl::SmplHeadOutputs<float> out;
+  smpl::BodyOutputs<float> body;
+  bool empty() const { return ids.empty(); }
+};
+
+Persons predict_persons(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyModel<float>& body,
+                        const Stage3Scene& s, const std::vector<std::int32_t>& labels, int P) {
+  Persons r;
+  if (P == 0) return r;
+  const smpl::PooledPersons<float> pooled =
+      m.pool.forward(tape, tape.constant(s.ft), tape.constant(s.p), tape.constant(s.h), labels, P);
+  const std::vector<std::int32_t> rows = pooled.valid_rows();
+  if (rows.empty()) return r;
+  for (std::int32_t q : rows) r.ids.push_back(q + 1);
+  r.out = m.head.forward(tape, ad::gather_rows(pooled.tokens, rows), ad::gather_rows(pooled.centroids, rows));
+  r.body = smpl::body_forward(body, r.out.body_inputs());
+  return r;
+}
+
+// The camera correction of view v (an empty Var for the first view or when there is none).
+Varf view_delta(const Varf& corr, std::size_t v) {
+  if (v == 0 || !corr.valid()) return Varf();
+  return ad::reshape(ad::slice(corr, 0, Index(v) - 1, Index(v)), ad::Shape{6});
+}
+
+// Photometric term: the scene's Gaussians rendered with the corrected cameras vs the images (valid pixels).
+Varf photometric(ad::Tapef& tape, const Stage3Scene& s, const Varf& corr) {
+  const splat::GaussianVars<float> g{tape.constant(s.means),          tape.constant(s.log_scales),
+                                     tape.constant(s.quats),          tape.constant(s.opacity_logits),
+                                     tape.constant(s.sh),             Varf()};
+  Varf total;
+  for (std::size_t v = 0; v < s.views.size(); ++v) {
+    const ViewData& vd = s.views[v];
+    const Varf out = splat::rasterize<float>(g, vd.camera, view_delta(corr, v));
+    const Varf rgb = ad::reshape(ad::slice(out, 2, 0, 3), ad::Shape{Index(vd.camera.width) * vd.camera.height, 3});
+    const Varf valid = tape.constant(vd.valid);
+    const Varf l = ad::l1_loss(rgb * valid, tape.constant(vd.image) * valid);
+    total = total.valid() ? total + l : l;
+  }
+  return total * (1.f / float(s.views.size()));
+}
+
+struct StepLosses {
+  Varf total;
+  std::map<std::string, double> values;
+};
+
+void add_term(StepLosses& L, const std::string& name, const Varf& term, double weight) {
+  if (!term.valid() || weight <= 0) return;
+  L.values[name] = double(term.value()[0]);
+  const Varf w = term * float(weight);
+  L.total = L.total.valid() ? L.total + w : w;
+}
+
+StepLosses stage3_loss(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyModel<float>& body,
+                       const Stage3Scene& s, const Stage3Options& o, const Varf& corr) {
+  StepLosses L;
+  const Persons pr = predict_persons(tape, m, body, s, s.labels3d, s.num_gt_labels);
+  if (!pr.empty()) {
+    const Index P = Index(pr.ids.size()), J = smpl::kNumJoints;
+    const Varf joints = ad::reshape(pr.body.joints, ad::Shape{P * J, 3});
+    // L_j3d: mean joint distance in the estimated frame, for persons with ground truth.
+    std::vector<std::int32_t> rows;
+    std::vector<float> tv;
+    for (Index q = 0; q < P; ++q) {
+      const auto it = s.joints.find(pr.ids[std::size_t(q)]);
+      if (it == s.joints.end()) continue;
+      for (Index j = 0; j < J; ++j) {
+        rows.push_back(std::int32_t(q * J + j));
+        for (int a = 0; a < 3; ++a) tv.push_back(float(it->second(j, a)));
+      }
+    }
+    if (!rows.empty()) {
+      const Tensorf t(ad::Shape{Index(rows.size()), 3}, std::span<const float>(tv));
+      const Varf d = ad::gather_rows(joints, rows) - tape.constant_copy(t.ref());
+      add_term(L, "j3d", ad::mean(ad::sqrt(ad::sum(ad::square(d), 1, true) + 1e-8f)), o.loss.lambda_j3d);
+    }
+    // L_j2d: visible ground-truth keypoints in every view, Huber on coordinates / image size.
+    if (o.loss.lambda_j2d > 0) {
+      Varf j2d;
+      int nviews = 0;
+      for (std::size_t v = 0; v < s.views.size(); ++v) {
+        const geom::Camera& cam = s.views[v].camera;
+        const auto kv = s.keypoints2d.find(cam.name);
+        if (kv == s.keypoints2d.end()) continue;
+        std::vector<std::int32_t> idx;
+        std::vector<float> uv;
+        const float S = float(std::max(cam.width, cam.height));
+        for (Index q = 0; q < P; ++q) {
+          const auto kp = kv->second.find(pr.ids[std::size_t(q)]);
+          if (kp == kv->second.end()) continue;
+          for (Index j = 0; j < J && j < Index(kp->second.size()); ++j) {
+            const scene::Keypoint2d& k = kp->second[std::size_t(j)];
+            if (!k.visible) continue;
+            idx.push_back(std::int32_t(q * J + j));
+            uv.push_back(float(k.u) / S);
+            uv.push_back(float(k.v) / S);
+          }
+        }
+        if (idx.empty()) continue;
+        const Varf proj = geom::project_points<float>(joints, cam, view_delta(corr, v));
+        const Varf pred = ad::slice(ad::gather_rows(proj, idx), 1, 0, 2) * (1.f / S);
+        const Varf l = ad::huber_loss(pred, tape.constant_copy(Tensorf(ad::Shape{Index(idx.size()), 2}, std::span<const float>(uv)).ref()),
+                                      float(o.loss.j2d_delta)) *
+                       float(1.0 / o.loss.j2d_delta);
+        j2d = j2d.valid() ? j2d + l : l;
+        ++nviews;
+      }
+      if (j2d.valid()) add_term(L, "j2d", j2d * (1.f / float(nviews)), o.loss.lambda_j2d);
+    }
+    // L_seg: posed vertices as isotropic Gaussians of radius seg_radius (metres → estimated units), one channel
+    // per person, composited (others occlude); BCE against that person's instance mask.
+    if (o.loss.lambda_seg > 0) {
+      const Index V = body.num_vertices, N = P * V;
+      const Varf means = ad::reshape(pr.body.vertices, ad::Shape{N, 3});
+      Tensorf ls(ad::Shape{N, 3}), qt(ad::Shape{N, 4}), op(ad::Shape{N, 1}), sh(ad::Shape{N, 1, 3}),
+          feat(ad::Shape{N, P});
+      ls.fill(float(std::log(o.loss.seg_radius / s.frame.s)));
+      op.fill(3.f);  // α ≈ 0.95
+      for (Index n = 0; n < N; ++n) {
+        qt[n * 4] = 1.f;
+        feat[n * P + n / V] = 1.f;
+      }
+      const splat::GaussianVars<float> g{means,
+                                         tape.constant_copy(ls.ref()),
+                                         tape.constant_copy(qt.ref()),
+                                         tape.constant_copy(op.ref()),
+                                         tape.constant_copy(sh.ref()),
+                                         tape.constant_copy(feat.ref())};
+      Varf seg;
+      for (std::size_t v = 0; v < s.views.size(); ++v) {
+        const ViewData& vd = s.views[v];
+        const Index HW = Index(vd.camera.width) * vd.camera.height;
+        Tensorf target(ad::Shape{HW, P});  // row-major pixels (InstanceMap itself is column-major)
+        for (int i = 0; i < vd.camera.height; ++i)
+          for (int j = 0; j < vd.camera.width; ++j) {
+            const int id = vd.instances(i, j);
+            const Index q = Index(i) * vd.camera.width + j;
+            for (Index k = 0; k < P; ++k) target[q * P + k] = id == pr.ids[std::size_t(k)] ? 1.f : 0.f;
+          }
+        const Varf out = splat::rasterize<float>(g, vd.camera, view_delta(corr, v));
+        const Varf masks = ad::reshape(ad::slice(out, 2, 3, 3 + P), ad::Shape{HW, P});
+        const Varf l = ad::bce(ad::clamp(masks, 1e-3f, 1.f - 1e-3f), tape.constant_copy(target.ref()));
+        seg = seg.valid() ? seg + l : l;
+      }
+      add_term(L, "seg", seg * (1.f / float(s.views.size())), o.loss.lambda_seg);
+    }
+    add_term(L, "betas", ad::mean(ad::square(pr.out.betas)), o.loss.lambda_betas);
+  }
+  if (corr.valid() && o.refine.train && o.loss.lambda_rgb > 0) add_term(L, "rgb", photometric(tape, s, corr), o.loss.lambda_rgb);
+  if (L.total.valid()) L.values["loss"] = double(L.total.value()[0]);
+  return L;
+}
+
+// Test-time refinement of views 2..V from the photometric term only (reads nothing under gt/).
+std::vector<geom::Camera> refine_cameras(const Stage3Scene& s, const Stage3Options& o) {
+  std::vector<geom::Camera> cams;
+  for (const ViewData& v : s.views) cams.push_back(v.camera);
+  if (!o.refine.test_time || s.views.size() < 2 || o.refine.test_steps == 0) return cams;
+  ad::ParameterStore<float> store;
+  ad::Parameter<float>& corr = store.create("corr", ad::Shape{Index(s.views.size()) - 1, 6});
+  ad::Adam<float> adam(store.all());
+  ad::Tapef tape;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int k = 0; k < o.refine.test_steps; ++k) {
+    if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > o.refine.test_seconds) break;
+    tape.reset();
+    store.zero_grad();
+    const Varf c = tape.param(corr);
+    tape.backward(photometric(tape, s, c));
+    adam.step(o.refine.lr);
+  }
+  for (std::size_t v = 1; v < cams.size(); ++v) {
+    geom::Vector6d d;
+    for (int a = 0; a < 6; ++a) d[a] = corr.value[Index(v - 1) * 6 + a];
+    cams[v] = geom::perturb_camera(cams[v], d);
+  }
+  return cams;
+}
+
+nlohmann::json smpl_json(const Persons& pr, Index q) {
+  const Index J = smpl::kNumJoints;
+  std::vector<double> go, bp, betas, tr;
+  for (Index j = 0; j < J; ++j) {
+    geom::Vector6d x;
+    for (int a = 0; a < 6; ++a) x[a] = pr.out.pose6d.value()[q * J * 6 + j * 6 + a];
+    const Eigen::Vector3d aa = geom::matrix_to_axis_angle(geom::rot6d_to_matrix(x));
+    for (int a = 0; a < 3; ++a) (j == 0 ? go : bp).push_back(aa[a]);
+  }
+  const Index B = pr.out.betas.shape()[1];
+  for (Index b = 0; b < B; ++b) betas.push_back(pr.out.betas.value()[q * B + b]);
+  for (int a = 0; a < 3; ++a) tr.push_back(pr.out.transl.value()[q * 3 + a]);
+  return {{"global_orient", go}, {"body_pose", bp}, {"betas", betas}, {"transl", tr},
+          {"scale", double(pr.out.scale.value()[q])}};
+}
+
+nlohmann::json joints_json(const Eigen::MatrixX3d& j) {
+  nlohmann::json a = nlohmann::json::array();
+  for (Index r = 0; r < j.rows(); ++r) a.push_back({j(r, 0), j(r, 1), j(r, 2)});
+  return a;
+}
+
+// Baseline (a): DLT per joint over the estimated cameras of the ground-truth keypoints with Gaussian noise,
+// dropped where occluded; joints seen in fewer than two views take the mean of the triangulated ones.
+nlohmann::json triangulation_persons(const Stage3Scene& s, double noise_px, std::mt19937_64& rng) {
+  std::normal_distribution<double> n01(0, 1);
+  std::vector<geom::Camera> cams;
+  for (const ViewData& v : s.views) cams.push_back(v.camera);
+  nlohmann::json persons = nlohmann::json::array();
+  for (const auto& [id, gtj] : s.joints) {
+    const Index J = gtj.rows();
+    std::vector<Eigen::MatrixX2d> kps;
+    std::vector<Eigen::VectorXd> vis;
+    for (const geom::Camera& c : cams) {
+      Eigen::MatrixX2d k = Eigen::MatrixX2d::Zero(J, 2);
+      Eigen::VectorXd w = Eigen::VectorXd::Zero(J);
+      const auto kv = s.keypoints2d.find(c.name);
+      if (kv != s.keypoints2d.end()) {
+        const auto kp = kv->second.find(id);
+        if (kp != kv->second.end())
+          for (Index j = 0; j < J && j < Index(kp->second.size()); ++j) {
+            k(j, 0) = kp->second[std::size_t(j)].u + noise_px * n01(rng);
+            k(j, 1) = kp->second[std::size_t(j)].v + noise_px * n01(rng);
+            w[j] = kp->second[std::size_t(j)].visible ? 1 : 0;
+          }
+      }
+      kps.push_back(k);
+      vis.push_back(w);
+    }
+    const eval::TriangulatedJoints t = eval::triangulate_joints(cams, kps, vis);
+    if (t.num_ok() < 2) continue;
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    for (Index j = 0; j < J; ++j)
+      if (t.ok[std::size_t(j)]) mean += t.points.row(j).transpose();
+    mean /= t.num_ok();
+    Eigen::MatrixX3d pts = t.points;
+    for (Index j = 0; j < J; ++j)
+      if (!t.ok[std::size_t(j)]) pts.row(j) = mean.transpose();
+    persons.push_back({{"id", id}, {"joints3d", joints_json(pts)}});
+  }
+  return persons;
+}
+
+void write_predictions(const std::string& dir, const Stage3Scene& s, std::span<const geom::Camera> cams,
+                       const nlohmann::json& persons, bool with_instances) {
+  std::filesystem::create_directories(dir);
+  nlohmann::json j = {{"scene", s.name},
+                      {"joint_set", "smpl24"},
+                      {"cameras", geom::cameras_to_json(cams)},
+                      {"persons", persons}};
+  if (with_instances) {
+    nlohmann::json vi = nlohmann::json::object();
+    for (std::size_t v = 0; v < s.views.size(); ++v) {
+      const std::string rel = "views/" + s.views[v].camera.name + "/instances.png";
+      std::filesystem::create_directories(dir + "/views/" + s.views[v].camera.name);
+      scene::write_instance_map(dir + "/" + rel, s.inst.view_maps[v]);
+      vi[s.views[v].camera.name] = rel;
+    }
+    j["view_instances"] = vi;
+  }
+  write_file_atomic(dir + "/predictions.json", j.dump(1) + "\n");
+}
+
+std::optional<double> num(const nlohmann::json& m, const char* key) {
+  if (!m.contains(key) || !m[key].is_number()) return std::nullopt;
+  return m[key].get<double>();
+}
+
+std::string cell(const std::optional<double>& v, double scale = 1, int digits = 1) {
+  if (!v) return "–";
+  std::ostringstream os;
+  os.setf(std::ios::fixed);
+  os.precision(digits);
+  os << *v * scale;
+  return os.str();
+}
+
+// A predicted person in plain values (the tape is reset between scenes).
+struct PersonOut {
+  int id = 0;
+  nlohmann::json smpl;
+  Eigen::MatrixX3d joints, vertices;  // estimated frame
+};
+
+std::vector<PersonOut> persons_out(const Persons& pr, Index num_vertices) {
+  std::vector<PersonOut> out;
+  const Index J = smpl::kNumJoints;
+  for (std::size_t q = 0; q < pr.ids.size(); ++q) {
+    PersonOut p;
+    p.id = pr.ids[q];
+    p.smpl = smpl_json(pr, Index(q));
+    p.joints.resize(J, 3);
+    p.vertices.resize(num_vertices, 3);
+    for (Index r = 0; r < J; ++r)
+      for (int a = 0; a < 3; ++a) p.joints(r, a) = pr.body.joints.value()[Index(q) * J * 3 + r * 3 + a];
+    for (Index r = 0; r < num_vertices; ++r)
+      for (int a = 0; a < 3; ++a)
+        p.vertices(r, a) = pr.body.vertices.value()[Index(q) * num_vertices * 3 + r * 3 + a];
+    out.push_back(std::move(p));
+  }
+  return out;
+}
+
+nlohmann::json persons_json(const std::vector<PersonOut>& ps) {
+  nlohmann::json a = nlohmann::json::array();
+  for (const PersonOut& p : ps) a.push_back({{"id", p.id}, {"smpl", p.smpl}, {"joints3d", joints_json(p.joints)}});
+  return a;
+}
+
+// One scene through the feed-forward pipeline, timed per stage (the bundle is already read).
+struct InferredScene {
+  Stage3Scene scene;
+  std::vector<PersonOut> persons;
+  std::vector<geom::Camera> cameras;  // refined (or the backbone's when refinement is off)
+  nlohmann::json timing;
+};
+
+InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& body, const Stage3Options& o,
+                          const Stage2Options& o2, const scene::SceneBundle& bundle, const std::string& dir,
+                          ad::Tapef& tape) {
+  using clock = std::chrono::steady_clock;
+  auto secs = [](clock::time_point a, clock::time_point b) { return std::chrono::duration<double>(b - a).count(); };
+  InferredScene r;
+  const auto t0 = clock::now();
+  Stage2Scene c = make_stage2_scene(o2, sample_from_bundle(bundle, dir, o.data, o.fusion), nullptr);
+  const auto t1 = clock::now();
+  r.scene = make_stage3_scene(o2, std::move(c), m.base, tape);
+  const auto t2 = clock::now();
+  {
+    tape.reset();
+    auto guard = tape.no_grad();
+    const Persons pr = predict_persons(tape, m, body, r.scene, r.scene.inst.labels, r.scene.num_clusters);
+    r.persons = persons_out(pr, body.num_vertices);
+    tape.reset();
+  }
+  const auto t3 = clock::now();
+  r.cameras = refine_cameras(r.scene, o);
+  const auto t4 = clock::now();
+  // make_stage3_scene holds the second decode (with the enhanced features) and the instances: it is counted as
+  // segmentation; lifting, aggregation, sampling and the first decode are reconstruction.
+  r.timing = {{"views", r.scene.views.size()},
+              {"stages_s",
+               {{"reconstruction", secs(t0, t1)},
+                {"segmentation", secs(t1, t2)},
+                {"regression", secs(t2, t3)},
+                {"refinement", secs(t3, t4)}}},
+              {"total_s", secs(t0, t4)},
+              {"peak_rss_mb", peak_rss_mb()}};
+  return r;
+}
+
+// Every file of a scene's prediction folder: predictions.json, instance maps, meshes (OBJ), Gaussians (PLY),
+// overlays (PNG) and timing.json.
+void write_inferred(const std::string& dir, const InferredScene& r, const scene::SceneBundle& bundle,
+                    const smpl::SmplModelData& body) {
+  write_predictions(dir, r.scene, r.cameras, persons_json(r.persons), true);
+  std::filesystem::create_directories(dir + "/meshes");
+  for (const PersonOut& p : r.persons) {
+    const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> v = p.vertices;
+    smpl::write_obj(dir + "/meshes/person_" + std::to_string(p.id) + ".obj",
+                    std::span<const double>(v.data(), std::size_t(v.size())), body.faces);
+  }
+  splat::GaussianCloud cloud;
+  cloud.means = r.scene.means;
+  cloud.log_scales = r.scene.log_scales;
+  cloud.quats = r.scene.quats;
+  cloud.opacity_logits = Tensorf(ad::Shape{r.scene.opacity_logits.numel()},
+                                 std::span<const float>(r.scene.opacity_logits.data(),
+                                                        std::size_t(r.scene.opacity_logits.numel())));
+  cloud.sh = r.scene.sh;
+  cloud.sh_degree = int(std::lround(std::sqrt(double(r.scene.sh.shape()[1])))) - 1;
+  std::vector<std::int32_t> label = r.scene.inst.labels;
+  cloud.extra_names = {"human_confidence", "instance"};
+  cloud.extra = Tensorf(ad::Shape{r.scene.h.numel(), 2});
+  for (Index t = 0; t < r.scene.h.numel(); ++t) {
+    cloud.extra[t * 2] = r.scene.h[t];
+    cloud.extra[t * 2 + 1] = float(label[std::size_t(t)]);
+  }
+  splat::write_gaussians_ply(dir + "/gaussians.ply", cloud);
+  // Overlays: each person's mesh vertices (dots, tinted) and joints over every view, with the refined cameras.
+  std::filesystem::create_directories(dir + "/overlays");
+  static const cv::Scalar kColours[] = {{66, 135, 245}, {245, 96, 66}, {80, 200, 120}, {230, 200, 40},
+                                        {180, 90, 220},  {40, 210, 220}};
+  for (std::size_t v = 0; v < bundle.views.size() && v < r.cameras.size(); ++v) {
+    cv::Mat img;
+    cv::cvtColor(bundle.views[v].image, img, cv::COLOR_RGB2BGR);
+    const geom::Camera& cam = r.cameras[v];
+    for (std::size_t q = 0; q < r.persons.size(); ++q) {
+      const cv::Scalar col = kColours[q % 6];
+      for (Index k = 0; k < r.persons[q].vertices.rows(); k += 2) {
+        const std::optional<Eigen::Vector2d> uv = cam.project(r.persons[q].vertices.row(k).transpose());
+        if (uv) cv::circle(img, cv::Point(int(uv->x()), int(uv->y())), 0, col, -1);
+      }
+      for (Index j = 0; j < r.persons[q].joints.rows(); ++j) {
+        const std::optional<Eigen::Vector2d> uv = cam.project(r.persons[q].joints.row(j).transpose());
+        if (uv) cv::circle(img, cv::Point(int(uv->x()), int(uv->y())), 2, cv::Scalar(255, 255, 255), -1);
+      }
+    }
+    scene::write_png(dir + "/overlays/" + bundle.views[v].name + ".png", img);
+  }
+  write_file_atomic(dir + "/timing.json", r.timing.dump(1) + "\n");
+}
+
+}  // namespace
+
+namespace {
+
+struct ModelSections {
+  fusion::AggregateOptions fusion;
+  fusion::GaussianHeadOptions head;
+  SamplingOptions sampling;
+  bool enhance = true;
+  fusion::CrossModalOptions cross_modal;
+  EmbedOptions embed, projection;
+  smpl::PersonPoolingOptions pooling;
+  smpl::SmplHeadOptions smpl_head;
+  template <class V>
+  void visit(V& v) {
+    v.section("fusion", fusion, "");
+    v.section("head", head, "");
+    v.section("sampling", sampling, "");
+    v("enhance", enhance, "");
+    v.section("cross_modal", cross_modal, "");
+    v.section("embed", embed, "");
+    v.section("projection", projection, "");
+    v.section("pooling", pooling, "");
+    v.section("smpl_head", smpl_head, "");
+  }
+};
+
+void flatten(const YAML::Node& n, const std::string& prefix, std::map<std::string, std::string>& out) {
+  if (n.IsMap()) {
+    for (const auto& kv : n) flatten(kv.second, prefix.empty() ? kv.first.Scalar() : prefix + "." + kv.first.Scalar(), out);
+  } else {
+    YAML::Emitter e;
+    e.SetSeqFormat(YAML::Flow);
+    e << n;
+    out[prefix] = e.c_str();
+  }
+}
+
+Stage3Model load_for_inference(const Stage3Options& o, const Stage2Options& o2, const std::string& checkpoint,
+                               Index F, Index G) {
+  const ad::Checkpoint ck = ad::Checkpoint::load(checkpoint);
+  if (!ck.meta.contains("model") || !ck.meta["model"].is_object())
+    throw std::runtime_error(checkpoint + ": no \"model\" in the checkpoint's metadata (not a stage-3 checkpoint?)");
+  const std::map<std::string, std::string> want = model_config(o);
+  std::vector<std::string> diffs;
+  for (const auto& [k, v] : ck.meta["model"].items()) {
+    const auto it = want.find(k);
+    const std::string have = v.is_string() ? v.get<std::string>() : v.dump();
+    if (it == want.end())
+      diffs.push_back(k + " (checkpoint " + have + ", not in the config)");
+    else if (it->second != have)
+      diffs.push_back(k + " (checkpoint " + have + ", config " + it->second + ")");
+  }
+  for (const auto& [k, v] : want)
+    if (!ck.meta["model"].contains(k)) diffs.push_back(k + " (config " + v + ", not in the checkpoint)");
+  if (!diffs.empty()) {
+    std::string msg = checkpoint + ": the config's model does not match the checkpoint's:";
+    for (const std::string& d : diffs) msg += "\n  " + d;
+    throw std::runtime_error(msg);
+  }
+  Stage3Model m(o, o2, F, G);
+  const ad::InitFromReport r = ad::init_from(ck, m.base.store);
+  if (!r.new_in_model.empty())
+    throw std::runtime_error(checkpoint + ": the checkpoint lacks parameter '" + r.new_in_model.front() + "'");
+  return m;
+}
+
+}  // namespace
+
+std::map<std::string, std::string> model_config(const Stage3Options& o) {
+  ModelSections m;
+  m.fusion = o.fusion;
+  m.head = o.head;
+  m.sampling = o.sampling;
+  m.enhance = o.enhance;
+  m.cross_modal = o.cross_modal;
+  m.embed = o.embed;
+  m.projection = o.projection;
+  m.pooling = o.pooling;
+  m.smpl_head = o.smpl_head;
+  std::map<std::string, std::string> out;
+  flatten(YAML::Load(to_yaml(m)), "", out);
+  return out;
+}
+
+InferResult run_inference(const Stage3Options& o, const std::string& checkpoint,
+                          const std::vector<std::string>& bundle_dirs, const std::string& out_dir) {
+  if (bundle_dirs.empty()) throw std::runtime_error("mvhr infer: no scenes to run");
+  if (o.train.threads > 0) omp_set_num_threads(o.train.threads);
+  const Stage2Options o2 = o.stage2();
+  const smpl::SmplModelData body_data = smpl::load_smpl_model(o.data.body_model_path());
+  const smpl::BodyModel<float> body(body_data);
+  InferResult res;
+  res.out_dir = out_dir;
+  std::optional<Stage3Model> m;
+  ad::Tapef tape;
+  for (std::size_t k = 0; k < bundle_dirs.size(); ++k) {
+    const std::string& dir = bundle_dirs[k];
+    scene::ValidateOptions vo;
+    vo.require_instances = false;
+    vo.require_ground_truth = false;
+    const scene::SceneBundle bundle = scene::read_bundle(dir, vo);
+    if (!m) {  // the feature widths come from the first scene
+      Stage2Scene c = make_stage2_scene(o2, sample_from_bundle(bundle, dir, o.data, o.fusion), nullptr);
+      m.emplace(load_for_inference(o, o2, checkpoint, c.s1.f.cols(), c.samples.g.cols()));
+    }
+    const InferredScene r = infer_scene(*m, body, o, o2, bundle, dir, tape);
+    write_inferred(out_dir + "/" + r.scene.name, r, bundle, body_data);
+    res.mean_total_s += r.timing["total_s"].get<double>();
+    res.mean_feedforward_s +=
+        r.timing["total_s"].get<double>() - r.timing["stages_s"]["refinement"].get<double>();
+    ++res.scenes;
+    MVHR_LOG(INFO) << "infer " << k + 1 << "/" << bundle_dirs.size() << " " << r.scene.name << ": "
+                   << r.persons.size() << " persons, " << r.timing["total_s"].get<double>() << " s";
+  }
+  res.mean_total_s /= res.scenes;
+  res.mean_feedforward_s /= res.scenes;
+  return res;
+}
+
+Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml, bool resume,
+                        std::int64_t stop_after) {
+  prepare_stage(o.data, o.train.threads);
+  const Stage2Options o2 = o.stage2();
+  const std::string hash = fnv1a64_hex(resolved_yaml);
+  RunDir run(o.train.out_dir + "/" + o.name, resume);
+  run.write_config(resolved_yaml, hash);
+  run.write_provenance(o.train.seed, omp_get_max_threads(), {{"task", "stage3"}, {"init_from", o.init_from}});
+  const smpl::SmplModelData body_data = smpl::load_smpl_model(o.data.body_model_path());
+  const smpl::BodyModel<float> body(body_data);
+  MVHR_LOG(INFO) << "stage3: loading " << o.data.dir;
+  std::vector<Stage2Scene> raw = load_stage2_scenes(o2, "train", o.data.max_train_scenes, nullptr);
+  const Index F = raw[0].s1.f.cols(), G = raw[0].samples.g.cols();
+  Stage3Model m(o, o2, F, G);
+  // The frozen stage-2 networks come from init_from, on resume too: the scenes' cached tokens are computed with
+  // them before the loop restores the run's own checkpoint (which holds the same values).
+  const ad::Checkpoint init = ad::Checkpoint::load(o.init_from);
+  {
+    const ad::InitFromReport r = ad::init_from(init, m.base.store);
+    MVHR_LOG(INFO) << "stage3: init_from " << o.init_from << ": " << r.loaded.size() << " tensors loaded, "
+                   << r.new_in_model.size() << " new";
+    if (r.loaded.empty() || !init.has("param/embed_mlp.layers.0.weight"))
+      throw std::runtime_error(o.init_from + ": not a stage-2 checkpoint (no embed_mlp parameters)");
+  }
+  ad::Tapef tape;
+  std::vector<Stage3Scene> scenes;
+  for (Stage2Scene& c : raw) scenes.push_back(make_training_scene(o2, std::move(c), m.base, tape));
+  raw.clear();
+  // The frame's metric scale: 1 m is 1/s estimated units; the scale head starts there.
+  double inv_s = 0;
+  for (const Stage3Scene& s : scenes) inv_s += 1.0 / s.frame.s;
+  inv_s /= double(scenes.size());
+  if (!resume) {
+    m.set_initial_scale(inv_s, o.smpl_head.scale_eps);
+    // The root starts at the training bodies' mean orientation in the estimated frame (its up direction: the
+    // backbone frame is the first camera's, y down), projected onto SO(3).
+    Eigen::Matrix3d sum = Eigen::Matrix3d::Zero();
+    for (const Stage3Scene& sc : scenes)
+      for (const auto& q : sc.gt_root) sum += sc.frame.R.transpose() * q;
+    if (sum.norm() > 0) {
+      const Eigen::JacobiSVD<Eigen::Matrix3d> svd(sum, Eigen::ComputeFullU | Eigen::ComputeFullV);
+      Eigen::Matrix3d R = svd.matrixU() * svd.matrixV().transpose();
+      if (R.determinant() < 0) {
+        Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
+        D(2, 2) = -1;
+        R = svd.matrixU() * D * svd.matrixV().transpose();
+      }
+      m.set_initial_root(R);
+    }
+  }
+  // Per-scene camera corrections (created before the loop so checkpoints and resume hold them).
+  std::vector<ad::Parameter<float>*> corr(scenes.size(), nullptr);
+  std::vector<ad::Parameter<float>*> trainable = m.base.store.with_prefix("pool_mlp.");
+  for (ad::Parameter<float>* q : m.base.store.with_prefix("smpl_head.")) trainable.push_back(q);
+  if (o.refine.train)
+    for (std::size_t k = 0; k < scenes.size(); ++k)
+      if (scenes[k].views.size() > 1) {
+        corr[k] = &m.base.store.create("camera_refine." + scenes[k].name,
+                                       ad::Shape{Index(scenes[k].views.size()) - 1, 6});
+        trainable.push_back(corr[k]);
+      }
+  TrainLoop loop("stage3", o.train, run, m.base.store, trainable, hash, int(scenes.size()), resume, o.clip_grad_norm);
+  {
+    nlohmann::json model = nlohmann::json::object();
+    for (const auto& [k, v] : model_config(o)) model[k] = v;
+    loop.set_meta("model", model);
+  }
+  auto step_fn = [&](int k, std::int64_t) {
+    tape.reset();
+    const Varf c = corr[std::size_t(k)] ? tape.param(*corr[std::size_t(k)]) : Varf();
+    StepLosses L = stage3_loss(tape, m, body, scenes[std::size_t(k)], o, c);
+    if (L.total.valid()) tape.backward(L.total);
+    return L.values;
+  };
+  const LoopResult lr = loop.run(step_fn, {}, 0, stop_after);
+  Stage3Result res;
+  res.run_dir = run.path();
+  res.steps_done = lr.steps_done;
+  res.interrupted = lr.interrupted;
+  res.seconds = lr.seconds;
+  if (lr.interrupted) return res;
+
+  // Training-time camera corrections against the ground truth of the training scenes (reported, not trained on).
+  {
+    double ae0 = 0, ae1 = 0, te0 = 0, te1 = 0;
+    int n = 0;
+    for (std::size_t k = 0; k < scenes.size(); ++k) {
+      if (!corr[k] || scenes[k].gt_cameras.size() != scenes[k].views.size()) continue;
+      std::vector<geom::Camera> est, fixed;
+      for (std::size_t v = 0; v < scenes[k].views.size(); ++v) {
+        est.push_back(scenes[k].views[v].camera);
+        geom::Vector6d d = geom::Vector6d::Zero();
+        if (v > 0)
+          for (int a = 0; a < 6; ++a) d[a] = corr[k]->value[Index(v - 1) * 6 + a];
+        fixed.push_back(geom::perturb_camera(est.back(), d));
+      }
+      const eval::CameraMetrics b = eval::camera_metrics(est, scenes[k].gt_cameras,
+                                                         eval::align_cameras(est, scenes[k].gt_cameras));
+      const eval::CameraMetrics a = eval::camera_metrics(fixed, scenes[k].gt_cameras,
+                                                         eval::align_cameras(fixed, scenes[k].gt_cameras));
+      ae0 += b.AE, ae1 += a.AE, te0 += b.sTE, te1 += a.sTE, ++n;
+    }
+    if (n > 0)
+      MVHR_LOG(INFO) << "stage3: training-time camera corrections on " << n << " training scenes: AE " << ae0 / n
+                     << " -> " << ae1 / n << " deg, s-TE " << te0 / n << " -> " << te1 / n << " m";
+  }
+  scenes.clear();
+  const int max_eval = o.eval_split == "test"
+                           ? o.data.max_test_scenes
+                           : (o.eval_split == "val" ? o.data.max_val_scenes : o.data.max_train_scenes);
+  const std::vector<std::string> eval_names = read_split(o.data.dir, o.eval_split, max_eval);
+  const std::string pred_dir = run.file("predictions"), tri_dir = run.file("baselines/triangulation"),
+                    raw_dir = run.file("baselines/no_refinement"), lab_dir = run.file("baselines/gt_labels");
+  std::mt19937_64 rng(std::uint64_t(o.train.seed) + 31);
+  nlohmann::json timings = nlohmann::json::array();
+  for (const std::string& name : eval_names) {
+    const std::string dir = o.data.dir + "/" + name;
+    const scene::SceneBundle bundle = scene::read_bundle(dir);
+    InferredScene r = infer_scene(m, body, o, o2, bundle, dir, tape);
+    write_inferred(pred_dir + "/" + r.scene.name, r, bundle, body_data);
+    timings.push_back(r.timing);
+    Stage3Scene& s = r.scene;
+    attach_ground_truth(s, bundle.persons, bundle.keypoints2d, bundle.gt_cameras, bundle.frame);
+    std::vector<geom::Camera> est;
+    for (const ViewData& v : s.views) est.push_back(v.camera);
+    write_predictions(raw_dir + "/" + s.name, s, est, persons_json(r.persons), false);
+    write_predictions(tri_dir + "/" + s.name, s, est, triangulation_persons(s, o.keypoint_noise_px, rng), false);
+    {  // the association oracle: persons pooled over the 3D labels (mask majority), as in training
+      tape.reset();
+      auto guard = tape.no_grad();
+      const Persons pr = predict_persons(tape, m, body, s, s.labels3d, s.num_gt_labels);
+      write_predictions(lab_dir + "/" + s.name, s, est, persons_json(persons_out(pr, body.num_vertices)), false);
+      tape.reset();
+    }
+  }
+  const nlohmann::json ours = eval::evaluate(pred_dir, o.data.dir);
+  const nlohmann::json before = eval::evaluate(raw_dir, o.data.dir);
+  const nlohmann::json tri = eval::evaluate(tri_dir, o.data.dir);
+  const nlohmann::json lab = eval::evaluate(lab_dir, o.data.dir);
+  write_file_atomic(run.file("baselines/gt_labels/metrics.json"), lab.dump(1) + "\n");
+  write_file_atomic(run.file("metrics.json"), ours.dump(1) + "\n");
+  write_file_atomic(run.file("baselines/no_refinement/metrics.json"), before.dump(1) + "\n");
+  write_file_atomic(run.file("baselines/triangulation/metrics.json"), tri.dump(1) + "\n");
+  const nlohmann::json& mo = ours["mean"];
+  const nlohmann::json& mb = before["mean"];
+  const nlohmann::json& mt = tri["mean"];
+  res.ca_mpjpe = num(mo, "CA-MPJPE");
+  res.ga_mpjpe = num(mo, "GA-MPJPE");
+  res.pa_mpjpe = num(mo, "PA-MPJPE");
+  res.tri_ca_mpjpe = num(mt, "CA-MPJPE");
+  res.tri_ga_mpjpe = num(mt, "GA-MPJPE");
+  res.tri_pa_mpjpe = num(mt, "PA-MPJPE");
+  res.ae_before = num(mb, "AE");
+  res.ae_after = num(mo, "AE");
+  res.ste_before = num(mb, "s-TE");
+  res.ste_after = num(mo, "s-TE");
+  std::ostringstream md;
+  md << "# " << o.name << ": stage 3 (SMPL regression from person tokens)\n\n"
+     << "Split `" << o.eval_split << "` of `" << o.data.dir << "`, " << eval_names.size() << " scenes, "
+     << lr.steps_done << " training steps. MPJPE in mm; AE in degrees, s-TE in m.\n\n"
+     << "| method | CA-MPJPE | GA-MPJPE | PA-MPJPE | non-severe CA | severe CA | AE | s-TE | s-CCA@10 | AUC@10 |\n"
+     << "|---|---|---|---|---|---|---|---|---|---|\n";
+  auto row = [&](const char* name, const nlohmann::json& all) {
+    const nlohmann::json& m0 = all["mean"];
+    md << "| " << name << " | " << cell(num(m0, "CA-MPJPE"), 1000) << " | " << cell(num(m0, "GA-MPJPE"), 1000)
+       << " | " << cell(num(m0, "PA-MPJPE"), 1000) << " | " << cell(num(all["mean_non_severe"], "CA-MPJPE"), 1000)
+       << " | " << cell(num(all["mean_severe"], "CA-MPJPE"), 1000) << " | " << cell(num(m0, "AE"), 1, 2) << " | "
+       << cell(num(m0, "s-TE"), 1, 3) << " | " << cell(num(m0, "s-CCA@10"), 1, 2) << " | "
+       << cell(num(m0, "AUC@10"), 1, 2) << " |\n";
+  };
+  row("ours (test-time refined cameras)", ours);
+  row("ours, backbone cameras", before);
+  row("ours, pooled over the 3D labels (association oracle)", lab);
+  row("triangulation of noisy 2D keypoints (DLT, backbone cameras)", tri);
+  md << "\nFolders: `predictions/` (with meshes, Gaussians, overlays, timing.json per scene), `baselines/no_refinement/`, "
+        "`baselines/gt_labels/`, `baselines/triangulation/` (each with metrics.json).\n";
+  write_file_atomic(run.file("metrics.md"), md.str());
+  return res;
+}
+
+}  // namespace mvhr::train

@@ -1,0 +1,142 @@
+// Stage 3: person-token pooling and SMPL regression, with per-scene camera corrections. Starts from the stage-2
+// checkpoint; the stage-2 networks are frozen, so each scene's enhanced tokens, human confidences, 3D labels and
+// clusters are computed once and cached. Training pools over the 3D labels (every prediction has its ground-truth
+// person); evaluation pools over the clusters and writes predictions.json per scene, scored by eval (metrics.json,
+// metrics.md) beside the triangulation baseline.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "smpl/regression.h"
+#include "train/stage2.h"
+
+namespace mvhr::train {
+
+struct Stage3LossOptions {
+  double lambda_j2d = 1.0;   // projected joints vs 2D keypoints (visible), Huber on image-normalised coordinates
+  double lambda_j3d = 1.0;   // joints vs ground truth in the estimated frame (mean distance, estimated units)
+  double lambda_seg = 0.1;   // posed vertices splatted as isotropic Gaussians, BCE against the person's mask
+  double j2d_delta = 0.01;   // Huber δ of L_j2d (fraction of the image size)
+  double seg_radius = 0.02;  // radius of the vertex Gaussians (m)
+  double lambda_rgb = 1.0;   // photometric term when camera corrections train
+  double lambda_betas = 1e-3;
+  template <class V>
+  void visit(V& v) {
+    v("lambda_j2d", lambda_j2d, "weight of the 2D keypoint term", NonNegative{});
+    v("lambda_j3d", lambda_j3d, "weight of the 3D joint term", NonNegative{});
+    v("lambda_seg", lambda_seg, "weight of the silhouette term", NonNegative{});
+    v("j2d_delta", j2d_delta, "Huber threshold of the 2D term (fraction of the image size)", Positive{});
+    v("seg_radius", seg_radius, "radius of the splatted vertex Gaussians (m)", Positive{});
+    v("lambda_rgb", lambda_rgb, "photometric weight when camera corrections train", NonNegative{});
+    v("lambda_betas", lambda_betas, "weight of mean β²", NonNegative{});
+  }
+};
+
+struct CameraRefineOptions {
+  // Both off by default: on the synthetic data neither improves the cameras yet (see docs/training.md).
+  bool train = false;            // per-scene se(3) corrections of views 2..V during training
+  bool test_time = false;        // test-time refinement from the photometric term only
+  int test_steps = 40;           // steps of test-time refinement
+  double test_seconds = 2.0;     // and its time budget per scene
+  double lr = 2e-4;              // learning rate of the corrections (test time)
+  template <class V>
+  void visit(V& v) {
+    v("train", train, "learn per-scene camera corrections (views 2..V) during training");
+    v("test_time", test_time, "refine the cameras at evaluation and inference (photometric term; no ground truth)");
+    v("test_steps", test_steps, "test-time refinement steps per scene", NonNegative{});
+    v("test_seconds", test_seconds, "test-time refinement budget per scene (s)", Positive{});
+    v("lr", lr, "test-time learning rate of the corrections", Positive{});
+  }
+};
+
+struct Stage3Options {
+  int stage = 3;
+  std::string name = "stage3";
+  std::string init_from;  // the stage-2 checkpoint
+  // The stage-2 model (as in its config; frozen here).
+  DataOptions data;
+  fusion::AggregateOptions fusion;
+  fusion::GaussianHeadOptions head;
+  SamplingOptions sampling;
+  bool enhance = true;
+  fusion::CrossModalOptions cross_modal;
+  EmbedOptions embed, projection;
+  contrastive::ClusterOptions cluster;
+  // Stage 3.
+  smpl::PersonPoolingOptions pooling;
+  smpl::SmplHeadOptions smpl_head;
+  Stage3LossOptions loss;
+  CameraRefineOptions refine;
+  TrainOptions train;
+  HumanEvalOptions eval;
+  std::string eval_split = "test";
+  double clip_grad_norm = 1.0;
+  double keypoint_noise_px = 3.0;  // the triangulation baseline's simulated 2D detections
+  template <class V>
+  void visit(V& v) {
+    v("stage", stage, "which training stage this config runs", InRange{3, 3});
+    v("name", name, "run name (folder under train.out_dir)",
+      Satisfies{[](const std::string& s) { return !s.empty() && s.find('/') == std::string::npos; },
+                "is a non-empty name without '/'"});
+    v("init_from", init_from, "stage-2 checkpoint to start from",
+      Satisfies{[](const std::string& s) { return !s.empty(); }, "is not empty"});
+    v.section("data", data, "the dataset");
+    v.section("fusion", fusion, "lifting and soft aggregation (as in stage 2)");
+    v.section("head", head, "the GaussianHead g_θ (as in stage 2; frozen)");
+    v.section("sampling", sampling, "reprojection and map sampling (as in stage 2)");
+    v("enhance", enhance, "the stage-2 model has fuse_mlp");
+    v.section("cross_modal", cross_modal, "fuse_mlp φ (as in stage 2; frozen)");
+    v.section("embed", embed, "embed_mlp (as in stage 2; frozen)");
+    v.section("projection", projection, "projection head (as in stage 2; unused here)");
+    v.section("cluster", cluster, "instances from embeddings (evaluation)");
+    v.section("pooling", pooling, "PersonPooling (pool_mlp)");
+    v.section("smpl_head", smpl_head, "SmplHead (smpl_mlp and the linear heads)");
+    v.section("loss", loss, "stage-3 loss weights");
+    v.section("refine", refine, "camera refinement");
+    v.section("train", train, "optimisation");
+    v.section("eval", eval, "ground-truth labels for reporting");
+    v("eval_split", eval_split, "split of the final evaluation", OneOf{"train", "val", "test"});
+    v("clip_grad_norm", clip_grad_norm, "global gradient-norm clip, 0 = off", NonNegative{});
+    v("keypoint_noise_px", keypoint_noise_px, "triangulation baseline: 2D detection noise (px)", NonNegative{});
+  }
+  // The stage-2 options these sections describe.
+  Stage2Options stage2() const;
+};
+
+struct Stage3Result {
+  std::string run_dir;
+  std::int64_t steps_done = 0;
+  bool interrupted = false;
+  double seconds = 0;
+  // Test-split means (null when nothing was matched).
+  std::optional<double> ca_mpjpe, ga_mpjpe, pa_mpjpe, tri_ca_mpjpe, tri_ga_mpjpe, tri_pa_mpjpe;
+  std::optional<double> ae_before, ae_after, ste_before, ste_after;
+};
+
+// The network-defining sections of a stage-3 config, flattened ("pooling.token_dim" → "64"): saved in stage-3
+// checkpoints as meta "model" and compared by run_inference.
+std::map<std::string, std::string> model_config(const Stage3Options& options);
+
+struct InferResult {
+  std::string out_dir;
+  int scenes = 0;
+  double mean_total_s = 0;        // per scene, feed-forward + refinement (reading and writing excluded)
+  double mean_feedforward_s = 0;  // without the test-time refinement
+};
+
+// `mvhr infer`: the model of `options` with the parameters of `checkpoint` (a stage-3 checkpoint whose "model"
+// must equal model_config(options), else std::runtime_error listing the differing keys) on each bundle:
+// out_dir/<scene>/ predictions.json, views/<v>/instances.png, meshes/person_<id>.obj, gaussians.ply,
+// overlays/<v>.png and timing.json. Reads nothing under gt/.
+InferResult run_inference(const Stage3Options& options, const std::string& checkpoint,
+                          const std::vector<std::string>& bundle_dirs, const std::string& out_dir);
+
+// Trains from init_from and evaluates on eval_split: predictions/<scene>/predictions.json (+ instance maps), the
+// triangulation baseline's predictions, metrics.json / metrics.md and the usual run files.
+Stage3Result run_stage3(const Stage3Options& options, const std::string& resolved_yaml, bool resume,
+                        std::int64_t stop_after = -1);
+
+}  // namespace mvhr::train
