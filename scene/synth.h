@@ -71,8 +71,8 @@ struct SynthOptions {
     v("seed", seed, "random seed (scene k uses (seed, k))");
     v("min_persons", min_persons, "fewest people per scene", InRange{1, 8});
     v("max_persons", max_persons, "most people per scene", InRange{1, 8});
-    v("min_views", min_views, "fewest cameras per scene", InRange{1, 16});
-    v("max_views", max_views, "most cameras per scene", InRange{1, 16});
+    v("min_views", min_views, "fewest cameras per scene", InRange{1, 32});
+    v("max_views", max_views, "most cameras per scene", InRange{1, 32});
     v("width", width, "image width (px)", InRange{16, 4096});
     v("height", height, "image height (px)", InRange{16, 4096});
     v("min_occluders", min_occluders, "fewest box occluders", InRange{0, 16});

@@ -12,6 +12,9 @@
 #include <random>
 #include <sstream>
 
+#include <yaml-cpp/yaml.h>
+#include <opencv2/imgproc.hpp>
+#include <optional>
 #include "autodiff/checkpoint.h"
 #include "autodiff/ops.h"
 #include "autodiff/optim.h"
@@ -21,7 +24,10 @@
 #include "geom/camera_io.h"
 #include "geom/projection.h"
 #include "geom/rotation.h"
+#include "scene/exr.h"
+#include "smpl/mesh_io.h"
 #include "smpl/model_io.h"
+#include "splat/ply.h"
 #include "splat/rasterize.h"
 #include "train/config.h"
 #include "train/run_dir.h"
@@ -30,12 +36,6 @@
 #include "util/atomic_file.h"
 #include "util/log.h"
 #include "util/memory.h"
-#include "scene/exr.h"
-#include "smpl/mesh_io.h"
-#include "splat/ply.h"
-#include <opencv2/imgproc.hpp>
-#include <optional>
-#include <yaml-cpp/yaml.h>
 
 namespace mvhr::train {
 
@@ -180,8 +180,8 @@ struct Persons {
   bool empty() const { return ids.empty(); }
 };
 
-Persons predict_persons(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyModel<float>& body,
-                        const Stage3Scene& s, const std::vector<std::int32_t>& labels, int P) {
+Persons predict_persons(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyModel<float>& body, const Stage3Scene& s,
+                        const std::vector<std::int32_t>& labels, int P) {
   Persons r;
   if (P == 0) return r;
   const smpl::PooledPersons<float> pooled =
@@ -202,9 +202,9 @@ Varf view_delta(const Varf& corr, std::size_t v) {
 
 // Photometric term: the scene's Gaussians rendered with the corrected cameras vs the images (valid pixels).
 Varf photometric(ad::Tapef& tape, const Stage3Scene& s, const Varf& corr) {
-  const splat::GaussianVars<float> g{tape.constant(s.means),          tape.constant(s.log_scales),
-                                     tape.constant(s.quats),          tape.constant(s.opacity_logits),
-                                     tape.constant(s.sh),             Varf()};
+  const splat::GaussianVars<float> g{tape.constant(s.means), tape.constant(s.log_scales),
+                                     tape.constant(s.quats), tape.constant(s.opacity_logits),
+                                     tape.constant(s.sh),    Varf()};
   Varf total;
   for (std::size_t v = 0; v < s.views.size(); ++v) {
     const ViewData& vd = s.views[v];
@@ -229,8 +229,8 @@ void add_term(StepLosses& L, const std::string& name, const Varf& term, double w
   L.total = L.total.valid() ? L.total + w : w;
 }
 
-StepLosses stage3_loss(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyModel<float>& body,
-                       const Stage3Scene& s, const Stage3Options& o, const Varf& corr) {
+StepLosses stage3_loss(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyModel<float>& body, const Stage3Scene& s,
+                       const Stage3Options& o, const Varf& corr) {
   StepLosses L;
   const Persons pr = predict_persons(tape, m, body, s, s.labels3d, s.num_gt_labels);
   if (!pr.empty()) {
@@ -277,9 +277,11 @@ StepLosses stage3_loss(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyMo
         if (idx.empty()) continue;
         const Varf proj = geom::project_points<float>(joints, cam, view_delta(corr, v));
         const Varf pred = ad::slice(ad::gather_rows(proj, idx), 1, 0, 2) * (1.f / S);
-        const Varf l = ad::huber_loss(pred, tape.constant_copy(Tensorf(ad::Shape{Index(idx.size()), 2}, std::span<const float>(uv)).ref()),
-                                      float(o.loss.j2d_delta)) *
-                       float(1.0 / o.loss.j2d_delta);
+        const Varf l =
+            ad::huber_loss(
+                pred, tape.constant_copy(Tensorf(ad::Shape{Index(idx.size()), 2}, std::span<const float>(uv)).ref()),
+                float(o.loss.j2d_delta)) *
+            float(1.0 / o.loss.j2d_delta);
         j2d = j2d.valid() ? j2d + l : l;
         ++nviews;
       }
@@ -324,7 +326,8 @@ StepLosses stage3_loss(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyMo
     }
     add_term(L, "betas", ad::mean(ad::square(pr.out.betas)), o.loss.lambda_betas);
   }
-  if (corr.valid() && o.refine.train && o.loss.lambda_rgb > 0) add_term(L, "rgb", photometric(tape, s, corr), o.loss.lambda_rgb);
+  if (corr.valid() && o.refine.train && o.loss.lambda_rgb > 0)
+    add_term(L, "rgb", photometric(tape, s, corr), o.loss.lambda_rgb);
   if (L.total.valid()) L.values["loss"] = double(L.total.value()[0]);
   return L;
 }
@@ -367,7 +370,10 @@ nlohmann::json smpl_json(const Persons& pr, Index q) {
   const Index B = pr.out.betas.shape()[1];
   for (Index b = 0; b < B; ++b) betas.push_back(pr.out.betas.value()[q * B + b]);
   for (int a = 0; a < 3; ++a) tr.push_back(pr.out.transl.value()[q * 3 + a]);
-  return {{"global_orient", go}, {"body_pose", bp}, {"betas", betas}, {"transl", tr},
+  return {{"global_orient", go},
+          {"body_pose", bp},
+          {"betas", betas},
+          {"transl", tr},
           {"scale", double(pr.out.scale.value()[q])}};
 }
 
@@ -421,10 +427,8 @@ nlohmann::json triangulation_persons(const Stage3Scene& s, double noise_px, std:
 void write_predictions(const std::string& dir, const Stage3Scene& s, std::span<const geom::Camera> cams,
                        const nlohmann::json& persons, bool with_instances) {
   std::filesystem::create_directories(dir);
-  nlohmann::json j = {{"scene", s.name},
-                      {"joint_set", "smpl24"},
-                      {"cameras", geom::cameras_to_json(cams)},
-                      {"persons", persons}};
+  nlohmann::json j = {
+      {"scene", s.name}, {"joint_set", "smpl24"}, {"cameras", geom::cameras_to_json(cams)}, {"persons", persons}};
   if (with_instances) {
     nlohmann::json vi = nlohmann::json::object();
     for (std::size_t v = 0; v < s.views.size(); ++v) {
@@ -471,8 +475,7 @@ std::vector<PersonOut> persons_out(const Persons& pr, Index num_vertices) {
     for (Index r = 0; r < J; ++r)
       for (int a = 0; a < 3; ++a) p.joints(r, a) = pr.body.joints.value()[Index(q) * J * 3 + r * 3 + a];
     for (Index r = 0; r < num_vertices; ++r)
-      for (int a = 0; a < 3; ++a)
-        p.vertices(r, a) = pr.body.vertices.value()[Index(q) * num_vertices * 3 + r * 3 + a];
+      for (int a = 0; a < 3; ++a) p.vertices(r, a) = pr.body.vertices.value()[Index(q) * num_vertices * 3 + r * 3 + a];
     out.push_back(std::move(p));
   }
   return out;
@@ -541,9 +544,9 @@ void write_inferred(const std::string& dir, const InferredScene& r, const scene:
   cloud.means = r.scene.means;
   cloud.log_scales = r.scene.log_scales;
   cloud.quats = r.scene.quats;
-  cloud.opacity_logits = Tensorf(ad::Shape{r.scene.opacity_logits.numel()},
-                                 std::span<const float>(r.scene.opacity_logits.data(),
-                                                        std::size_t(r.scene.opacity_logits.numel())));
+  cloud.opacity_logits =
+      Tensorf(ad::Shape{r.scene.opacity_logits.numel()},
+              std::span<const float>(r.scene.opacity_logits.data(), std::size_t(r.scene.opacity_logits.numel())));
   cloud.sh = r.scene.sh;
   cloud.sh_degree = int(std::lround(std::sqrt(double(r.scene.sh.shape()[1])))) - 1;
   std::vector<std::int32_t> label = r.scene.inst.labels;
@@ -556,8 +559,8 @@ void write_inferred(const std::string& dir, const InferredScene& r, const scene:
   splat::write_gaussians_ply(dir + "/gaussians.ply", cloud);
   // Overlays: each person's mesh vertices (dots, tinted) and joints over every view, with the refined cameras.
   std::filesystem::create_directories(dir + "/overlays");
-  static const cv::Scalar kColours[] = {{66, 135, 245}, {245, 96, 66}, {80, 200, 120}, {230, 200, 40},
-                                        {180, 90, 220},  {40, 210, 220}};
+  static const cv::Scalar kColours[] = {{66, 135, 245}, {245, 96, 66},  {80, 200, 120},
+                                        {230, 200, 40}, {180, 90, 220}, {40, 210, 220}};
   for (std::size_t v = 0; v < bundle.views.size() && v < r.cameras.size(); ++v) {
     cv::Mat img;
     cv::cvtColor(bundle.views[v].image, img, cv::COLOR_RGB2BGR);
@@ -607,7 +610,8 @@ struct ModelSections {
 
 void flatten(const YAML::Node& n, const std::string& prefix, std::map<std::string, std::string>& out) {
   if (n.IsMap()) {
-    for (const auto& kv : n) flatten(kv.second, prefix.empty() ? kv.first.Scalar() : prefix + "." + kv.first.Scalar(), out);
+    for (const auto& kv : n)
+      flatten(kv.second, prefix.empty() ? kv.first.Scalar() : prefix + "." + kv.first.Scalar(), out);
   } else {
     YAML::Emitter e;
     e.SetSeqFormat(YAML::Flow);
@@ -616,8 +620,8 @@ void flatten(const YAML::Node& n, const std::string& prefix, std::map<std::strin
   }
 }
 
-Stage3Model load_for_inference(const Stage3Options& o, const Stage2Options& o2, const std::string& checkpoint,
-                               Index F, Index G) {
+Stage3Model load_for_inference(const Stage3Options& o, const Stage2Options& o2, const std::string& checkpoint, Index F,
+                               Index G) {
   const ad::Checkpoint ck = ad::Checkpoint::load(checkpoint);
   if (!ck.meta.contains("model") || !ck.meta["model"].is_object())
     throw std::runtime_error(checkpoint + ": no \"model\" in the checkpoint's metadata (not a stage-3 checkpoint?)");
@@ -663,35 +667,62 @@ std::map<std::string, std::string> model_config(const Stage3Options& o) {
   return out;
 }
 
+struct Pipeline::Impl {
+  Stage3Options o;
+  Stage2Options o2;
+  std::string checkpoint;
+  smpl::SmplModelData body_data;
+  smpl::BodyModel<float> body;
+  std::optional<Stage3Model> m;
+  ad::Tapef tape;
+  Impl(const Stage3Options& options, const std::string& ck)
+      : o(options),
+        o2(options.stage2()),
+        checkpoint(ck),
+        body_data(smpl::load_smpl_model(options.data.body_model_path())),
+        body(body_data) {}
+};
+
+Pipeline::Pipeline(const Stage3Options& o, const std::string& checkpoint) : impl_(new Impl(o, checkpoint)) {}
+Pipeline::~Pipeline() = default;
+
+scene::SceneBundle Pipeline::read(const std::string& dir) {
+  scene::ValidateOptions vo;
+  vo.require_instances = false;
+  vo.require_ground_truth = false;
+  return scene::read_bundle(dir, vo);
+}
+
+PipelineOutput Pipeline::run(const scene::SceneBundle& bundle, const std::string& dir, const std::string& out_dir) {
+  Impl& x = *impl_;
+  if (!x.m) {  // the feature widths come from the first scene
+    Stage2Scene c = make_stage2_scene(x.o2, sample_from_bundle(bundle, dir, x.o.data, x.o.fusion), nullptr);
+    if (x.checkpoint.empty())
+      x.m.emplace(x.o, x.o2, c.s1.f.cols(), c.samples.g.cols());
+    else
+      x.m.emplace(load_for_inference(x.o, x.o2, x.checkpoint, c.s1.f.cols(), c.samples.g.cols()));
+  }
+  const InferredScene r = infer_scene(*x.m, x.body, x.o, x.o2, bundle, dir, x.tape);
+  if (!out_dir.empty()) write_inferred(out_dir + "/" + r.scene.name, r, bundle, x.body_data);
+  return {r.scene.name, int(r.persons.size()), r.timing};
+}
+
 InferResult run_inference(const Stage3Options& o, const std::string& checkpoint,
                           const std::vector<std::string>& bundle_dirs, const std::string& out_dir) {
   if (bundle_dirs.empty()) throw std::runtime_error("mvhr infer: no scenes to run");
+  if (checkpoint.empty()) throw std::runtime_error("mvhr infer: no checkpoint given");
   if (o.train.threads > 0) omp_set_num_threads(o.train.threads);
-  const Stage2Options o2 = o.stage2();
-  const smpl::SmplModelData body_data = smpl::load_smpl_model(o.data.body_model_path());
-  const smpl::BodyModel<float> body(body_data);
+  Pipeline pipe(o, checkpoint);
   InferResult res;
   res.out_dir = out_dir;
-  std::optional<Stage3Model> m;
-  ad::Tapef tape;
   for (std::size_t k = 0; k < bundle_dirs.size(); ++k) {
-    const std::string& dir = bundle_dirs[k];
-    scene::ValidateOptions vo;
-    vo.require_instances = false;
-    vo.require_ground_truth = false;
-    const scene::SceneBundle bundle = scene::read_bundle(dir, vo);
-    if (!m) {  // the feature widths come from the first scene
-      Stage2Scene c = make_stage2_scene(o2, sample_from_bundle(bundle, dir, o.data, o.fusion), nullptr);
-      m.emplace(load_for_inference(o, o2, checkpoint, c.s1.f.cols(), c.samples.g.cols()));
-    }
-    const InferredScene r = infer_scene(*m, body, o, o2, bundle, dir, tape);
-    write_inferred(out_dir + "/" + r.scene.name, r, bundle, body_data);
-    res.mean_total_s += r.timing["total_s"].get<double>();
-    res.mean_feedforward_s +=
-        r.timing["total_s"].get<double>() - r.timing["stages_s"]["refinement"].get<double>();
+    const PipelineOutput r = pipe.run(Pipeline::read(bundle_dirs[k]), bundle_dirs[k], out_dir);
+    const double total = r.timing["total_s"].get<double>();
+    res.mean_total_s += total;
+    res.mean_feedforward_s += total - r.timing["stages_s"]["refinement"].get<double>();
     ++res.scenes;
-    MVHR_LOG(INFO) << "infer " << k + 1 << "/" << bundle_dirs.size() << " " << r.scene.name << ": "
-                   << r.persons.size() << " persons, " << r.timing["total_s"].get<double>() << " s";
+    MVHR_LOG(INFO) << "infer " << k + 1 << "/" << bundle_dirs.size() << " " << r.scene << ": " << r.persons
+                   << " persons, " << total << " s";
   }
   res.mean_total_s /= res.scenes;
   res.mean_feedforward_s /= res.scenes;
@@ -755,8 +786,8 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
   if (o.refine.train)
     for (std::size_t k = 0; k < scenes.size(); ++k)
       if (scenes[k].views.size() > 1) {
-        corr[k] = &m.base.store.create("camera_refine." + scenes[k].name,
-                                       ad::Shape{Index(scenes[k].views.size()) - 1, 6});
+        corr[k] =
+            &m.base.store.create("camera_refine." + scenes[k].name, ad::Shape{Index(scenes[k].views.size()) - 1, 6});
         trainable.push_back(corr[k]);
       }
   TrainLoop loop("stage3", o.train, run, m.base.store, trainable, hash, int(scenes.size()), resume, o.clip_grad_norm);
@@ -794,10 +825,10 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
           for (int a = 0; a < 6; ++a) d[a] = corr[k]->value[Index(v - 1) * 6 + a];
         fixed.push_back(geom::perturb_camera(est.back(), d));
       }
-      const eval::CameraMetrics b = eval::camera_metrics(est, scenes[k].gt_cameras,
-                                                         eval::align_cameras(est, scenes[k].gt_cameras));
-      const eval::CameraMetrics a = eval::camera_metrics(fixed, scenes[k].gt_cameras,
-                                                         eval::align_cameras(fixed, scenes[k].gt_cameras));
+      const eval::CameraMetrics b =
+          eval::camera_metrics(est, scenes[k].gt_cameras, eval::align_cameras(est, scenes[k].gt_cameras));
+      const eval::CameraMetrics a =
+          eval::camera_metrics(fixed, scenes[k].gt_cameras, eval::align_cameras(fixed, scenes[k].gt_cameras));
       ae0 += b.AE, ae1 += a.AE, te0 += b.sTE, te1 += a.sTE, ++n;
     }
     if (n > 0)
@@ -862,9 +893,9 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
      << "|---|---|---|---|---|---|---|---|---|---|\n";
   auto row = [&](const char* name, const nlohmann::json& all) {
     const nlohmann::json& m0 = all["mean"];
-    md << "| " << name << " | " << cell(num(m0, "CA-MPJPE"), 1000) << " | " << cell(num(m0, "GA-MPJPE"), 1000)
-       << " | " << cell(num(m0, "PA-MPJPE"), 1000) << " | " << cell(num(all["mean_non_severe"], "CA-MPJPE"), 1000)
-       << " | " << cell(num(all["mean_severe"], "CA-MPJPE"), 1000) << " | " << cell(num(m0, "AE"), 1, 2) << " | "
+    md << "| " << name << " | " << cell(num(m0, "CA-MPJPE"), 1000) << " | " << cell(num(m0, "GA-MPJPE"), 1000) << " | "
+       << cell(num(m0, "PA-MPJPE"), 1000) << " | " << cell(num(all["mean_non_severe"], "CA-MPJPE"), 1000) << " | "
+       << cell(num(all["mean_severe"], "CA-MPJPE"), 1000) << " | " << cell(num(m0, "AE"), 1, 2) << " | "
        << cell(num(m0, "s-TE"), 1, 3) << " | " << cell(num(m0, "s-CCA@10"), 1, 2) << " | "
        << cell(num(m0, "AUC@10"), 1, 2) << " |\n";
   };
@@ -872,7 +903,8 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
   row("ours, backbone cameras", before);
   row("ours, pooled over the 3D labels (association oracle)", lab);
   row("triangulation of noisy 2D keypoints (DLT, backbone cameras)", tri);
-  md << "\nFolders: `predictions/` (with meshes, Gaussians, overlays, timing.json per scene), `baselines/no_refinement/`, "
+  md << "\nFolders: `predictions/` (with meshes, Gaussians, overlays, timing.json per scene), "
+        "`baselines/no_refinement/`, "
         "`baselines/gt_labels/`, `baselines/triangulation/` (each with metrics.json).\n";
   write_file_atomic(run.file("metrics.md"), md.str());
   return res;

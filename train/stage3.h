@@ -7,9 +7,12 @@
 
 #include <cstdint>
 #include <map>
+#include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
+#include "scene/bundle.h"
 #include "smpl/regression.h"
 #include "train/stage2.h"
 
@@ -37,11 +40,11 @@ struct Stage3LossOptions {
 
 struct CameraRefineOptions {
   // Both off by default: on the synthetic data neither improves the cameras yet (see docs/training.md).
-  bool train = false;            // per-scene se(3) corrections of views 2..V during training
-  bool test_time = false;        // test-time refinement from the photometric term only
-  int test_steps = 40;           // steps of test-time refinement
-  double test_seconds = 2.0;     // and its time budget per scene
-  double lr = 2e-4;              // learning rate of the corrections (test time)
+  bool train = false;         // per-scene se(3) corrections of views 2..V during training
+  bool test_time = false;     // test-time refinement from the photometric term only
+  int test_steps = 40;        // steps of test-time refinement
+  double test_seconds = 2.0;  // and its time budget per scene
+  double lr = 2e-4;           // learning rate of the corrections (test time)
   template <class V>
   void visit(V& v) {
     v("train", train, "learn per-scene camera corrections (views 2..V) during training");
@@ -133,6 +136,28 @@ struct InferResult {
 // overlays/<v>.png and timing.json. Reads nothing under gt/.
 InferResult run_inference(const Stage3Options& options, const std::string& checkpoint,
                           const std::vector<std::string>& bundle_dirs, const std::string& out_dir);
+
+struct PipelineOutput {
+  std::string scene;
+  int persons = 0;
+  nlohmann::json timing;  // as timing.json
+};
+
+// The feed-forward pipeline on bundles one at a time (mvhr infer, mvhr bench pipeline). An empty checkpoint gives
+// untrained networks (for the runtime study only).
+class Pipeline {
+ public:
+  Pipeline(const Stage3Options& options, const std::string& checkpoint);
+  ~Pipeline();
+  // Reads a bundle for inference (gt/ and instance masks optional).
+  static scene::SceneBundle read(const std::string& bundle_dir);
+  // Runs one bundle; writes its prediction folder under out_dir unless out_dir is empty.
+  PipelineOutput run(const scene::SceneBundle& bundle, const std::string& bundle_dir, const std::string& out_dir);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
 
 // Trains from init_from and evaluates on eval_split: predictions/<scene>/predictions.json (+ instance maps), the
 // triangulation baseline's predictions, metrics.json / metrics.md and the usual run files.

@@ -1,0 +1,139 @@
+// mvhr bench pipeline: the runtime study — per-stage time and peak memory of feed-forward inference (no backbone,
+// no test-time refinement) on generated scenes with 1, 2, 4, ... views, as JSON.
+#include <omp.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <iostream>
+#include <sstream>
+
+#include "apps/args.h"
+#include "apps/commands.h"
+#include "scene/synth.h"
+#include "smpl/model_io.h"
+#include "smpl/test_body.h"
+#include "train/config.h"
+#include "train/stage3.h"
+#include "util/atomic_file.h"
+#include "util/memory.h"
+
+namespace mvhr::cli {
+
+namespace {
+std::vector<int> parse_views(const std::string& s) {
+  std::vector<int> v;
+  std::stringstream in(s);
+  for (std::string tok; std::getline(in, tok, ',');) {
+    std::size_t used = 0;
+    int n = 0;
+    try {
+      n = std::stoi(tok, &used);
+    } catch (...) {
+      used = 0;
+    }
+    if (used != tok.size() || n < 1 || n > 32) throw UsageError("--views: '" + tok + "' is not a count in 1..32");
+    v.push_back(n);
+  }
+  if (v.empty()) throw UsageError("--views: no view counts given");
+  return v;
+}
+
+double median(std::vector<double> x) {
+  std::sort(x.begin(), x.end());
+  return x.empty() ? 0 : x[x.size() / 2];
+}
+}  // namespace
+
+int bench_pipeline(std::span<const std::string> args) {
+  ArgParser p("mvhr bench pipeline",
+              "The runtime study: feed-forward inference (lift + aggregate + decode | sampling, fusion, embeddings,\n"
+              "clusters, instance maps | pooling + SMPL), without the backbone and without test-time refinement, on\n"
+              "one generated scene per view count (mvhr synth defaults otherwise, 2 persons, seeded). Medians of\n"
+              "--reps runs per stage, peak RSS per view count, and t(max)/t(min). With --checkpoint the trained\n"
+              "model runs (its --config is required); without, untrained networks of the default config.");
+  p.option("views", "LIST", "view counts", "1,2,4,8,16,32")
+      .option("config", "FILE", "stage-3 config of --checkpoint (e.g. runs/<name>/config.yaml)")
+      .option("checkpoint", "C", "a stage-3 checkpoint")
+      .option("size", "PX", "image width and height", "256")
+      .option("reps", "N", "timed repetitions", "3")
+      .option("warmup", "N", "untimed repetitions first", "1")
+      .option("threads", "N", "OpenMP threads", "2")
+      .option("scenes-dir", "DIR", "where the generated scenes go (kept; default: a temporary folder, removed)")
+      .option("out", "FILE", "also write the JSON here");
+  const ParsedArgs a = p.parse(args);
+  if (a.help_requested()) return print_help(p);
+  const std::vector<int> views = parse_views(a.get("views"));
+  const long long reps = a.get_int("reps"), warmup = a.get_int("warmup"), threads = a.get_int("threads");
+  const long long size = a.get_int("size");
+  if (reps < 1 || warmup < 0 || threads < 1) throw UsageError("--reps >= 1, --warmup >= 0, --threads >= 1");
+  if (size < 16 || size % 8 != 0) throw UsageError("--size must be a multiple of 8 and >= 16");
+  if (a.has("checkpoint") != a.has("config")) throw UsageError("--checkpoint and --config go together");
+  omp_set_num_threads(int(threads));
+  const bool temp = !a.has("scenes-dir");
+  const std::string root = temp ? (std::filesystem::temp_directory_path() /
+                                   ("mvhr_bench_pipeline_" + std::to_string(::getpid())))
+                                      .string()
+                                : a.get("scenes-dir");
+  train::Stage3Options o;
+  if (a.has("config")) {
+    ConfigTree tree = load_config_file(a.get("config"));
+    bind(tree, o);
+  }
+  o.refine.test_time = false;
+  o.train.threads = int(threads);
+  const smpl::SmplModelData body = smpl::make_test_body();
+  nlohmann::json results = nlohmann::json::array();
+  std::optional<train::Pipeline> pipe;
+  double t_first = 0, t_last = 0;
+  for (int V : views) {
+    scene::SynthOptions so;
+    so.scenes = 1;
+    so.min_views = so.max_views = V;
+    so.min_persons = so.max_persons = 2;
+    so.width = so.height = int(size);
+    so.split = {1, 0, 0};
+    so.threads = int(threads);
+    const std::string dir = root + "/views_" + std::to_string(V);
+    if (!std::filesystem::exists(dir + "/splits.json")) {
+      std::filesystem::create_directories(dir);
+      smpl::write_smpl_model(dir + "/test_body.npz", body, false);
+      scene::generate_dataset(so, body, dir, to_yaml(so), config_hash(so));
+    }
+    const std::string bundle_dir = dir + "/" + scene::synth_scene_name(0);
+    if (!pipe) {
+      if (!a.has("config")) o.data.dir = dir;  // the generated body model
+      pipe.emplace(o, a.has("checkpoint") ? a.get("checkpoint") : std::string());
+    }
+    const scene::SceneBundle bundle = train::Pipeline::read(bundle_dir);
+    reset_peak_rss();
+    std::map<std::string, std::vector<double>> stages;
+    std::vector<double> totals;
+    int persons = 0;
+    for (long long r = 0; r < warmup + reps; ++r) {
+      const train::PipelineOutput out = pipe->run(bundle, bundle_dir, "");
+      if (r < warmup) continue;
+      persons = out.persons;
+      totals.push_back(out.timing["total_s"].get<double>());
+      for (const auto& [k, v] : out.timing["stages_s"].items()) stages[k].push_back(v.get<double>());
+    }
+    nlohmann::json st = nlohmann::json::object();
+    for (const auto& [k, v] : stages) st[k] = median(v);
+    const double t = median(totals);
+    if (results.empty()) t_first = t;
+    t_last = t;
+    results.push_back(
+        {{"views", V}, {"stages_s", st}, {"total_s", t}, {"persons", persons}, {"peak_rss_mb", peak_rss_mb()}});
+    std::cerr << "pipeline: " << V << " views: " << t << " s\n";
+  }
+  if (temp) std::filesystem::remove_all(root);
+  nlohmann::json j = {{"results", results},
+                      {"ratio_last_first", t_first > 0 ? t_last / t_first : 0.0},
+                      {"threads", threads},
+                      {"trained", a.has("checkpoint")}};
+  const std::string text = j.dump(1);
+  if (auto out = a.get_optional("out")) write_file_atomic(*out, text + "\n");
+  std::cout << text << std::endl;
+  return 0;
+}
+
+}  // namespace mvhr::cli
