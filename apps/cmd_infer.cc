@@ -37,7 +37,8 @@ int cmd_infer(std::span<const std::string> args) {
   } else {
     const std::string ds = a.get("dataset");
     if (std::filesystem::exists(ds + "/splits.json")) {
-      for (const std::string& n : train::read_split(ds, a.has("split") ? a.get("split") : "test")) dirs.push_back(ds + "/" + n);
+      for (const std::string& n : train::read_split(ds, a.has("split") ? a.get("split") : "test"))
+        dirs.push_back(ds + "/" + n);
     } else {
       if (a.has("split")) throw UsageError(ds + ": --split given but the dataset has no splits.json");
       for (const auto& e : std::filesystem::directory_iterator(ds))
@@ -46,8 +47,8 @@ int cmd_infer(std::span<const std::string> args) {
     }
   }
   const train::InferResult r = train::run_inference(options, a.get("checkpoint"), dirs, a.get("out"));
-  std::cout << "infer: " << r.scenes << " scenes, " << r.mean_feedforward_s << " s feed-forward and "
-            << r.mean_total_s << " s with refinement per scene on average\n"
+  std::cout << "infer: " << r.scenes << " scenes, " << r.mean_feedforward_s << " s feed-forward and " << r.mean_total_s
+            << " s with refinement per scene on average\n"
             << "predictions: " << r.out_dir << " (score with: mvhr eval --pred " << r.out_dir << " --gt ...)\n";
   return 0;
 }
