@@ -148,6 +148,28 @@ Stage3Scene make_training_scene(const Stage2Options& o2, Stage2Scene&& c, const 
   return s;
 }
 
+// The ablation without the unified 3D feature space: each view of each bundle as a scene of its own (its own
+// lifted tokens, sampling and 3D labels from that view only).
+std::vector<Stage2Scene> load_view_scenes(const Stage3Options& o, const Stage2Options& o2, const std::string& split,
+                                          int max) {
+  const std::vector<std::vector<Stage2Scene>> per = load_scenes_parallel<std::vector<Stage2Scene>>(
+      o.data.dir, read_split(o.data.dir, split, max), [&](const std::string& dir) {
+        const scene::SceneBundle b = scene::read_bundle(dir);
+        std::vector<Stage2Scene> out;
+        for (std::size_t v = 0; v < b.views.size(); ++v) {
+          scene::SceneBundle one = b;
+          one.views = {b.views[v]};
+          one.cameras = {b.cameras[v]};
+          out.push_back(make_stage2_scene(o2, sample_from_bundle(one, dir, o.data, o.fusion), nullptr));
+        }
+        return out;
+      });
+  std::vector<Stage2Scene> flat;
+  for (const auto& v : per)
+    for (const Stage2Scene& c : v) flat.push_back(c);
+  return flat;
+}
+
 // The networks: the frozen stage-2 model, pool_mlp and the SMPL head in one store, and the per-scene camera
 // corrections ("camera_refine.<scene>", [V − 1, 6]: views 2..V; the first view is the frame).
 struct Stage3Model {
@@ -740,7 +762,8 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
   const smpl::SmplModelData body_data = smpl::load_smpl_model(o.data.body_model_path());
   const smpl::BodyModel<float> body(body_data);
   MVHR_LOG(INFO) << "stage3: loading " << o.data.dir;
-  std::vector<Stage2Scene> raw = load_stage2_scenes(o2, "train", o.data.max_train_scenes, nullptr);
+  std::vector<Stage2Scene> raw = o.unified ? load_stage2_scenes(o2, "train", o.data.max_train_scenes, nullptr)
+                                           : load_view_scenes(o, o2, "train", o.data.max_train_scenes);
   const Index F = raw[0].s1.f.cols(), G = raw[0].samples.g.cols();
   Stage3Model m(o, o2, F, G);
   // The frozen stage-2 networks come from init_from, on resume too: the scenes' cached tokens are computed with
@@ -843,6 +866,47 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
   const std::string pred_dir = run.file("predictions"), tri_dir = run.file("baselines/triangulation"),
                     raw_dir = run.file("baselines/no_refinement"), lab_dir = run.file("baselines/gt_labels");
   std::mt19937_64 rng(std::uint64_t(o.train.seed) + 31);
+  if (!o.unified) {
+    // Each view's own tokens, persons by that view's 3D labels; joints averaged across views per person.
+    std::map<std::string, std::map<int, std::vector<Eigen::MatrixX3d>>> joints;
+    std::map<std::string, std::vector<geom::Camera>> cameras;
+    for (Stage2Scene& c : load_view_scenes(o, o2, o.eval_split, max_eval)) {
+      const std::string name = c.s1.sample.name;
+      cameras[name].push_back(c.s1.sample.views[0].camera);
+      Stage3Scene s = make_training_scene(o2, std::move(c), m.base, tape);
+      tape.reset();
+      auto guard = tape.no_grad();
+      const Persons pr = predict_persons(tape, m, body, s, s.labels3d, s.num_gt_labels);
+      for (const PersonOut& p : persons_out(pr, body.num_vertices)) joints[name][p.id].push_back(p.joints);
+      tape.reset();
+    }
+    for (const auto& [name, cams] : cameras) {
+      nlohmann::json persons = nlohmann::json::array();
+      for (const auto& [id, js] : joints[name]) {
+        Eigen::MatrixX3d mean = Eigen::MatrixX3d::Zero(js[0].rows(), 3);
+        for (const Eigen::MatrixX3d& j : js) mean += j / double(js.size());
+        persons.push_back({{"id", id}, {"joints3d", joints_json(mean)}});
+      }
+      Stage3Scene s;
+      s.name = name;
+      write_predictions(pred_dir + "/" + name, s, cams, persons, false);
+    }
+    const nlohmann::json ours = eval::evaluate(pred_dir, o.data.dir);
+    write_file_atomic(run.file("metrics.json"), ours.dump(1) + "\n");
+    res.ca_mpjpe = num(ours["mean"], "CA-MPJPE");
+    res.ga_mpjpe = num(ours["mean"], "GA-MPJPE");
+    res.pa_mpjpe = num(ours["mean"], "PA-MPJPE");
+    std::ostringstream md;
+    md << "# " << o.name << ": stage 3 without the unified 3D feature space (ablation)\n\n"
+       << "Split `" << o.eval_split << "` of `" << o.data.dir << "`, " << cameras.size() << " scenes, " << lr.steps_done
+       << " training steps on per-view tokens; persons by the 3D labels, joints averaged across "
+       << "views in the estimated frame. MPJPE in mm.\n\n"
+       << "| method | CA-MPJPE | GA-MPJPE | PA-MPJPE |\n|---|---|---|---|\n"
+       << "| w/o unified 3D feature space | " << cell(res.ca_mpjpe, 1000) << " | " << cell(res.ga_mpjpe, 1000) << " | "
+       << cell(res.pa_mpjpe, 1000) << " |\n";
+    write_file_atomic(run.file("metrics.md"), md.str());
+    return res;
+  }
   nlohmann::json timings = nlohmann::json::array();
   for (const std::string& name : eval_names) {
     const std::string dir = o.data.dir + "/" + name;

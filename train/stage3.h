@@ -69,6 +69,7 @@ struct Stage3Options {
   EmbedOptions embed, projection;
   contrastive::ClusterOptions cluster;
   // Stage 3.
+  bool unified = true;  // false: the ablation "w/o unified 3D feature space"
   smpl::PersonPoolingOptions pooling;
   smpl::SmplHeadOptions smpl_head;
   Stage3LossOptions loss;
@@ -95,6 +96,9 @@ struct Stage3Options {
     v.section("embed", embed, "embed_mlp (as in stage 2; frozen)");
     v.section("projection", projection, "projection head (as in stage 2; unused here)");
     v.section("cluster", cluster, "instances from embeddings (evaluation)");
+    v("unified", unified,
+      "false: the ablation without the unified 3D feature space (each view's own tokens, joints averaged across "
+      "views; persons by the 3D labels)");
     v.section("pooling", pooling, "PersonPooling (pool_mlp)");
     v.section("smpl_head", smpl_head, "SmplHead (smpl_mlp and the linear heads)");
     v.section("loss", loss, "stage-3 loss weights");

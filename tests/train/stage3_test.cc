@@ -203,3 +203,26 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
 
 }  // namespace
 }  // namespace mvhr::train
+
+namespace mvhr::train {
+namespace {
+
+TEST(Stage3, AblationWithoutTheUnifiedSpaceTrainsOnPerViewTokens) {
+  const std::string out = tmp("ablation");
+  fs::remove_all(out);
+  Stage3Options o = tiny_options(out, "perview");
+  o.unified = false;
+  o.refine.test_time = false;
+  const Stage3Result r = run_stage3(o, to_yaml(o), false);
+  EXPECT_EQ(r.steps_done, 10);
+  const nlohmann::json m = nlohmann::json::parse(read_file(out + "/perview/metrics.json"));
+  ASSERT_TRUE(m.contains("scenes"));
+  EXPECT_EQ(m["scenes"].size(), read_split(o.data.dir, "test").size());
+  EXPECT_THAT(read_file(out + "/perview/metrics.md"), HasSubstr("w/o unified 3D feature space"));
+  // The per-view model has no camera corrections (one view per training scene).
+  const ad::Checkpoint ck = ad::Checkpoint::load(out + "/perview/checkpoint.ckpt");
+  for (const auto& [name, t] : ck.tensors()) EXPECT_EQ(name.find("camera_refine."), std::string::npos) << name;
+}
+
+}  // namespace
+}  // namespace mvhr::train
