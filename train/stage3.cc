@@ -10,6 +10,7 @@
 #include <cmath>
 #include <filesystem>
 #include <random>
+#include <set>
 #include <sstream>
 
 #include <yaml-cpp/yaml.h>
@@ -780,6 +781,20 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
   std::vector<Stage3Scene> scenes;
   for (Stage2Scene& c : raw) scenes.push_back(make_training_scene(o2, std::move(c), m.base, tape));
   raw.clear();
+  {  // how many tokens a person is pooled over: the 3D labels (training) vs the human tokens (h > τ_h)
+    double labelled = 0, human = 0, persons = 0;
+    for (const Stage3Scene& sc : scenes) {
+      std::set<int> ids;
+      for (std::size_t t = 0; t < sc.labels3d.size(); ++t) {
+        if (sc.labels3d[t] > 0) ++labelled, ids.insert(sc.labels3d[t]);
+        human += sc.h[Index(t)] > o.sampling.tau_h;
+      }
+      persons += double(ids.size());
+    }
+    if (persons > 0)
+      MVHR_LOG(INFO) << "stage3: " << labelled / persons << " labelled tokens per training person; "
+                     << human / persons << " human tokens (h > tau_h) per person";
+  }
   // The frame's metric scale: 1 m is 1/s estimated units; the scale head starts there.
   double inv_s = 0;
   for (const Stage3Scene& s : scenes) inv_s += 1.0 / s.frame.s;
