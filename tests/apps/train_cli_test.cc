@@ -54,5 +54,60 @@ TEST_F(CliTest, TrainBadConfigNamesTheKey) {
   EXPECT_FALSE(fs::exists(dir_ / "runs")) << "no run folder for bad data";
 }
 
+TEST_F(CliTest, PipelineRunsTheStagesInARowThenInferAndEval) {
+  const std::string data = (dir_ / "data").string();
+  Result r = run({"synth", "--out", data, "synth.scenes=4", "synth.width=64", "synth.height=64", "synth.stride=4",
+                  "synth.max_persons=2", "synth.geo_channels=4", "synth.pose_channels=4", "synth.app_channels=4",
+                  "synth.split=[0.5, 0.25, 0.25]"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  const std::string runs = (dir_ / "runs").string();
+  const std::string common = "data:\n    dir: " + data +
+                             "\n  fusion:\n    sigma: 0.04\n    min_weight: 0.05\n  head:\n    hidden: [8]\n"
+                             "  train:\n    steps: 3\n    threads: 2\n    out_dir: " +
+                             runs + "\n";
+  const std::string small =
+      "  sampling:\n    tau_h: 0.3\n  embed:\n    hidden: [8]\n  projection:\n    hidden: [8]\n"
+      "  cross_modal:\n    hidden: [8]\n";
+  // Stage 3 from a file path, stages 1 and 2 inline.
+  const std::string s3 = write("s3.yaml", "name: p3\n" + std::string("data:\n  dir: ") + data +
+                                              "\nfusion:\n  sigma: 0.04\n  min_weight: 0.05\nhead:\n  hidden: [8]\n"
+                                              "sampling:\n  tau_h: 0.3\nembed:\n  hidden: [8]\nprojection:\n"
+                                              "  hidden: [8]\ncross_modal:\n  hidden: [8]\npooling:\n  hidden: [8]\n"
+                                              "  token_dim: 8\n  s_min: 0.1\nsmpl_head:\n  hidden: [8]\n"
+                                              "train:\n  steps: 3\n  threads: 2\n  out_dir: " +
+                                              runs + "\n");
+  const std::string cfg = write("pipe.yaml", "stages: [1, 2, 3]\nstage1:\n  name: p1\n  val_every: 0\n  " + common +
+                                                 "stage2:\n  name: p2\n  loss:\n    pixels_per_view: 16\n  " + common +
+                                                 small + "stage3: " + s3 + "\n");
+  r = run({"train", "--config", cfg, "stage3.train.steps=4"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("stage 3: 4 steps"));
+  for (const char* f : {"p1/human_confidence.json", "p2/association.json", "p3/metrics.json"})
+    EXPECT_TRUE(fs::exists(dir_ / "runs" / f)) << f;
+  const nlohmann::json p3 = nlohmann::json::parse(read_file(runs + "/p3/provenance.json"));
+  EXPECT_THAT(p3.dump(), HasSubstr("p2/checkpoint.ckpt")) << "stage 3 started from stage 2";
+  // --resume: all stages finished, nothing retrains.
+  r = run({"train", "--config", cfg, "--resume", "stage3.train.steps=4"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("stage 3 already finished"));
+  // A pipeline override must name its stage.
+  r = run({"train", "--config", cfg, "train.steps=2"});
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, HasSubstr("stageK."));
+  // Inference from the stage-3 run, then eval of its predictions.
+  const std::string pred = (dir_ / "pred").string();
+  r = run({"infer", "--config", runs + "/p3/config.yaml", "--checkpoint", runs + "/p3/checkpoint.ckpt", "--dataset",
+           data, "--out", pred});
+  ASSERT_EQ(r.status, 0) << r.err;
+  r = run({"eval", "--pred", pred, "--gt", data});
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("CA-MPJPE"));
+  // A model that differs from the checkpoint's is refused, naming the key.
+  r = run({"infer", "--config", runs + "/p3/config.yaml", "--checkpoint", runs + "/p3/checkpoint.ckpt", "--dataset",
+           data, "--out", pred, "pooling.token_dim=4"});
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, HasSubstr("pooling.token_dim"));
+}
+
 }  // namespace
 }  // namespace mvhr::cli
