@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# Installs the dependencies, builds (Release) and runs the end-to-end demo on generated data:
+# Installs the dependencies, builds (Release) and runs the method end to end on generated data:
 #   1. mvhr synth  — a 100-scene synthetic multi-view multi-person dataset with a simulated backbone (data/demo/)
-#   2. mvhr train  — stage 1 (tokens → GaussianHead → splatted colour + human mask), 2000 steps
-#   3. evaluation  — human awareness of the tokens on the test split: learned 3D confidence vs 2D mask fusion
-#   4. report      — runs/demo/report.md with the table and the renders
+#   2. mvhr train  — the pipeline config: stage 1 (tokens → Gaussians + human confidence), stage 2 (instance
+#                    embeddings, association), stage 3 (SMPL regression), each evaluated on the test split
+#   3. mvhr infer  — feed-forward inference of the trained model on the test split, then mvhr eval
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install-deps.sh
@@ -12,11 +12,24 @@ start=$(date +%s)
 echo "== mvhr synth --config configs/demo/synth.yaml --out data/demo =="
 ./build/mvhr synth --config configs/demo/synth.yaml --out data/demo
 echo
-echo "== mvhr train --config configs/demo/stage1.yaml =="
-rm -rf runs/demo
-./build/mvhr train --config configs/demo/stage1.yaml
+echo "== mvhr train --config configs/demo/pipeline.yaml (stages 1, 2, 3) =="
+rm -rf runs/demo runs/demo_stage2 runs/demo_stage3 runs/demo_infer
+./build/mvhr train --config configs/demo/pipeline.yaml
 echo
-echo "== runs/demo/human_confidence.md (test split) =="
+echo "== mvhr infer (test split) + mvhr eval =="
+./build/mvhr infer --config runs/demo_stage3/config.yaml --checkpoint runs/demo_stage3/checkpoint.ckpt \
+  --dataset data/demo --split test --out runs/demo_infer
+./build/mvhr eval --pred runs/demo_infer --gt data/demo --out runs/demo_infer/metrics.json > /dev/null
+echo
+echo "== runs/demo/human_confidence.md (stage 1, test split) =="
 cat runs/demo/human_confidence.md
 echo
-echo "demo done in $(($(date +%s) - start)) s after the build; report: runs/demo/report.md (renders in runs/demo/renders/)"
+echo "== runs/demo_stage2/association.md (stage 2, test split) =="
+cat runs/demo_stage2/association.md
+echo
+echo "== runs/demo_stage3/metrics.md (stage 3, test split) =="
+cat runs/demo_stage3/metrics.md
+echo
+echo "demo done in $(($(date +%s) - start)) s after the build; reports: runs/demo/report.md," \
+  "runs/demo_stage2/association.md, runs/demo_stage3/metrics.md; predictions with meshes and overlays:" \
+  "runs/demo_infer/<scene>/"

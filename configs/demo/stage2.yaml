@@ -1,0 +1,26 @@
+# The demo's stage 2: instance embeddings from the demo's stage-1 checkpoint (runs/demo), association on the test split.
+stage: 2
+name: demo_stage2
+init_from: runs/demo/checkpoint.ckpt
+data:
+  dir: data/demo
+  max_val_scenes: 8
+fusion:
+  sigma: 0.02
+  min_weight: 0.3
+head:
+  hidden: [64, 64]
+loss:
+  pixels_per_view: 256
+  ramp_steps: 100
+train:
+  steps: 800
+  lr: 2.0e-3
+  schedule: cosine
+  warmup_steps: 20
+  seed: 0
+  threads: 2
+  checkpoint_every: 500
+  log_every: 100
+  out_dir: runs
+eval_split: test
