@@ -792,8 +792,8 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
       persons += double(ids.size());
     }
     if (persons > 0)
-      MVHR_LOG(INFO) << "stage3: " << labelled / persons << " labelled tokens per training person; "
-                     << human / persons << " human tokens (h > tau_h) per person";
+      MVHR_LOG(INFO) << "stage3: " << labelled / persons << " labelled tokens per training person; " << human / persons
+                     << " human tokens (h > tau_h) per person";
   }
   // The frame's metric scale: 1 m is 1/s estimated units; the scale head starts there.
   double inv_s = 0;
@@ -978,8 +978,12 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
        << cell(num(m0, "s-TE"), 1, 3) << " | " << cell(num(m0, "s-CCA@10"), 1, 2) << " | "
        << cell(num(m0, "AUC@10"), 1, 2) << " |\n";
   };
-  row("ours (test-time refined cameras)", ours);
-  row("ours, backbone cameras", before);
+  if (o.refine.test_time) {
+    row("ours (test-time refined cameras)", ours);
+    row("ours, backbone cameras", before);
+  } else {
+    row("ours (backbone cameras; test-time refinement off)", ours);
+  }
   row("ours, pooled over the 3D labels (association oracle)", lab);
   row("triangulation of noisy 2D keypoints (DLT, backbone cameras)", tri);
   md << "\nFolders: `predictions/` (with meshes, Gaussians, overlays, timing.json per scene), "
