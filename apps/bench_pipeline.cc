@@ -70,10 +70,9 @@ int bench_pipeline(std::span<const std::string> args) {
   if (a.has("checkpoint") != a.has("config")) throw UsageError("--checkpoint and --config go together");
   omp_set_num_threads(int(threads));
   const bool temp = !a.has("scenes-dir");
-  const std::string root = temp ? (std::filesystem::temp_directory_path() /
-                                   ("mvhr_bench_pipeline_" + std::to_string(::getpid())))
-                                      .string()
-                                : a.get("scenes-dir");
+  const std::string root =
+      temp ? (std::filesystem::temp_directory_path() / ("mvhr_bench_pipeline_" + std::to_string(::getpid()))).string()
+           : a.get("scenes-dir");
   train::Stage3Options o;
   if (a.has("config")) {
     ConfigTree tree = load_config_file(a.get("config"));
