@@ -31,6 +31,7 @@ int bench_pipeline(std::span<const std::string> args);  // `mvhr bench pipeline`
 int cmd_smpl(std::span<const std::string> args);
 int cmd_eval(std::span<const std::string> args);
 int cmd_infer(std::span<const std::string> args);
+int cmd_report(std::span<const std::string> args);
 int cmd_check(std::span<const std::string> args);
 int cmd_synth(std::span<const std::string> args);
 int cmd_train(std::span<const std::string> args);
