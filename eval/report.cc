@@ -123,8 +123,9 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
     const std::size_t before = runs.size();
     visit(p);
     if (runs.size() == before)
-      throw std::runtime_error(p + ": no run folder (one holding metrics.json, association.json or "
-                                   "human_confidence.json) found there");
+      throw std::runtime_error(p +
+                               ": no run folder (one holding metrics.json, association.json or "
+                               "human_confidence.json) found there");
   }
   // Variants in order of first appearance, with their runs and a footnote number.
   std::vector<std::string> order;
@@ -146,7 +147,9 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
   };
   std::vector<Table> tables;
   {  // human reconstruction
-    Table t{"Human reconstruction (MPJPE, mm)", "", "human",
+    Table t{"Human reconstruction (MPJPE, mm)",
+            "",
+            "human",
             {"variant", "CA non-severe", "GA non-severe", "PA non-severe", "CA severe", "GA severe", "PA severe"},
             {}};
     for (const std::string& v : order) {
@@ -160,7 +163,8 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
     tables.push_back(t);
   }
   {  // cameras
-    Table t{"Cameras", "AE in degrees, s-TE in metres.", "cameras", {"variant", "AE", "s-TE", "s-CCA@10", "AUC@10"}, {}};
+    Table t{
+        "Cameras", "AE in degrees, s-TE in metres.", "cameras", {"variant", "AE", "s-TE", "s-CCA@10", "AUC@10"}, {}};
     for (const std::string& v : order) {
       if (std::none_of(by[v].begin(), by[v].end(), [](const Run* r) { return !r->metrics.is_null(); })) continue;
       std::vector<std::string> row = {label(v)};
@@ -172,8 +176,11 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
     tables.push_back(t);
   }
   {  // association
-    Table t{"Association", "AIDP and id_coverage in %.", "association",
-            {"variant", "method", "AIDP", "id_coverage", "purity"}, {}};
+    Table t{"Association",
+            "AIDP and id_coverage in %.",
+            "association",
+            {"variant", "method", "AIDP", "id_coverage", "purity"},
+            {}};
     for (const std::string& v : order)
       for (const char* method : {"ours", "pose_reid", "no_scl"}) {
         if (std::none_of(by[v].begin(), by[v].end(), [&](const Run* r) {
@@ -182,8 +189,7 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
           continue;
         auto get = [&](const char* key) {
           return collect(v, [&](const Run& r) -> std::optional<double> {
-            if (!r.association.contains("methods") || !r.association["methods"].contains(method))
-              return std::nullopt;
+            if (!r.association.contains("methods") || !r.association["methods"].contains(method)) return std::nullopt;
             return number(r.association["methods"][method], key);
           });
         };
@@ -193,8 +199,11 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
     tables.push_back(t);
   }
   {  // human confidence
-    Table t{"3D human confidence vs 2D mask fusion", "", "confidence",
-            {"variant", "method", "precision", "recall", "F1", "PR-AUC"}, {}};
+    Table t{"3D human confidence vs 2D mask fusion",
+            "",
+            "confidence",
+            {"variant", "method", "precision", "recall", "F1", "PR-AUC"},
+            {}};
     for (const std::string& v : order)
       for (const char* method : {"learned", "mask_fusion"}) {
         if (std::none_of(by[v].begin(), by[v].end(), [](const Run* r) { return !r->confidence.is_null(); })) continue;
@@ -206,10 +215,12 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
     tables.push_back(t);
   }
   {  // runtime by number of views
-    Table t{"Runtime (s per scene, feed-forward; from predictions/*/timing.json)", "Mean ± std over scenes (and seeds).", "runtime",
-            {"variant", "views", "reconstruction", "segmentation", "regression", "refinement", "total",
-             "peak RSS (MB)"},
-            {}};
+    Table t{
+        "Runtime (s per scene, feed-forward; from predictions/*/timing.json)",
+        "Mean ± std over scenes (and seeds).",
+        "runtime",
+        {"variant", "views", "reconstruction", "segmentation", "regression", "refinement", "total", "peak RSS (MB)"},
+        {}};
     for (const std::string& v : order) {
       std::map<int, std::vector<const nlohmann::json*>> per;
       for (const Run* r : by[v])
@@ -237,7 +248,8 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
   const fs::path md_path(out_md);
   const std::string stem = (md_path.parent_path() / md_path.stem()).string();
   std::ostringstream md;
-  md << "# Report\n\n" << runs.size() << " run folder(s), " << order.size()
+  md << "# Report\n\n"
+     << runs.size() << " run folder(s), " << order.size()
      << " variant(s); mean ± std over seeds where a variant has several.\n";
   for (const Table& t : tables) {
     if (t.rows.empty()) continue;

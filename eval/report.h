@@ -10,9 +10,9 @@
 namespace mvhr::eval {
 
 struct ReportFiles {
-  std::string markdown;            // the report.md text
-  std::vector<std::string> csv;    // paths written beside it
-  int runs = 0;                    // run folders found
+  std::string markdown;          // the report.md text
+  std::vector<std::string> csv;  // paths written beside it
+  int runs = 0;                  // run folders found
 };
 
 // `paths`: run folders, or folders searched (recursively) for run folders — a folder holding metrics.json,
