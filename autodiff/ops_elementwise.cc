@@ -182,6 +182,13 @@ class BinaryCtx final : public BackwardCtx<T> {
     const TensorRef<T> a = tape.value(a_), b = tape.value(b_);
     const Index R = y.rows(), C = y.cols();
     const Bcast ba = Bcast::of(a.shape(), R, C), bb = Bcast::of(b.shape(), R, C);
+    if (ba.rs == C && ba.cs == 1 && bb.rs == C && bb.cs == 1) {  // no broadcast: flat loops, as in forward
+      if (GradSlot<T> ga = tape.grad_slot(a_))
+        flat_grad(ga, a, b, y, dy, [](T av, T bv, T yv) { return Fn::da(av, bv, yv); });
+      if (GradSlot<T> gb = tape.grad_slot(b_))
+        flat_grad(gb, a, b, y, dy, [](T av, T bv, T yv) { return Fn::db(av, bv, yv); });
+      return;
+    }
     auto at = [&](const TensorRef<T>& t, Bcast bc, Index r, Index c) { return t[r * bc.rs + c * bc.cs]; };
     if (GradSlot<T> ga = tape.grad_slot(a_)) {
       reduce_into(tape, ga, a.shape(), R, C, [&](Index r, Index c) {
@@ -197,6 +204,24 @@ class BinaryCtx final : public BackwardCtx<T> {
   const char* name() const override { return Fn::name; }
 
  private:
+  // g (+)= dy ⊙ d(a, b, y) elementwise over equal shapes.
+  template <class D>
+  static void flat_grad(GradSlot<T> g, const TensorRef<T>& a, const TensorRef<T>& b, const TensorRef<T>& y,
+                        const TensorRef<T>& dy, D d) {
+    const T* __restrict pa = a.data();
+    const T* __restrict pb = b.data();
+    const T* __restrict py = y.data();
+    const T* __restrict pd = dy.data();
+    T* __restrict pg = g.ref.data();
+    const bool fresh = g.fresh;
+    parallel_for(y.numel(), 1, [=](Index s, Index e) {
+      if (fresh) {
+        for (Index i = s; i < e; ++i) pg[i] = pd[i] * d(pa[i], pb[i], py[i]);
+      } else {
+        for (Index i = s; i < e; ++i) pg[i] += pd[i] * d(pa[i], pb[i], py[i]);
+      }
+    });
+  }
   int a_, b_;
 };
 

@@ -52,6 +52,35 @@ Var<T> sum_all(const Var<T>& x, bool average, const char* op) {
   return tape.template record<SumAllCtx<T>>(y, {&x}, x.id(), scale);
 }
 
+template <class T>
+class DotCtx final : public BackwardCtx<T> {
+ public:
+  DotCtx(int a, int b) : a_(a), b_(b) {}
+  // d(Σ a_i b_i)/da_i = b_i, /db_i = a_i
+  void backward(Tape<T>& tape, int out) override {
+    const T g = tape.grad(out)[0];
+    scaled_into(tape.grad_slot(a_), tape.value(b_), g);
+    scaled_into(tape.grad_slot(b_), tape.value(a_), g);
+  }
+  const char* name() const override { return "dot"; }
+
+ private:
+  static void scaled_into(GradSlot<T> slot, const TensorRef<T>& v, T g) {
+    if (!slot) return;
+    T* __restrict dst = slot.ref.data();
+    const T* __restrict src = v.data();
+    const bool fresh = slot.fresh;
+    parallel_for(v.numel(), 1, [=](Index s, Index e) {
+      if (fresh) {
+        for (Index i = s; i < e; ++i) dst[i] = g * src[i];
+      } else {
+        for (Index i = s; i < e; ++i) dst[i] += g * src[i];
+      }
+    });
+  }
+  int a_, b_;
+};
+
 // ---- one axis ----------------------------------------------------------------------------------------------------
 // x viewed as [outer, n, inner]; out [outer, inner].
 struct AxisView {
@@ -156,6 +185,21 @@ Var<T> mean(const Var<T>& x) {
   return sum_all(x, true, "mean");
 }
 template <class T>
+Var<T> dot(const Var<T>& a, const Var<T>& b) {
+  Tape<T>& tape = same_tape("dot", a, b);
+  if (a.shape() != b.shape()) shape_error("dot", "b", a.shape().str() + " (the shape of a)", b.shape());
+  const T* pa = a.value().data();
+  const T* pb = b.value().data();
+  const double s = parallel_sum<double>(a.shape().numel(), [&](Index i0, Index i1) {
+    double acc = 0;
+    for (Index i = i0; i < i1; ++i) acc += double(pa[i]) * double(pb[i]);
+    return acc;
+  });
+  TensorRef<T> y = tape.alloc(Shape{1});
+  y[0] = T(s);
+  return tape.template record<DotCtx<T>>(y, {&a, &b}, a.id(), b.id());
+}
+template <class T>
 Var<T> sum(const Var<T>& x, int axis, bool keepdim) {
   return sum_axis(x, axis, keepdim, false, "sum");
 }
@@ -164,10 +208,11 @@ Var<T> mean(const Var<T>& x, int axis, bool keepdim) {
   return sum_axis(x, axis, keepdim, true, "mean");
 }
 
-#define MVHR_INSTANTIATE(T)                      \
-  template Var<T> sum(const Var<T>&);            \
-  template Var<T> mean(const Var<T>&);           \
-  template Var<T> sum(const Var<T>&, int, bool); \
+#define MVHR_INSTANTIATE(T)                          \
+  template Var<T> sum(const Var<T>&);                \
+  template Var<T> mean(const Var<T>&);               \
+  template Var<T> dot(const Var<T>&, const Var<T>&); \
+  template Var<T> sum(const Var<T>&, int, bool);     \
   template Var<T> mean(const Var<T>&, int, bool);
 MVHR_INSTANTIATE(float)
 MVHR_INSTANTIATE(double)

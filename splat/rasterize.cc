@@ -647,7 +647,7 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
       for_each_channel(f, g, [&](int c, T cv) {
         T* ar = acc + Index(c) * kTilePixels + at;
         const V a = load_rows<kPair, V>(ar);
-        store_rows<kPair>(ar, blend ? a + w * cv : a);
+        store_rows<kPair>(ar, a + w * cv);  // w is 0 outside `blend` (colours are finite)
       });
     };
     const BoxLanes<T> full = box_lanes<T, false>(P, xa, lo, hi);
@@ -661,17 +661,36 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
   }
   for (int y = 0; y < th; ++y) {
     const Index pix0 = Index(oy + y) * cam.width + ox;
-    if (tw == kTileSize) {  // a full row: channel vectors transposed in blocks of 16 into pixel-major runs
+    // A full row: channel vectors transposed in blocks of 16 into pixel-major runs. Output channel c of the row.
+    auto channel = [&](int c, const V& tf) {
+      const V a = c < D ? load_lanes<V>(acc + Index(c) * kTilePixels + y * kTileSize) : zero;
+      return c < 3 ? a + tf * bg[c] : c == D ? T(1) - tf : a;
+    };
+    if (tw == kTileSize && C >= kTileSize) {  // whole blocks straight into the output, the rest per pixel
+      const V tf = load_lanes<V>(Tc + y * kTileSize);
+      T* o = out + pix0 * C;
+      const int full = C / kTileSize;
+      for (int blk = 0; blk < full; ++blk) {
+        V m[kTileSize];
+        for (int q = 0; q < kTileSize; ++q) m[q] = channel(blk * kTileSize + q, tf);
+        transpose16(m);
+        for (int x = 0; x < kTileSize; ++x) store_lanes(o + x * C + blk * kTileSize, m[x]);
+      }
+      for (int c = full * kTileSize; c < C; ++c) {
+        const V v = channel(c, tf);
+        for (int x = 0; x < kTileSize; ++x) o[x * C + c] = v[x];
+      }
+      std::memcpy(T_final + pix0, Tc + y * kTileSize, sizeof(T) * kTileSize);
+      for (int x = 0; x < kTileSize; ++x) last[pix0 + x] = std::int32_t(lastk[y * kTileSize + x]);
+      continue;
+    }
+    if (tw == kTileSize) {  // fewer than 16 channels: one block through rowbuf
       const V tf = load_lanes<V>(Tc + y * kTileSize);
       // The last block writes 16 values per pixel, past the pixel's C into the next one's first channels, so it
       // goes first and the others overwrite those (rowbuf has 16 values of slack for the last pixel).
       for (int blk = (C - 1) / kTileSize; blk >= 0; --blk) {
         V m[kTileSize];
-        for (int q = 0; q < kTileSize; ++q) {
-          const int c = blk * kTileSize + q;
-          const V a = c < D ? load_lanes<V>(acc + Index(c) * kTilePixels + y * kTileSize) : zero;
-          m[q] = c < 3 ? a + tf * bg[c] : c == D ? T(1) - tf : a;
-        }
+        for (int q = 0; q < kTileSize; ++q) m[q] = channel(blk * kTileSize + q, tf);
         transpose16(m);
         for (int x = 0; x < kTileSize; ++x) store_lanes(rowbuf + x * C + blk * kTileSize, m[x]);
       }
@@ -697,8 +716,11 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
 // Gradient slot per intersection: dmx, dmy, dca, dcb, dcc, dop, dcol[D].
 constexpr int kSlotGeom = 6;
 
-// Scratch per thread of backward_tile, in T: G [D, 256] and the slot's dcol lane sums [D, 16].
-inline Index backward_scratch_size(int D) { return Index(D) * kTilePixels + Index(D) * kTileSize; }
+// Scratch per thread of backward_tile, in T: G [D, 256], the slot's dcol lane sums [D, 16] and one input row of
+// dL/dout [16·(D + 1) + 16].
+inline Index backward_scratch_size(int D) {
+  return Index(D) * kTilePixels + Index(D) * kTileSize + Index(kTileSize) * (D + 2);
+}
 
 // Backward over one tile: writes every slot of the tile's intersections, back to front per pixel. With the suffix
 // sums S_c = Σ_{j>i} c_j w_j, dL/dα_i = gbg/(1 − α_i) + Σ_c G_c (c_ic T_i − S_c/(1 − α_i)); since G is fixed per
@@ -714,19 +736,56 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
   const int D = f.D, C = D + 1, SW = kSlotGeom + D;
   const int ox = (tile % f.tiles_x) * kTileSize, oy = (tile / f.tiles_x) * kTileSize;
   const int tw = std::min(kTileSize, cam.width - ox), th = std::min(kTileSize, cam.height - oy);
-  T* G = scratch;                           // [D, 16, 16] dL/d(rendered channel)
-  T* acc_col = G + Index(D) * kTilePixels;  // [D, 16] the slot's dcol, per lane
-  alignas(64) T Tc[kTilePixels];            // [16, 16] transmittance after the current splat
-  alignas(64) T gbg[kTilePixels];           // [16, 16] (dL/dalpha − Σ G_c bg_c)·T_final
-  alignas(64) T Q[kTilePixels];             // [16, 16] Σ_c G_c S_c
-  alignas(64) Int lastk[kTilePixels];       // [16, 16]
+  T* G = scratch;                              // [D, 16, 16] dL/d(rendered channel)
+  T* acc_col = G + Index(D) * kTilePixels;     // [D, 16] the slot's dcol, per lane
+  T* rowbuf = acc_col + Index(D) * kTileSize;  // [16·C + 16] one row of dL/dout, pixel-major
+  alignas(64) T Tc[kTilePixels];               // [16, 16] transmittance after the current splat
+  alignas(64) T gbg[kTilePixels];              // [16, 16] (dL/dalpha − Σ G_c bg_c)·T_final
+  alignas(64) T Q[kTilePixels];                // [16, 16] Σ_c G_c S_c
+  alignas(64) Int lastk[kTilePixels];          // [16, 16]
   std::fill(Tc, Tc + kTilePixels, T(1));
   std::fill(gbg, gbg + kTilePixels, T(0));
   std::fill(Q, Q + kTilePixels, T(0));
   std::fill(lastk, lastk + kTilePixels, Int(0));
   std::fill(G, G + Index(D) * kTilePixels, T(0));
   std::int32_t max_last = 0;
-  for (int y = 0; y < th; ++y)
+  const V zero{};
+  for (int y = 0; y < th; ++y) {
+    const Index pix0 = Index(oy + y) * cam.width + ox;
+    if (tw == kTileSize) {  // a full row: pixel-major runs transposed in blocks of 16 into channel vectors
+      const V tf = load_lanes<V>(T_final + pix0);
+      V gb = zero;  // Σ_c G_c bg_c
+      auto take = [&](int c, const V& v) {
+        if (c < D) store_lanes(G + Index(c) * kTilePixels + y * kTileSize, v);
+        if (c < 3) gb += v * bg[c];
+        if (c == D) store_lanes(gbg + y * kTileSize, (v - gb) * tf);
+      };
+      const T* src = dL_dout + pix0 * C;
+      // Whole blocks straight from dL/dout; fewer than 16 channels go through rowbuf (16 values of slack for the
+      // last pixel); the rest of the channels per pixel.
+      const int full = C < kTileSize ? 1 : C / kTileSize;
+      if (C < kTileSize) {
+        std::memcpy(rowbuf, src, sizeof(T) * kTileSize * std::size_t(C));
+        src = rowbuf;
+      }
+      for (int blk = 0; blk < full; ++blk) {
+        V m[kTileSize];
+        for (int x = 0; x < kTileSize; ++x) m[x] = load_lanes<V>(src + x * C + blk * kTileSize);
+        transpose16(m);
+        for (int q = 0; q < kTileSize && blk * kTileSize + q < C; ++q) take(blk * kTileSize + q, m[q]);
+      }
+      for (int c = full * kTileSize; c < C; ++c) {
+        V v;
+        for (int x = 0; x < kTileSize; ++x) v[x] = src[x * C + c];
+        take(c, v);
+      }
+      store_lanes(Tc + y * kTileSize, tf);
+      for (int x = 0; x < kTileSize; ++x) {
+        lastk[y * kTileSize + x] = Int(last[pix0 + x]);
+        max_last = std::max(max_last, last[pix0 + x]);
+      }
+      continue;
+    }
     for (int x = 0; x < tw; ++x) {
       const int lp = y * kTileSize + x;
       const Index pix = Index(oy + y) * cam.width + (ox + x);
@@ -737,11 +796,11 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
       max_last = std::max(max_last, last[pix]);
       gbg[lp] = (g[D] - (g[0] * bg[0] + g[1] * bg[1] + g[2] * bg[2])) * T_final[pix];
     }
+  }
   const std::int32_t b = f.tile_off[std::size_t(tile)], e = f.tile_off[std::size_t(tile) + 1];
   const T amax = T(kAlphaMax);
   // Entries behind every pixel's last contributor get zero slots and are not visited.
   for (std::int32_t k = b + max_last; k < e; ++k) std::fill(slots + Index(k) * SW, slots + Index(k + 1) * SW, T(0));
-  const V zero{};
   for (std::int32_t k = b + max_last - 1; k >= b; --k) {
     if (k - kPrefetch >= b) prefetch_gaussian(f, f.tile_list[std::size_t(k - kPrefetch)]);
     const std::int32_t g = f.tile_list[std::size_t(k)];
@@ -771,7 +830,7 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
         const V Gc = load_rows<kPair, V>(G + Index(c) * kTilePixels + at);
         T* dc = acc_col + c * kTileSize;
         const V d = load_lanes<V>(dc);
-        store_lanes(dc, act ? d + w * Gc : d);
+        store_lanes(dc, d + w * Gc);  // w is 0 outside `act`
         gdotc += Gc * cv;
       });
       const V q = load_rows<kPair, V>(Q + at);

@@ -150,8 +150,8 @@ void SplatCase::forward_backward() {
   ad::Varf out = splat::rasterize(g, s.scene.camera, ad::Varf(), {}, &s.stats);
   const double t1 = now_ms();
   // The loss Σ w ⊙ out is built outside both timings: backward_ms is the backward pass alone (its only extra work
-  // is the loss's own VJP, which hands w to the rasterizer as dL/dout).
-  ad::Varf loss = ad::sum(out * s.tape.constant(s.weights));
+  // is the loss's own VJP, one pass that hands w to the rasterizer as dL/dout, as PyTorch's expand + mul does).
+  ad::Varf loss = ad::dot(out, s.tape.constant(s.weights));
   const double t1b = now_ms();
   s.tape.backward(loss);
   const double t2 = now_ms();

@@ -73,6 +73,9 @@ std::vector<OpCase> all_cases() {
   // Reductions.
   c.push_back({"sum", {s}, [](Taped&, Ins x) { return sum(x[0]); }});
   c.push_back({"mean", {s}, [](Taped&, Ins x) { return mean(x[0]); }});
+  c.push_back({"dot", {s, s}, [](Taped&, Ins x) { return dot(x[0], x[1]); }});
+  c.push_back({"dot_self", {s}, [](Taped&, Ins x) { return dot(x[0], x[0]); }});
+  c.push_back({"mul_self", {s}, [](Taped&, Ins x) { return x[0] * x[0]; }});
   for (int axis : {0, 1, -1}) {
     const std::string a = std::to_string(axis);
     c.push_back({"sum_axis" + a, {{2, 3, 4}}, [axis](Taped&, Ins x) { return sum(x[0], axis); }});
@@ -259,6 +262,7 @@ TEST(OpErrors, MessagesNameShapes) {
   EXPECT_THROW(cross_entropy(a, bad), std::invalid_argument);
   EXPECT_THROW(mse_loss(a, b), std::invalid_argument);
   EXPECT_THROW(sum(a, 2), std::invalid_argument);
+  EXPECT_THROW(dot(a, b), std::invalid_argument);  // no broadcasting
 }
 
 // float and double paths agree (the float instantiation is the one training uses).

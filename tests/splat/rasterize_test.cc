@@ -140,6 +140,8 @@ INSTANTIATE_TEST_SUITE_P(Scenes, RasterizeVsReference,
                                            Case{20, 16, 2, true, false, 0.08, {0.2, 0.5, 0.9}},
                                            Case{16, 9, 1, true, true, 0.12, {0, 0, 0}},
                                            Case{12, 4, 0, false, false, 0.3, {0.1, 0.1, 0.1}},
+                                           // 11 features: exactly 16 output channels, one whole 16-wide block
+                                           Case{14, 1, 11, false, false, 0.1, {0.4, 0.1, 0.2}},
                                            // 13 features: 18 output channels, more than one 16-wide block per pixel
                                            Case{16, 4, 13, true, false, 0.1, {0.3, 0.2, 0.1}}));
 
