@@ -587,8 +587,34 @@ template <class T>
   return true;
 }
 
-// Scratch per thread of forward_tile, in T: the channel sums [D, 256] and one output row [16·(D + 1) + 16].
-inline Index forward_scratch_size(int D) { return Index(D) * kTilePixels + Index(kTileSize) * (D + 2); }
+// Forward blends in two parts: the row steps decide the weights w = αT per pixel and queue them per tile row
+// (kRowQueue entries a row); the queues are drained into the channel sums one row at a time, NC channels held in
+// registers over the row's entries, so a channel costs one multiply-add per entry instead of a load and a store.
+// Per pixel the sums still run front to back (entries queue in list order).
+constexpr int kRowQueue = 32;
+
+// Scratch per thread of forward_tile, in T: the channel sums [D, 256], one output row [16·(D + 1) + 16], the
+// queued weights [16, kRowQueue, 16] and their Gaussians [16, kRowQueue] (int32, rounded up to whole T).
+template <class T>
+Index forward_scratch_size(int D) {
+  const Index ids = Index(kTileSize) * kRowQueue * Index(sizeof(std::int32_t)) / Index(sizeof(T));
+  return Index(D) * kTilePixels + Index(kTileSize) * (D + 2) + Index(kTileSize) * kRowQueue * kTileSize + ids;
+}
+
+// acc[j·256] += Σ_q w[q] · feat[g[q]·F + j] for the NC channels j, in registers over the n entries.
+template <int NC, class T>
+[[gnu::always_inline]] inline void drain_channels(T* acc, const T* w, const std::int32_t* g, int n, const T* feat,
+                                                  int F) {
+  using V = Lanes<T>;
+  V a[NC];
+  for (int j = 0; j < NC; ++j) a[j] = load_lanes<V>(acc + Index(j) * kTilePixels);
+  for (int q = 0; q < n; ++q) {
+    const V wq = load_lanes<V>(w + q * kTileSize);
+    const T* fe = feat + Index(g[q]) * F;
+    for (int j = 0; j < NC; ++j) a[j] += wq * fe[j];
+  }
+  for (int j = 0; j < NC; ++j) store_lanes(acc + Index(j) * kTilePixels, a[j]);
+}
 
 // Forward over one tile: writes the output pixels, T_final and the last contributor (list position + 1). Each row
 // step blends its 16 lanes at once under masks; per pixel the operations and their order are those of the scalar
@@ -604,6 +630,10 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
   const int tw = std::min(kTileSize, cam.width - ox), th = std::min(kTileSize, cam.height - oy);
   T* acc = scratch;                              // [D, 16, 16] channel-major
   T* rowbuf = scratch + Index(D) * kTilePixels;  // [16·C + 16] one output row, pixel-major
+  T* qw = rowbuf + Index(kTileSize) * (D + 2);   // [16, kRowQueue, 16] queued weights per row
+  // [16, kRowQueue] their Gaussians (untyped arena memory, used only as int32)
+  std::int32_t* qg = reinterpret_cast<std::int32_t*>(qw + kTileSize * kRowQueue * kTileSize);
+  int qn[kTileSize] = {};  // entries queued per row
   std::fill(acc, acc + Index(D) * kTilePixels, T(0));
   alignas(64) T Tc[kTilePixels];       // [16, 16] transmittance
   alignas(64) Int lastk[kTilePixels];  // [16, 16] last contributor (list position + 1)
@@ -617,6 +647,63 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
   const int npix = tw * th;
   const std::int32_t b = f.tile_off[std::size_t(tile)], e = f.tile_off[std::size_t(tile) + 1];
   const T tmin = T(kTransmittanceMin);
+  const T* rgbz = f.colours.data();
+  auto drain = [&] {
+    for (int r = 0; r < kTileSize; ++r) {
+      const int n = qn[r];
+      if (n == 0) continue;
+      const T* w = qw + r * kRowQueue * kTileSize;
+      const std::int32_t* g = qg + r * kRowQueue;
+      T* ar = acc + r * kTileSize;
+      {  // RGB and depth: 4 values per Gaussian in `colours`, channels 0, 1, 2 and D − 1
+        V a0 = load_lanes<V>(ar), a1 = load_lanes<V>(ar + kTilePixels), a2 = load_lanes<V>(ar + 2 * kTilePixels);
+        V a3 = load_lanes<V>(ar + Index(D - 1) * kTilePixels);
+        for (int q = 0; q < n; ++q) {
+          const T* c = rgbz + Index(g[q]) * 4;
+          const V wq = load_lanes<V>(w + q * kTileSize);
+          a0 += wq * c[0];
+          a1 += wq * c[1];
+          a2 += wq * c[2];
+          a3 += wq * c[3];
+        }
+        store_lanes(ar, a0);
+        store_lanes(ar + kTilePixels, a1);
+        store_lanes(ar + 2 * kTilePixels, a2);
+        store_lanes(ar + Index(D - 1) * kTilePixels, a3);
+      }
+      for (int c0 = 0; c0 < f.F; c0 += 8) {  // the features, 8 channels at a time
+        T* a = ar + Index(3 + c0) * kTilePixels;
+        const T* fe = f.feat + c0;
+        switch (std::min(8, f.F - c0)) {
+          case 1:
+            drain_channels<1>(a, w, g, n, fe, f.F);
+            break;
+          case 2:
+            drain_channels<2>(a, w, g, n, fe, f.F);
+            break;
+          case 3:
+            drain_channels<3>(a, w, g, n, fe, f.F);
+            break;
+          case 4:
+            drain_channels<4>(a, w, g, n, fe, f.F);
+            break;
+          case 5:
+            drain_channels<5>(a, w, g, n, fe, f.F);
+            break;
+          case 6:
+            drain_channels<6>(a, w, g, n, fe, f.F);
+            break;
+          case 7:
+            drain_channels<7>(a, w, g, n, fe, f.F);
+            break;
+          default:
+            drain_channels<8>(a, w, g, n, fe, f.F);
+            break;
+        }
+      }
+      qn[r] = 0;
+    }
+  };
   for (std::int32_t k = b; k < e; ++k) {
     if (k + kPrefetch < e) prefetch_gaussian(f, f.tile_list[std::size_t(k + kPrefetch)]);
     const std::int32_t g = f.tile_list[std::size_t(k)];
@@ -644,11 +731,26 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
       nstop -= stop;
       stopped |= stop;
       if (!any_lane(blend)) return;
-      for_each_channel(f, g, [&](int c, T cv) {
-        T* ar = acc + Index(c) * kTilePixels + at;
-        const V a = load_rows<kPair, V>(ar);
-        store_rows<kPair>(ar, a + w * cv);  // w is 0 outside `blend` (colours are finite)
-      });
+      // Queue w for its row(s); w is 0 outside `blend`, so a drained entry adds exactly 0 there (colours are
+      // finite). Paired: lanes 0..7 go to columns s..s+7 of row r, lanes 8..15 to those of row r + 1.
+      const int r = y - oy;
+      bool full_queue = false;
+      auto push = [&](int row, const V& wrow) {
+        store_lanes(qw + (row * kRowQueue + qn[row]) * kTileSize, wrow);
+        qg[row * kRowQueue + qn[row]] = g;
+        full_queue |= ++qn[row] == kRowQueue;
+      };
+      if constexpr (!kPair) {
+        push(r, w);
+      } else {
+        using H = typename HalfOf<V>::type;
+        V lo = zero, hi = zero;
+        std::memcpy(reinterpret_cast<T*>(&lo) + B.s, &w, sizeof(H));
+        std::memcpy(reinterpret_cast<T*>(&hi) + B.s, reinterpret_cast<const T*>(&w) + kTileSize / 2, sizeof(H));
+        push(r, lo);
+        push(r + 1, hi);
+      }
+      if (full_queue) drain();
     };
     const BoxLanes<T> full = box_lanes<T, false>(P, xa, lo, hi);
     int y = ya;
@@ -659,6 +761,7 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
     for (; y <= yb; ++y) step.template operator()<false>(full, y);
     if (any_lane(stopped) && int(sum_lanes(nstop)) >= npix) break;
   }
+  drain();
   for (int y = 0; y < th; ++y) {
     const Index pix0 = Index(oy + y) * cam.width + ox;
     // A full row: channel vectors transposed in blocks of 16 into pixel-major runs. Output channel c of the row.
@@ -716,11 +819,8 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
 // Gradient slot per intersection: dmx, dmy, dca, dcb, dcc, dop, dcol[D].
 constexpr int kSlotGeom = 6;
 
-// Scratch per thread of backward_tile, in T: G [D, 256], the slot's dcol lane sums [D, 16] and one input row of
-// dL/dout [16·(D + 1) + 16].
-inline Index backward_scratch_size(int D) {
-  return Index(D) * kTilePixels + Index(D) * kTileSize + Index(kTileSize) * (D + 2);
-}
+// Scratch per thread of backward_tile, in T: G [D, 256] and one input row of dL/dout [16·(D + 1) + 16].
+inline Index backward_scratch_size(int D) { return Index(D) * kTilePixels + Index(kTileSize) * (D + 2); }
 
 // Backward over one tile: writes every slot of the tile's intersections, back to front per pixel. With the suffix
 // sums S_c = Σ_{j>i} c_j w_j, dL/dα_i = gbg/(1 − α_i) + Σ_c G_c (c_ic T_i − S_c/(1 − α_i)); since G is fixed per
@@ -736,13 +836,12 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
   const int D = f.D, C = D + 1, SW = kSlotGeom + D;
   const int ox = (tile % f.tiles_x) * kTileSize, oy = (tile / f.tiles_x) * kTileSize;
   const int tw = std::min(kTileSize, cam.width - ox), th = std::min(kTileSize, cam.height - oy);
-  T* G = scratch;                              // [D, 16, 16] dL/d(rendered channel)
-  T* acc_col = G + Index(D) * kTilePixels;     // [D, 16] the slot's dcol, per lane
-  T* rowbuf = acc_col + Index(D) * kTileSize;  // [16·C + 16] one row of dL/dout, pixel-major
-  alignas(64) T Tc[kTilePixels];               // [16, 16] transmittance after the current splat
-  alignas(64) T gbg[kTilePixels];              // [16, 16] (dL/dalpha − Σ G_c bg_c)·T_final
-  alignas(64) T Q[kTilePixels];                // [16, 16] Σ_c G_c S_c
-  alignas(64) Int lastk[kTilePixels];          // [16, 16]
+  T* G = scratch;                          // [D, 16, 16] dL/d(rendered channel)
+  T* rowbuf = G + Index(D) * kTilePixels;  // [16·C + 16] one row of dL/dout, pixel-major
+  alignas(64) T Tc[kTilePixels];           // [16, 16] transmittance after the current splat
+  alignas(64) T gbg[kTilePixels];          // [16, 16] (dL/dalpha − Σ G_c bg_c)·T_final
+  alignas(64) T Q[kTilePixels];            // [16, 16] Σ_c G_c S_c
+  alignas(64) Int lastk[kTilePixels];      // [16, 16]
   std::fill(Tc, Tc + kTilePixels, T(1));
   std::fill(gbg, gbg + kTilePixels, T(0));
   std::fill(Q, Q + kTilePixels, T(0));
@@ -810,8 +909,11 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
     const int ya = std::max(P.y0, oy), yb = std::min(P.y1, oy + th - 1);
     const int lo = xa - ox, hi = xb - ox;
     V gmx = zero, gmy = zero, gca = zero, gcb = zero, gcc = zero, gop = zero;
-    std::fill(acc_col, acc_col + Index(D) * kTileSize, T(0));
-    bool touched = false;
+    // The steps' weights, for dcol after the loop: G is fixed, so dcol_c = Σ_steps Σ_lanes w ⊙ G_c needs no
+    // running sums in memory. Paired steps come first (at most 8), then full ones (at most 16).
+    alignas(64) V ws[kTileSize];
+    int ats[kTileSize];
+    int nsteps = 0, npaired = 0;
     auto step = [&]<bool kPair>(const BoxLanes<T>& B, int y) {
       const RowDy<T> rdy = row_dy<T, kPair>(P, y);
       V al, vis;
@@ -820,19 +922,30 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
       const int at = (y - oy) * kTileSize + B.s;
       const M act = (al != T(0)) & (load_rows<kPair, M>(lastk + at) > kk);
       if (!any_lane(act)) return;  // nothing of this step is blended behind this splat
-      touched = true;
       const V ra = T(1) / (T(1) - al);
       const V t = load_rows<kPair, V>(Tc + at);
       const V Ti = t * ra;
       const V w = act ? al * Ti : zero;
-      V gdotc = zero;  // Σ_c G_c c_ic
-      for_each_channel(f, g, [&](int c, T cv) {
-        const V Gc = load_rows<kPair, V>(G + Index(c) * kTilePixels + at);
-        T* dc = acc_col + c * kTileSize;
-        const V d = load_lanes<V>(dc);
-        store_lanes(dc, d + w * Gc);  // w is 0 outside `act`
-        gdotc += Gc * cv;
-      });
+      ws[nsteps] = w;
+      ats[nsteps++] = at;
+      npaired += kPair;
+      // Σ_c G_c c_ic in four running sums (one chain of D multiply-adds would wait on each one's latency).
+      V gd[4] = {zero, zero, zero, zero};
+      {
+        const T* cz = f.colours.data() + Index(g) * 4;
+        const T* Gat = G + at;
+        gd[0] = load_rows<kPair, V>(Gat) * cz[0];
+        gd[1] = load_rows<kPair, V>(Gat + kTilePixels) * cz[1];
+        gd[2] = load_rows<kPair, V>(Gat + 2 * kTilePixels) * cz[2];
+        gd[3] = load_rows<kPair, V>(Gat + Index(D - 1) * kTilePixels) * cz[3];
+        const T* fe = f.feat + Index(g) * f.F;
+        const T* Gf = Gat + 3 * kTilePixels;
+        int c = 0;
+        for (; c + 4 <= f.F; c += 4)
+          for (int j = 0; j < 4; ++j) gd[j] += load_rows<kPair, V>(Gf + Index(c + j) * kTilePixels) * fe[c + j];
+        for (; c < f.F; ++c) gd[c & 3] += load_rows<kPair, V>(Gf + Index(c) * kTilePixels) * fe[c];
+      }
+      const V gdotc = (gd[0] + gd[1]) + (gd[2] + gd[3]);
       const V q = load_rows<kPair, V>(Q + at);
       const V dLda = load_rows<kPair, V>(gbg + at) * ra + (Ti * gdotc - q * ra);
       store_rows<kPair>(Q + at, act ? q + w * gdotc : q);
@@ -856,7 +969,7 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
     }
     for (; y <= yb; ++y) step.template operator()<false>(full, y);
     T* sl = slots + Index(k) * SW;
-    if (!touched) {
+    if (nsteps == 0) {
       std::fill(sl, sl + SW, T(0));
       continue;
     }
@@ -866,7 +979,26 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
     sl[3] = sum_lanes(gcb);
     sl[4] = sum_lanes(gcc);
     sl[5] = sum_lanes(gop);
-    for (int c = 0; c < D; ++c) sl[kSlotGeom + c] = sum_lanes(load_lanes<V>(acc_col + c * kTileSize));
+    // dcol: per lane over the steps in order (w is 0 outside `act`), then over the lanes as sum_lanes does; in
+    // blocks of 16 channels the 16 lane sums are one transpose and four levels of vector adds.
+    auto dcol = [&](int c) {
+      const T* Gc = G + Index(c) * kTilePixels;
+      V d = zero;
+      for (int q = 0; q < npaired; ++q) d += ws[q] * load_rows<true, V>(Gc + ats[q]);
+      for (int q = npaired; q < nsteps; ++q) d += ws[q] * load_rows<false, V>(Gc + ats[q]);
+      return d;
+    };
+    int c = 0;
+    for (; c + kTileSize <= D; c += kTileSize) {
+      V m[kTileSize];
+      for (int j = 0; j < kTileSize; ++j) m[j] = dcol(c + j);
+      transpose16(m);  // m[l] = lane l of the 16 channels
+      for (int j = 0; j < 8; ++j) m[j] += m[j + 8];
+      for (int j = 0; j < 4; ++j) m[j] += m[j + 4];
+      for (int j = 0; j < 2; ++j) m[j] += m[j + 2];
+      store_lanes(sl + kSlotGeom + c, V(m[0] + m[1]));
+    }
+    for (; c < D; ++c) sl[kSlotGeom + c] = sum_lanes(dcol(c));
   }
 }
 
@@ -1178,7 +1310,7 @@ ad::Var<T> rasterize(const GaussianVars<T>& g, const geom::Camera& camera, const
   std::span<T> T_final = arena_array<T>(tape, Index(H) * W);
   std::span<std::int32_t> last = arena_array<std::int32_t>(tape, Index(H) * W);
   const int nthreads = std::max(1, omp_get_max_threads());
-  const Index scratch_size = forward_scratch_size(in.D);
+  const Index scratch_size = forward_scratch_size<T>(in.D);
   std::span<T> scratch = arena_array<T>(tape, scratch_size * nthreads);
   const T bg[3] = {T(opt.background[0]), T(opt.background[1]), T(opt.background[2])};
   const int ntiles = f.tiles_x * f.tiles_y;
