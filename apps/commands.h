@@ -35,6 +35,7 @@ int cmd_report(std::span<const std::string> args);
 int cmd_check(std::span<const std::string> args);
 int cmd_synth(std::span<const std::string> args);
 int cmd_train(std::span<const std::string> args);
+int cmd_sweep(std::span<const std::string> args);
 int cmd_masks(std::span<const std::string> args);
 
 // Every subcommand, in the order "mvhr --help" lists them (defined in apps/commands.cc). An explicit table, not

@@ -49,7 +49,7 @@ std::string ConfigTree::where(std::string_view dotted_key, int line) const {
   for (const std::string& o : overridden) {
     if (dotted_key.size() >= o.size() && dotted_key.compare(0, o.size(), o) == 0 &&
         (dotted_key.size() == o.size() || dotted_key[o.size()] == '.' || dotted_key[o.size()] == '[')) {
-      return std::string(kCommandLineSource);
+      return override_source;
     }
   }
   return line > 0 ? source + ":" + std::to_string(line) : source;
@@ -82,7 +82,7 @@ ConfigTree load_config_file(const std::string& path) {
 }
 
 void apply_overrides(ConfigTree& tree, std::span<const std::string> overrides) {
-  const std::string cl(kCommandLineSource);
+  const std::string cl = tree.override_source;
   for (const std::string& ov : overrides) {
     const std::size_t eq = ov.find('=');
     if (eq == std::string::npos || eq == 0) {
@@ -364,7 +364,7 @@ std::vector<Entry> section_entries(const YAML::Node& node, const ConfigTree& tre
 }
 
 void throw_validate_error(const ConfigTree& tree, const std::string& prefix, const std::string& message) {
-  const std::string where = tree.overridden.empty() ? tree.source : tree.source + " + command line";
+  const std::string where = tree.overridden.empty() ? tree.source : tree.source + " + " + tree.override_source;
   const std::string section = prefix.empty() ? std::string() : prefix.substr(0, prefix.size() - 1);
   throw ConfigError(where + ": Invalid configuration" + (section.empty() ? "" : " in section '" + section + "'") +
                     ". " + message);

@@ -56,10 +56,12 @@ inline constexpr std::string_view kCommandLineSource = "command line";
 
 // A parsed YAML document and where its parts came from.
 struct ConfigTree {
-  YAML::Node root;                   // a map, or null for an empty document
-  std::string source = "<config>";   // the file name (or a label for in-memory text)
-  std::set<std::string> overridden;  // dotted keys set by apply_overrides
-  // "command line" if `dotted_key` or one of its parents was overridden, else "source" or "source:line".
+  YAML::Node root;                                                // a map, or null for an empty document
+  std::string source = "<config>";                                // the file name (or a label for in-memory text)
+  std::set<std::string> overridden;                               // dotted keys set by apply_overrides
+  std::string override_source = std::string(kCommandLineSource);  // where overrides came from, for messages
+  // override_source ("command line") if `dotted_key` or one of its parents was overridden, else "source" or
+  // "source:line".
   std::string where(std::string_view dotted_key, int line) const;
 };
 

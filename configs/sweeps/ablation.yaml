@@ -1,0 +1,19 @@
+# The paper's ablation (its Table of CA-MPJPE by component): mvhr sweep --config configs/sweeps/ablation.yaml
+# Variants share every stage they agree on: no_unified retrains stage 3 only, no_reprojection stages 2 and 3,
+# literal_mask all three. The paper finds full < w/o SCL < w/o reprojection < w/o 3D space on CA-MPJPE.
+base: configs/sweeps/base.yaml
+out: runs/sweeps/ablation
+threads: 2
+seeds: [0]
+variants:
+  full: {}
+  # w/o unified 3D feature space: pool_mlp/smpl_mlp on each view's own lifted tokens, joints averaged across views
+  no_unified:
+    stage3.unified: false
+  # w/o reprojection enhancement: no fuse_mlp (the stage-3 model sections must say so too)
+  no_reprojection:
+    stage2.enhance: false
+    stage3.enhance: false
+  # the human mask rendered the paper's literal way: opacity α·h rasterised on its own
+  literal_mask:
+    stage1.loss.mask: literal
