@@ -274,6 +274,7 @@ int cmd_sweep(std::span<const std::string> args) {
   p.required_option("config", "FILE", "the sweep file")
       .option("base", "FILE", "another base pipeline config than the sweep file's (e.g. configs/sweeps/demo_base.yaml)")
       .option("out", "DIR", "another output folder than the sweep file's (its cache too, unless the file sets one)")
+      .option("cache", "DIR", "another cache folder than the sweep file's")
       .option("jobs", "N", "tasks at once (default: cores / threads); each is a child process logging to <cache>/logs")
       .option("run", "NAME",
               "only this run (and the tasks it needs), in this process; runs started separately "
@@ -294,6 +295,10 @@ int cmd_sweep(std::span<const std::string> args) {
   if (auto o = a.get_optional("out")) {
     spec.out = *o;
     spec.cli_args.insert(spec.cli_args.end(), {"--out", *o});
+  }
+  if (auto c = a.get_optional("cache")) {
+    spec.cache = *c;
+    spec.cli_args.insert(spec.cli_args.end(), {"--cache", *c});
   }
   const SweepPlan plan = train::plan_sweep(spec);
   if (a.flag("dry-run")) {

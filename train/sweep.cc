@@ -54,7 +54,7 @@ ConfigTree section_tree(const ConfigTree& base, const std::string& key) {
   if (node && node.IsScalar()) {
     sub = load_config_file(node.Scalar());
   } else if (node && node.IsMap()) {
-    sub.root = YAML::Clone(node);
+    sub.root.reset(YAML::Clone(node));
     sub.source = base.source + " (" + key + ")";
   } else {
     throw ConfigError(where(base.source, node) + ": " + key + ": expected a section or the path of a config file");
@@ -247,6 +247,7 @@ SweepPlan plan_sweep(const SweepSpec& spec) {
   auto data_task = [&](const std::vector<std::string>& overrides, const std::string& label,
                        const std::string& run) -> std::string {
     ConfigTree t = synth_base;
+    t.root.reset(YAML::Clone(synth_base.root));  // a copied Node shares the base: rebind, do not assign
     t.override_source = label;
     std::vector<std::string> ov = {"synth.threads=" + threads};
     ov.insert(ov.end(), overrides.begin(), overrides.end());

@@ -3,6 +3,7 @@
 # literal_mask all three. The paper finds full < w/o SCL < w/o reprojection < w/o 3D space on CA-MPJPE.
 base: configs/sweeps/base.yaml
 out: runs/sweeps/ablation
+cache: runs/sweeps/cache   # shared by the sweeps: the same base trains once for all of them
 threads: 2
 seeds: [0]
 variants:

@@ -2,6 +2,7 @@
 #   mvhr sweep --config configs/sweeps/initialisation.yaml
 base: configs/sweeps/base.yaml
 out: runs/sweeps/initialisation
+cache: runs/sweeps/cache   # shared by the sweeps: the same base trains once for all of them
 threads: 2
 seeds: [0]
 variants:

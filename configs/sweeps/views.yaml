@@ -3,6 +3,7 @@
 # Accuracy needs camera pairs; 1 view appears only in the runtime study (mvhr bench pipeline --views 1,...).
 base: configs/sweeps/base.yaml
 out: runs/sweeps/views
+cache: runs/sweeps/cache   # shared by the sweeps: the same base trains once for all of them
 threads: 2
 seeds: [0]
 variants:

@@ -108,8 +108,10 @@ TEST_F(SweepPlanTest, SeedsMultiplyRunsAndDoNotShareTraining) {
 }
 
 TEST_F(SweepPlanTest, EvaluationOverridesMakeOnlyAnotherEvaluationDataset) {
-  const SweepPlan p = plan("  v4: {}\n  v2: {eval.synth.min_views: 2, eval.synth.max_views: 2}\n");
-  const SweepRun &v4 = p.run("v4_seed0"), &v2 = p.run("v2_seed0");
+  const SweepPlan p = plan("  v4: {}\n  v2: {eval.synth.min_views: 2, eval.synth.max_views: 2}\n  again: {}\n");
+  const SweepRun &v4 = p.run("v4_seed0"), &v2 = p.run("v2_seed0"), &again = p.run("again_seed0");
+  EXPECT_EQ(again.data, v4.data) << "an earlier variant's overrides must not leak into the base";
+  EXPECT_EQ(again.stage_dirs, v4.stage_dirs);
   EXPECT_EQ(v4.stage_dirs, v2.stage_dirs) << "trained once";
   EXPECT_EQ(v4.eval_data, v4.data);
   EXPECT_EQ(v2.data, v4.data);
