@@ -409,7 +409,13 @@ eval::ViewIdentities ids_from_maps(const Stage2Scene& c, const std::vector<scene
 
 // Baseline (b) "w/o SCL": per-view instance ids shuffled independently (a per-image segmenter), lifted onto the
 // tokens at their visible projections, views linked by the tokens they share.
-eval::ViewIdentities no_scl(const Stage2Scene& c, std::uint64_t seed) {
+struct NoSclLinks {
+  std::vector<std::map<int, int>> shuffle;   // per view: gt id → shuffled id
+  std::vector<std::vector<int>> token_view;  // per token, per view: shuffled id seen (0 none)
+  std::vector<std::map<int, int>> global;    // per view: shuffled id → global id
+};
+
+NoSclLinks no_scl_links(const Stage2Scene& c, std::uint64_t seed) {
   const SceneSample& s = c.s1.sample;
   const std::size_t V = s.views.size();
   std::mt19937_64 rng(seed);
@@ -432,12 +438,21 @@ eval::ViewIdentities no_scl(const Stage2Scene& c, std::uint64_t seed) {
     const int id = vd.instances(i, j);
     token_view[std::size_t(c.samples.token[k])][v] = id > 0 ? shuffle[v].at(id) : 0;
   }
-  const std::vector<std::map<int, int>> global = link_by_shared_tokens(token_view);
+  NoSclLinks r;
+  r.global = link_by_shared_tokens(token_view);
+  r.shuffle = std::move(shuffle);
+  r.token_view = std::move(token_view);
+  return r;
+}
+
+eval::ViewIdentities no_scl(const Stage2Scene& c, std::uint64_t seed) {
+  const SceneSample& s = c.s1.sample;
+  const NoSclLinks l = no_scl_links(c, seed);
   eval::ViewIdentities out;
-  for (std::size_t v = 0; v < V; ++v)
-    for (const auto& [gt, sh] : shuffle[v]) {
-      const auto it = global[v].find(sh);
-      out[s.views[v].camera.name][gt] = it != global[v].end() ? it->second : -1;
+  for (std::size_t v = 0; v < s.views.size(); ++v)
+    for (const auto& [gt, sh] : l.shuffle[v]) {
+      const auto it = l.global[v].find(sh);
+      out[s.views[v].camera.name][gt] = it != l.global[v].end() ? it->second : -1;
     }
   return out;
 }
@@ -464,6 +479,28 @@ void append(eval::ViewIdentities& all, const std::string& scene, const eval::Vie
 }
 
 }  // namespace
+
+std::vector<std::int32_t> no_scl_token_labels(const Stage2Scene& c, std::uint64_t seed) {
+  const NoSclLinks l = no_scl_links(c, seed);
+  std::vector<std::int32_t> labels(l.token_view.size(), 0);
+  std::map<int, std::int32_t> compact;  // global id → 1..P in order of first appearance
+  for (std::size_t t = 0; t < l.token_view.size(); ++t) {
+    std::map<int, int> votes;
+    for (std::size_t v = 0; v < l.token_view[t].size(); ++v) {
+      const int sh = l.token_view[t][v];
+      if (sh <= 0) continue;
+      const auto it = l.global[v].find(sh);
+      if (it != l.global[v].end() && it->second >= 0) ++votes[it->second];
+    }
+    if (votes.empty()) continue;
+    const auto best = std::max_element(votes.begin(), votes.end(), [](const auto& a, const auto& b) {
+      return a.second < b.second;  // ties: the smaller global id (map order, first maximum)
+    });
+    auto [it, fresh] = compact.emplace(best->first, std::int32_t(compact.size() + 1));
+    labels[t] = it->second;
+  }
+  return labels;
+}
 
 std::vector<std::map<int, int>> link_by_shared_tokens(const std::vector<std::vector<int>>& tv) {
   const std::size_t V = tv.empty() ? 0 : tv[0].size();

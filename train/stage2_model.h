@@ -32,6 +32,11 @@ Stage2Scene make_stage2_scene(const Stage2Options& o, SceneSample sample, const 
 std::vector<Stage2Scene> load_stage2_scenes(const Stage2Options& o, const std::string& split, int max,
                                             const smpl::BodyModel<double>* model);
 
+// The "w/o SCL" baseline as token labels: each view's instance ids shuffled independently (seeded; what a
+// per-image instance segmenter gives), lifted onto the human tokens at their visible projections, views linked by
+// the tokens they share; a token's label is the majority of its linked ids (1..P, 0 none). No embeddings.
+std::vector<std::int32_t> no_scl_token_labels(const Stage2Scene& c, std::uint64_t seed);
+
 // The networks of stage 2 ("gaussian_head.", "fuse_mlp.", "embed_mlp.", "proj_mlp." in one store).
 struct Stage2Model {
   ad::ParameterStore<float> store;

@@ -67,6 +67,9 @@ Tensorf copy_of(const ad::TensorRef<float>& r) {
   return Tensorf(r.shape(), std::span<const float>(r.data(), std::size_t(r.numel())));
 }
 
+// The w/o-SCL ablation's shuffles, as stage 2's baseline seeds them.
+std::uint64_t no_scl_seed(const Stage3Options& o) { return std::uint64_t(o.train.seed) + 17; }
+
 // One scene as stage 3 sees it: the frozen stage-2 outputs and the ground truth its losses read.
 struct Stage3Scene {
   std::string name, dir;
@@ -87,7 +90,9 @@ struct Stage3Scene {
 };
 
 // The frozen stage-2 outputs of a scene (instances included); no ground truth is read.
-Stage3Scene make_stage3_scene(const Stage2Options& o2, Stage2Scene&& c, const Stage2Model& m, ad::Tapef& tape) {
+// instances "no_scl": the persons come from the shuffled-and-linked 2D masks instead of the clusters.
+Stage3Scene make_stage3_scene(const Stage2Options& o2, Stage2Scene&& c, const Stage2Model& m, ad::Tapef& tape,
+                              const std::string& instances = "clusters", std::uint64_t seed = 0) {
   Stage3Scene s;
   const SceneSample& sample = c.s1.sample;
   s.name = sample.name;
@@ -95,6 +100,10 @@ Stage3Scene make_stage3_scene(const Stage2Options& o2, Stage2Scene&& c, const St
   s.views = sample.views;
   Stage2Forward F;
   s.inst = scene_instances(tape, m, c, o2, &F);
+  if (instances == "no_scl") {
+    s.inst.labels = no_scl_token_labels(c, seed);
+    s.inst.view_maps = render_instance_maps(tape, F.g, s.inst.labels, sample.views);
+  }
   for (std::int32_t l : s.inst.labels) s.num_clusters = std::max(s.num_clusters, int(l));
   s.ft = copy_of(F.ft.value());
   s.p = c.s1.p;
@@ -138,13 +147,14 @@ void attach_ground_truth(Stage3Scene& s, const std::vector<scene::GtPerson>& per
   }
 }
 
-Stage3Scene make_training_scene(const Stage2Options& o2, Stage2Scene&& c, const Stage2Model& m, ad::Tapef& tape) {
+Stage3Scene make_training_scene(const Stage2Options& o2, Stage2Scene&& c, const Stage2Model& m, ad::Tapef& tape,
+                                const std::string& instances, std::uint64_t seed) {
   const SceneSample& x = c.s1.sample;
   const auto persons = x.persons;
   const auto keypoints = x.keypoints2d;
   const auto gt_cameras = x.gt_cameras;
   const auto frame = x.frame;
-  Stage3Scene s = make_stage3_scene(o2, std::move(c), m, tape);
+  Stage3Scene s = make_stage3_scene(o2, std::move(c), m, tape, instances, seed);
   attach_ground_truth(s, persons, keypoints, gt_cameras, frame);
   return s;
 }
@@ -527,7 +537,7 @@ InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& bo
   const auto t0 = clock::now();
   Stage2Scene c = make_stage2_scene(o2, sample_from_bundle(bundle, dir, o.data, o.fusion), nullptr);
   const auto t1 = clock::now();
-  r.scene = make_stage3_scene(o2, std::move(c), m.base, tape);
+  r.scene = make_stage3_scene(o2, std::move(c), m.base, tape, o.instances, no_scl_seed(o));
   const auto t2 = clock::now();
   {
     tape.reset();
@@ -779,7 +789,8 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
   }
   ad::Tapef tape;
   std::vector<Stage3Scene> scenes;
-  for (Stage2Scene& c : raw) scenes.push_back(make_training_scene(o2, std::move(c), m.base, tape));
+  for (Stage2Scene& c : raw)
+    scenes.push_back(make_training_scene(o2, std::move(c), m.base, tape, o.instances, no_scl_seed(o)));
   raw.clear();
   {  // how many tokens a person is pooled over: the 3D labels (training) vs the human tokens (h > τ_h)
     double labelled = 0, human = 0, persons = 0;
@@ -888,7 +899,7 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
     for (Stage2Scene& c : load_view_scenes(o, o2, o.eval_split, max_eval)) {
       const std::string name = c.s1.sample.name;
       cameras[name].push_back(c.s1.sample.views[0].camera);
-      Stage3Scene s = make_training_scene(o2, std::move(c), m.base, tape);
+      Stage3Scene s = make_training_scene(o2, std::move(c), m.base, tape, o.instances, no_scl_seed(o));
       tape.reset();
       auto guard = tape.no_grad();
       const Persons pr = predict_persons(tape, m, body, s, s.labels3d, s.num_gt_labels);

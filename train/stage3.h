@@ -69,7 +69,8 @@ struct Stage3Options {
   EmbedOptions embed, projection;
   contrastive::ClusterOptions cluster;
   // Stage 3.
-  bool unified = true;  // false: the ablation "w/o unified 3D feature space"
+  bool unified = true;                 // false: the ablation "w/o unified 3D feature space"
+  std::string instances = "clusters";  // or "no_scl": the ablation "w/o SCL" at inference
   smpl::PersonPoolingOptions pooling;
   smpl::SmplHeadOptions smpl_head;
   Stage3LossOptions loss;
@@ -96,6 +97,10 @@ struct Stage3Options {
     v.section("embed", embed, "embed_mlp (as in stage 2; frozen)");
     v.section("projection", projection, "projection head (as in stage 2; unused here)");
     v.section("cluster", cluster, "instances from embeddings (evaluation)");
+    v("instances", instances,
+      "persons at inference: clusters (of the instance embeddings) | no_scl (the ablation w/o SCL: each view's "
+      "2D instance masks, ids shuffled per view, linked across views by the tokens they share)",
+      OneOf{"clusters", "no_scl"});
     v("unified", unified,
       "false: the ablation without the unified 3D feature space (each view's own tokens, joints averaged across "
       "views; persons by the 3D labels)");

@@ -15,6 +15,7 @@
 #include "eval/evaluate.h"
 #include "scene/synth.h"
 #include "smpl/test_body.h"
+#include "train/stage2_model.h"
 #include "util/atomic_file.h"
 
 namespace mvhr::train {
@@ -222,6 +223,45 @@ TEST(Stage3, AblationWithoutTheUnifiedSpaceTrainsOnPerViewTokens) {
   // The per-view model has no camera corrections (one view per training scene).
   const ad::Checkpoint ck = ad::Checkpoint::load(out + "/perview/checkpoint.ckpt");
   for (const auto& [name, t] : ck.tensors()) EXPECT_EQ(name.find("camera_refine."), std::string::npos) << name;
+}
+
+}  // namespace
+}  // namespace mvhr::train
+
+namespace mvhr::train {
+namespace {
+
+// The w/o-SCL ablation's persons: the shuffled per-view masks linked through shared tokens give token labels that
+// follow the ground-truth persons (one label per person, up to renaming), independent of the shuffle's seed.
+TEST(Stage3, NoSclLabelsFollowThePersonsUpToRenaming) {
+  const Stage3Options o = tiny_options(tmp("noscl"), "noscl");
+  const Stage2Options o2 = o.stage2();
+  std::vector<Stage2Scene> scenes = load_stage2_scenes(o2, "train", 0, nullptr);
+  ASSERT_FALSE(scenes.empty());
+  int labelled = 0;
+  for (const Stage2Scene& c : scenes) {
+    const std::vector<std::int32_t> a = no_scl_token_labels(c, 1), b = no_scl_token_labels(c, 99);
+    ASSERT_EQ(a.size(), std::size_t(c.s1.f.rows()));
+    ASSERT_EQ(a.size(), c.labels3d.size());
+    std::map<std::int32_t, std::map<std::int32_t, int>> by;  // no-SCL label → 3D label → tokens
+    std::map<std::int32_t, std::int32_t> a_to_b;
+    for (std::size_t t = 0; t < a.size(); ++t) {
+      EXPECT_EQ(a[t] == 0, b[t] == 0) << "the shuffle's seed only renames";
+      if (a[t] == 0) continue;
+      auto [it, fresh] = a_to_b.emplace(a[t], b[t]);
+      EXPECT_EQ(it->second, b[t]) << "the same partition of the tokens under another seed";
+      if (c.labels3d[t] == 0) continue;  // mostly background at its projections: no person to compare with
+      ++by[a[t]][c.labels3d[t]];
+      ++labelled;
+    }
+    for (const auto& [label, counts] : by) {
+      int total = 0, best = 0;
+      for (const auto& [l3, n] : counts) total += n, best = std::max(best, n);
+      EXPECT_GE(best, 0.8 * total) << c.s1.sample.name << ": no-SCL person " << label << " mixes persons"
+                                   << ::testing::PrintToString(counts);
+    }
+  }
+  EXPECT_GT(labelled, 0) << "no token got a person";
 }
 
 }  // namespace
