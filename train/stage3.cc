@@ -744,6 +744,10 @@ InferResult run_inference(const Stage3Options& o, const std::string& checkpoint,
                           const std::vector<std::string>& bundle_dirs, const std::string& out_dir) {
   if (bundle_dirs.empty()) throw std::runtime_error("mvhr infer: no scenes to run");
   if (checkpoint.empty()) throw std::runtime_error("mvhr infer: no checkpoint given");
+  if (!o.unified)
+    throw std::invalid_argument(
+        "mvhr infer: unified: false (the ablation without the unified 3D feature space) has no feed-forward "
+        "inference: it pools per view over the 3D labels; its evaluation is stage 3's own (the run's metrics.json)");
   if (o.train.threads > 0) omp_set_num_threads(o.train.threads);
   Pipeline pipe(o, checkpoint);
   InferResult res;

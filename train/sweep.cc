@@ -308,6 +308,15 @@ SweepPlan plan_sweep(const SweepSpec& spec) {
         task.config_yaml = yaml;
         task.commands = {{"train", "--config", task.config_path}};
         task.deps = {prev_id};
+        if (k == 3) {
+          Stage3Options o3;
+          bind(t, o3);
+          run.stage3_metrics = !o3.unified;
+          if (run.stage3_metrics && !v.eval_overrides.empty())
+            throw ConfigError(spec.source + ": variant '" + v.name +
+                              "': eval.synth overrides need feed-forward inference, which stage3.unified: false "
+                              "(evaluated inside stage 3) does not have");
+        }
         const SweepTask& kept = add_task(std::move(task), run.name);
         previous = kept.dir;
         prev_id = kept.id;
@@ -320,7 +329,7 @@ SweepPlan plan_sweep(const SweepSpec& spec) {
       rt.dir = run.dir;
       rt.deps = {prev_id};
       if (eval_id != prev_id && run.eval_data != run.data) rt.deps.push_back(eval_id);
-      if (stages.back() == 3) {
+      if (stages.back() == 3 && !run.stage3_metrics) {
         const std::string pred = run.dir + "/predictions";
         rt.commands = {{"infer", "--config", last_stage.config_path, "--checkpoint", previous + "/checkpoint.ckpt",
                         "--dataset", run.eval_data, "--split", "test", "--out", pred},
@@ -388,6 +397,12 @@ void finish_task(const SweepPlan& plan, const SweepTask& task, double seconds) {
       throw std::runtime_error(src + ": missing (stage " + std::to_string(run.stages[i]) +
                                " finished without its report)");
     write_file_atomic(run.dir + "/" + file, std::string_view(read_file(src)));
+  }
+  if (run.stage3_metrics) {
+    const std::string src = run.stage_dirs.back() + "/metrics.json";
+    if (!fs::exists(src)) throw std::runtime_error(src + ": missing (stage 3 finished without its evaluation)");
+    write_file_atomic(run.dir + "/metrics.json", std::string_view(read_file(src)));
+    j["metrics_from"] = src;
   }
   j["variant"] = run.variant;
   j["seed"] = run.seed;

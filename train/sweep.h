@@ -70,6 +70,9 @@ struct SweepRun {
   std::vector<std::string> stage_dirs;  // per listed stage, in order
   std::vector<int> stages;
   std::vector<std::string> overrides, eval_overrides;
+  // Stage 3 with unified: false (the ablation without the unified 3D feature space) has no feed-forward
+  // inference: the run takes stage 3's own evaluation (its metrics.json) instead of infer + eval.
+  bool stage3_metrics = false;
 };
 
 struct SweepPlan {

@@ -92,6 +92,11 @@ TEST_F(SweepPlanTest, VariantsShareTheStagesTheyAgreeOn) {
   const std::string& cfg3 = t2.config_yaml;
   EXPECT_THAT(cfg3, HasSubstr(s2.at("b_seed0") + "/checkpoint.ckpt"));
   EXPECT_THAT(cfg3, HasSubstr("unified: false"));
+  // Without the unified space there is no feed-forward inference: b's run takes stage 3's own evaluation.
+  EXPECT_TRUE(p.task("run:b_seed0").commands.empty());
+  EXPECT_TRUE(p.run("b_seed0").stage3_metrics);
+  EXPECT_FALSE(p.run("a_seed0").stage3_metrics);
+  EXPECT_EQ(p.task("run:a_seed0").commands.size(), 2u);
   EXPECT_THAT(p.task(t2.deps[0]).config_yaml, HasSubstr(data_a));
 }
 
@@ -199,6 +204,8 @@ TEST_F(SweepPlanTest, ErrorsNameTheFileTheVariantAndTheKey) {
   EXPECT_THAT(error_of(head + "variants:\n  a: {stage2.train.steps: -3}\n"),
               ::testing::AllOf(HasSubstr("variant a"), HasSubstr("steps")));
   EXPECT_THAT(error_of(head + "variants:\n  a_seed1: {}\n"), HasSubstr("_seed<k>"));
+  EXPECT_THAT(error_of(head + "variants:\n  a: {stage3.unified: false, eval.synth.scenes: 3}\n"),
+              ::testing::AllOf(HasSubstr("variant 'a'"), HasSubstr("feed-forward inference")));
   EXPECT_THAT(error_of(head + "varients:\n  a: {}\n"), HasSubstr("unknown key 'varients'"));
   EXPECT_THAT(error_of(head + "seeds: [1, 1]\nvariants:\n  a: {}\n"), HasSubstr("listed twice"));
   EXPECT_THAT(error_of("out: x\nvariants:\n  a: {}\n"), HasSubstr("base: missing"));
