@@ -122,49 +122,10 @@ struct Outcome {
   bool interrupted = false;
 };
 
-// Sequential, in this process.
-Outcome run_sequential(const SweepPlan& plan, const std::vector<const SweepTask*>& tasks) {
-  Outcome o;
-  std::set<std::string> failed;
-  int k = 0;
-  for (const SweepTask* t : tasks) {
-    ++k;
-    if (train::task_done(plan, *t)) {
-      ++o.skipped;
-      continue;
-    }
-    if (std::any_of(t->deps.begin(), t->deps.end(), [&](const std::string& d) { return failed.count(d) > 0; })) {
-      failed.insert(t->id);
-      ++o.failed;
-      std::cout << "sweep: [" << k << "/" << tasks.size() << "] skipped " << t->id << ": a task it needs failed\n";
-      continue;
-    }
-    std::cout << "sweep: [" << k << "/" << tasks.size() << "] " << describe(*t) << "\n" << std::flush;
-    const double t0 = now_s();
-    int rc = 1;
-    try {
-      rc = run_task_here(plan, *t);
-    } catch (const std::exception& e) {
-      std::cerr << "sweep: " << t->id << " failed: " << e.what() << "\n";
-    }
-    if (rc == 130) {
-      o.interrupted = true;
-      return o;
-    }
-    if (rc != 0) {
-      failed.insert(t->id);
-      ++o.failed;
-      std::cerr << "sweep: " << t->id << " FAILED (exit status " << rc << ")\n";
-      continue;
-    }
-    ++o.done;
-    std::cout << "sweep: " << t->id << " done in " << int(now_s() - t0) << " s\n" << std::flush;
-  }
-  return o;
-}
-
-// Up to `jobs` tasks at once, each a child `mvhr sweep --config S --task ID` logging to <cache>/logs/<task>.log.
-Outcome run_parallel(const SweepPlan& plan, const std::vector<const SweepTask*>& tasks, int jobs) {
+// Up to `jobs` tasks at once, each a child process `mvhr sweep --config S --task ID` (a fresh process per task:
+// its timing and peak memory are its own). With one job at a time the child writes to this terminal; with more,
+// each logs to <cache>/logs/<task>.log.
+Outcome run_tasks(const SweepPlan& plan, const std::vector<const SweepTask*>& tasks, int jobs) {
   Outcome o;
   const train::StopSignal stop;  // Ctrl-C reaches the children too; they checkpoint, this waits for them
   const std::string self = program_path(), logs = plan.spec.cache + "/logs";
@@ -215,15 +176,18 @@ Outcome run_parallel(const SweepPlan& plan, const std::vector<const SweepTask*>&
       argv.push_back(nullptr);
       posix_spawn_file_actions_t fa;
       posix_spawn_file_actions_init(&fa);
-      posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-      posix_spawn_file_actions_adddup2(&fa, 1, 2);
+      if (jobs > 1) {
+        posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+        posix_spawn_file_actions_adddup2(&fa, 1, 2);
+      }
       pid_t pid = 0;
       const int rc = posix_spawn(&pid, self.c_str(), &fa, nullptr, argv.data(), envp.data());
       posix_spawn_file_actions_destroy(&fa);
       if (rc != 0) throw std::runtime_error("sweep: cannot start " + self + ": " + std::strerror(rc));
       running[pid] = {t, now_s()};
       ++started;
-      std::cout << "sweep: [" << started << "/" << total << "] started " << describe(*t) << " (log " << log << ")\n"
+      std::cout << "sweep: [" << started << "/" << total << "] started " << describe(*t)
+                << (jobs > 1 ? " (log " + log + ")" : std::string()) << "\n"
                 << std::flush;
       it = pending.erase(it);
     }
@@ -253,8 +217,9 @@ Outcome run_parallel(const SweepPlan& plan, const std::vector<const SweepTask*>&
       failed.insert(t->id);
       ++o.failed;
       const std::string log = logs + "/" + file_key(t->id) + ".log";
-      std::cerr << "sweep: " << t->id << " FAILED (exit status " << rc << "); end of " << log << ":\n"
-                << tail_of(log, 12);
+      std::cerr << "sweep: " << t->id << " FAILED (exit status " << rc << ")";
+      if (jobs > 1) std::cerr << "; end of " << log << ":\n" << tail_of(log, 12);
+      std::cerr << "\n";
     }
   }
   if (stop.requested()) o.interrupted = true;
@@ -270,16 +235,17 @@ int cmd_sweep(std::span<const std::string> args) {
               "once, cached under <cache> by the hash of its config (variants that agree up to a stage share it);\n"
               "then per run <out>/<variant>_seed<S>/: inference on the evaluation test split, eval (metrics.json),\n"
               "the stages' reports, sweep_run.json; finally <out>/report.md over the runs. Finished tasks are\n"
-              "skipped, so a killed sweep continues where it stopped. Every task uses the sweep's `threads`.");
+              "skipped, so a killed sweep continues where it stopped. Every task runs as its own process with the\n"
+              "sweep's `threads`.");
   p.required_option("config", "FILE", "the sweep file")
       .option("base", "FILE", "another base pipeline config than the sweep file's (e.g. configs/sweeps/demo_base.yaml)")
       .option("out", "DIR", "another output folder than the sweep file's (its cache too, unless the file sets one)")
       .option("cache", "DIR", "another cache folder than the sweep file's")
       .option("jobs", "N", "tasks at once (default: cores / threads); each is a child process logging to <cache>/logs")
       .option("run", "NAME",
-              "only this run (and the tasks it needs), in this process; runs started separately "
+              "only this run (and the tasks it needs), one task at a time; runs started separately "
               "share stages through lock files")
-      .option("task", "ID", "only this task, in this process (what --jobs starts)")
+      .option("task", "ID", "only this task, in this process (what the sweep starts for each task)")
       .option("emit-jobs", "FILE",
               "write one command per run to FILE (GNU parallel) and FILE.slurm (a Slurm array "
               "script), then exit")
@@ -337,7 +303,7 @@ int cmd_sweep(std::span<const std::string> args) {
             << " threads each, " << jobs << " at once); cache " << plan.spec.cache << "\n"
             << std::flush;
   const double t0 = now_s();
-  const Outcome o = jobs == 1 ? run_sequential(plan, tasks) : run_parallel(plan, tasks, jobs);
+  const Outcome o = run_tasks(plan, tasks, jobs);
   std::cout << "sweep: " << o.done << " tasks run, " << o.skipped << " already done, " << o.failed << " failed, "
             << int(now_s() - t0) << " s\n";
   if (o.interrupted) {
