@@ -2,7 +2,9 @@
 # Builds the autodiff, geom, smpl, splat, fusion and contrastive tests with AddressSanitizer + UndefinedBehaviorSanitizer and runs them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMVHR_SANITIZE=ON -DMVHR_BUILD_BENCH=OFF >/dev/null
+# -O1 -g1: quicker to compile than RelWithDebInfo's -O2 -g, and line tables are all the stack traces need.
+cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" \
+  -DMVHR_SANITIZE=ON -DMVHR_BUILD_BENCH=OFF >/dev/null
 cmake --build build-asan -j"$(nproc)" --target test_autodiff test_geom test_smpl test_splat test_fusion test_contrastive
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 export OMP_NUM_THREADS=2
