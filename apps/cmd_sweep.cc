@@ -163,7 +163,7 @@ Outcome run_tasks(const SweepPlan& plan, const std::vector<const SweepTask*>& ta
       }
       const bool ready =
           std::all_of(t->deps.begin(), t->deps.end(), [&](const std::string& d) { return done.count(d) > 0; });
-      if (!ready || int(running.size()) >= jobs || stop.requested()) {
+      if (!ready || int(running.size()) >= jobs || stop.requested() || o.interrupted) {
         ++it;
         continue;
       }
@@ -191,9 +191,12 @@ Outcome run_tasks(const SweepPlan& plan, const std::vector<const SweepTask*>& ta
                 << std::flush;
       it = pending.erase(it);
     }
-    if (running.empty()) {
-      if (stop.requested() || pending.empty()) break;
-      continue;  // only blocked tasks left whose dependencies just failed: the loop above drops them
+    if (running.empty()) {  // nothing can change any more: done, stopped, or left waiting on an interrupted task
+      if (!pending.empty() && !stop.requested() && !o.interrupted) {
+        o.failed += int(pending.size());
+        std::cerr << "sweep: " << pending.size() << " tasks could not start: a task they need did not finish\n";
+      }
+      break;
     }
     int ws = 0;
     const pid_t pid = ::waitpid(-1, &ws, 0);
