@@ -816,6 +816,39 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
   return std::int64_t(sum_lanes(nblend));
 }
 
+// Σ_c G_c c_gc per lane of a row step (G at `at`, [D, 256] channel-major), in four running sums (one chain of D
+// multiply-adds would wait on each one's latency). Paired steps work on the two 8-lane half rows (r and r + 1)
+// separately, so no channel needs a shuffle, and join them once.
+template <bool kPair, class T>
+[[gnu::always_inline]] inline Lanes<T> dot_channels(const Frame<T>& f, std::int32_t g, const T* G, int at) {
+  using V = Lanes<T>;
+  using W = std::conditional_t<kPair, typename HalfOf<V>::type, V>;
+  constexpr int kRows = kPair ? 2 : 1;
+  W acc[kRows][4] = {};
+  const T* Gat = G + at;
+  auto add = [&](int j, Index c, T cv) {
+    acc[0][j] += load_lanes<W>(Gat + c * kTilePixels) * cv;
+    if constexpr (kPair) acc[1][j] += load_lanes<W>(Gat + c * kTilePixels + kTileSize) * cv;
+  };
+  const T* cz = f.colours.data() + Index(g) * 4;
+  add(0, 0, cz[0]);
+  add(1, 1, cz[1]);
+  add(2, 2, cz[2]);
+  add(3, f.D - 1, cz[3]);
+  const T* fe = f.feat + Index(g) * f.F;
+  int c = 0;
+  for (; c + 4 <= f.F; c += 4)
+    for (int j = 0; j < 4; ++j) add(j, 3 + c + j, fe[c + j]);
+  for (; c < f.F; ++c) add(c & 3, 3 + c, fe[c]);
+  const W s0 = (acc[0][0] + acc[0][1]) + (acc[0][2] + acc[0][3]);
+  if constexpr (!kPair) {
+    return s0;
+  } else {
+    const W s1 = (acc[1][0] + acc[1][1]) + (acc[1][2] + acc[1][3]);
+    return __builtin_shufflevector(s0, s1, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  }
+}
+
 // Gradient slot per intersection: dmx, dmy, dca, dcb, dcc, dop, dcol[D].
 constexpr int kSlotGeom = 6;
 
@@ -911,7 +944,9 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
     V gmx = zero, gmy = zero, gca = zero, gcb = zero, gcc = zero, gop = zero;
     // The steps' weights, for dcol after the loop: G is fixed, so dcol_c = Σ_steps Σ_lanes w ⊙ G_c needs no
     // running sums in memory. Paired steps come first (at most 8), then full ones (at most 16).
-    alignas(64) V ws[kTileSize];
+    using H = typename HalfOf<V>::type;
+    alignas(64) V ws[kTileSize];                   // full steps
+    alignas(64) H wlo[kTileSize], whi[kTileSize];  // paired steps: row r and row r + 1
     int ats[kTileSize];
     int nsteps = 0, npaired = 0;
     auto step = [&]<bool kPair>(const BoxLanes<T>& B, int y) {
@@ -926,26 +961,15 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
       const V t = load_rows<kPair, V>(Tc + at);
       const V Ti = t * ra;
       const V w = act ? al * Ti : zero;
-      ws[nsteps] = w;
+      if constexpr (kPair) {
+        wlo[nsteps] = __builtin_shufflevector(w, w, 0, 1, 2, 3, 4, 5, 6, 7);
+        whi[nsteps] = __builtin_shufflevector(w, w, 8, 9, 10, 11, 12, 13, 14, 15);
+      } else {
+        ws[nsteps] = w;
+      }
       ats[nsteps++] = at;
       npaired += kPair;
-      // Σ_c G_c c_ic in four running sums (one chain of D multiply-adds would wait on each one's latency).
-      V gd[4] = {zero, zero, zero, zero};
-      {
-        const T* cz = f.colours.data() + Index(g) * 4;
-        const T* Gat = G + at;
-        gd[0] = load_rows<kPair, V>(Gat) * cz[0];
-        gd[1] = load_rows<kPair, V>(Gat + kTilePixels) * cz[1];
-        gd[2] = load_rows<kPair, V>(Gat + 2 * kTilePixels) * cz[2];
-        gd[3] = load_rows<kPair, V>(Gat + Index(D - 1) * kTilePixels) * cz[3];
-        const T* fe = f.feat + Index(g) * f.F;
-        const T* Gf = Gat + 3 * kTilePixels;
-        int c = 0;
-        for (; c + 4 <= f.F; c += 4)
-          for (int j = 0; j < 4; ++j) gd[j] += load_rows<kPair, V>(Gf + Index(c + j) * kTilePixels) * fe[c + j];
-        for (; c < f.F; ++c) gd[c & 3] += load_rows<kPair, V>(Gf + Index(c) * kTilePixels) * fe[c];
-      }
-      const V gdotc = (gd[0] + gd[1]) + (gd[2] + gd[3]);
+      const V gdotc = dot_channels<kPair>(f, g, G, at);
       const V q = load_rows<kPair, V>(Q + at);
       const V dLda = load_rows<kPair, V>(gbg + at) * ra + (Ti * gdotc - q * ra);
       store_rows<kPair>(Q + at, act ? q + w * gdotc : q);
@@ -981,11 +1005,15 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
     sl[5] = sum_lanes(gop);
     // dcol: per lane over the steps in order (w is 0 outside `act`), then over the lanes as sum_lanes does; in
     // blocks of 16 channels the 16 lane sums are one transpose and four levels of vector adds.
-    auto dcol = [&](int c) {
+    auto dcol = [&](int c) {  // paired steps on their two half rows (no shuffle per step), joined once
       const T* Gc = G + Index(c) * kTilePixels;
-      V d = zero;
-      for (int q = 0; q < npaired; ++q) d += ws[q] * load_rows<true, V>(Gc + ats[q]);
-      for (int q = npaired; q < nsteps; ++q) d += ws[q] * load_rows<false, V>(Gc + ats[q]);
+      H lo{}, hi{};
+      for (int q = 0; q < npaired; ++q) {
+        lo += wlo[q] * load_lanes<H>(Gc + ats[q]);
+        hi += whi[q] * load_lanes<H>(Gc + ats[q] + kTileSize);
+      }
+      V d = __builtin_shufflevector(lo, hi, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+      for (int q = npaired; q < nsteps; ++q) d += ws[q] * load_lanes<V>(Gc + ats[q]);
       return d;
     };
     int c = 0;
