@@ -4,7 +4,7 @@
 # C = 3 on the same .ply, >= 20x on the other cases; C = 16 at most 1.5x the C = 3 time).
 # C = 3 cases: the scene is written once as .ply and both programs read that file. C = 16 cases: both build the
 # seeded random scene themselves (make_random; the reference's .ply mode renders the SH colour only).
-# Usage: scripts/bench-splat.sh [OUT_DIR] [REPS]   (needs: scripts/install-deps.sh --bench, a Release build in build/)
+# Usage: [CASES=...] scripts/bench-splat.sh [OUT_DIR] [REPS]   (needs: scripts/install-deps.sh --bench, a Release build in build/)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-build/bench-splat}
@@ -14,7 +14,10 @@ shared=../shared/bench
 export OMP_NUM_THREADS=2
 mvhr=./build/mvhr
 [[ -x $mvhr ]] || { echo "bench-splat.sh: $mvhr not found: run scripts/build.sh first" >&2; exit 1; }
-cases=("256 10000 3" "256 50000 3" "256 100000 3" "512 50000 3" "256 50000 16" "512 50000 16")
+# CASES="W N C;W N C" picks cases (default: all below).
+all_cases=("256 10000 3" "256 50000 3" "256 100000 3" "512 10000 3" "512 50000 3" "512 100000 3" "256 50000 16"
+  "512 50000 16")
+if [[ -n ${CASES:-} ]]; then IFS=';' read -r -a cases <<<"$CASES"; else cases=("${all_cases[@]}"); fi
 : >"$out/rows.jsonl"
 for c in "${cases[@]}"; do
   read -r W N C <<<"$c"
