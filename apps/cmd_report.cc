@@ -1,4 +1,4 @@
-// mvhr report: the paper's tables (Markdown + CSV) from run folders.
+// mvhr report: the paper's tables (Markdown + CSV) and plots (PNG) from run folders.
 #include <iostream>
 
 #include "apps/args.h"
@@ -8,21 +8,26 @@
 namespace mvhr::cli {
 
 int cmd_report(std::span<const std::string> args) {
-  ArgParser p("mvhr report",
-              "Reads metrics.json, association.json, human_confidence.json and predictions/*/timing.json of run\n"
-              "folders and writes the paper's tables as Markdown (and one CSV per table beside it): human\n"
-              "reconstruction (non-severe / severe CA-, GA-, PA-MPJPE), cameras (AE, s-TE, s-CCA@10, AUC@10),\n"
-              "association (AIDP, id_coverage, purity), 3D human confidence vs mask fusion, and runtime by number of\n"
-              "views. Runs named <variant>_seed<k> are averaged (mean ± std). Footnotes name every run folder.");
+  ArgParser p(
+      "mvhr report",
+      "Reads metrics.json, association.json, human_confidence.json and predictions/*/timing.json of run\n"
+      "folders and writes the paper's tables as Markdown (and one CSV per table beside it): human\n"
+      "reconstruction (non-severe / severe CA-, GA-, PA-MPJPE), cameras (AE, s-TE, s-CCA@10, AUC@10),\n"
+      "association (AIDP, id_coverage, purity), 3D human confidence vs mask fusion, the ablation (sweep runs),\n"
+      "runtime by number of views, and the runtime study of --bench files. PNG plots beside it: training loss\n"
+      "per stage, PR curves of the human confidence, runtime and peak memory by number of views. Runs named\n"
+      "<variant>_seed<k> are averaged (mean ± std). Footnotes name every run folder.");
   p.repeated_option("runs", "DIR", "a run folder, or a folder searched for run folders (repeatable)")
+      .repeated_option("bench", "FILE", "JSON of `mvhr bench pipeline --out FILE` (repeatable)")
       .required_option("out", "FILE", "report.md to write");
   const ParsedArgs a = p.parse(args);
   if (a.help_requested()) return print_help(p);
   const std::vector<std::string> runs = a.all("runs");
   if (runs.empty()) throw UsageError("--runs DIR is required (repeatable)");
-  const eval::ReportFiles r = eval::write_report(runs, a.get("out"));
+  const eval::ReportFiles r = eval::write_report(runs, a.get("out"), a.all("bench"));
   std::cout << "report: " << r.runs << " run folder(s) -> " << a.get("out");
   for (const std::string& c : r.csv) std::cout << ", " << c;
+  for (const std::string& c : r.png) std::cout << ", " << c;
   std::cout << "\n";
   return 0;
 }

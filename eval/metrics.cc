@@ -224,4 +224,36 @@ TokenMetrics token_metrics(std::span<const double> scores, std::span<const std::
   return m;
 }
 
+PrCurve pr_curve(std::span<const double> scores, std::span<const std::uint8_t> labels, std::size_t max_points) {
+  if (scores.size() != labels.size())
+    throw std::invalid_argument("pr_curve: " + std::to_string(scores.size()) + " scores but " +
+                                std::to_string(labels.size()) + " labels");
+  max_points = std::max<std::size_t>(max_points, 2);
+  double positives = 0;
+  for (std::uint8_t l : labels) positives += l != 0;
+  PrCurve all;
+  if (positives == 0) return all;
+  std::vector<std::size_t> order(scores.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return scores[a] > scores[b]; });
+  double tp = 0, fp = 0;
+  for (std::size_t k = 0; k < order.size(); ++k) {
+    (labels[order[k]] ? tp : fp) += 1;
+    if (k + 1 < order.size() && scores[order[k + 1]] == scores[order[k]]) continue;  // same threshold
+    all.recall.push_back(tp / positives);
+    all.precision.push_back(tp / (tp + fp));
+    all.threshold.push_back(scores[order[k]]);
+  }
+  const std::size_t n = all.recall.size();
+  if (n <= max_points) return all;
+  PrCurve r;
+  for (std::size_t i = 0; i < max_points; ++i) {
+    const std::size_t k = (i * (n - 1) + (max_points - 1) / 2) / (max_points - 1);
+    r.recall.push_back(all.recall[k]);
+    r.precision.push_back(all.precision[k]);
+    r.threshold.push_back(all.threshold[k]);
+  }
+  return r;
+}
+
 }  // namespace mvhr::eval

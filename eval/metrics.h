@@ -71,4 +71,12 @@ struct TokenMetrics {
 // Scores in [0, 1] against binary labels. Ties in score form one threshold (as sklearn's average_precision).
 TokenMetrics token_metrics(std::span<const double> scores, std::span<const std::uint8_t> labels, double threshold);
 
+// The precision-recall curve behind TokenMetrics::PR_AUC: one point per distinct score (threshold "score ≥ s",
+// descending), recall increasing. With more than max_points points, an evenly spaced subset by rank that keeps the
+// first and the last (max_points ≥ 2). Empty without positives. Sizes must agree (std::invalid_argument).
+struct PrCurve {
+  std::vector<double> recall, precision, threshold;
+};
+PrCurve pr_curve(std::span<const double> scores, std::span<const std::uint8_t> labels, std::size_t max_points = 200);
+
 }  // namespace mvhr::eval

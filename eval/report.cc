@@ -12,6 +12,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "eval/plot.h"
 #include "util/atomic_file.h"
 
 namespace mvhr::eval {
@@ -50,9 +51,66 @@ std::optional<double> number(const nlohmann::json& j, const std::string& a, cons
 
 struct Run {
   std::string path, name, variant;
-  nlohmann::json metrics, association, confidence;
-  std::vector<nlohmann::json> timings;  // predictions/*/timing.json
+  nlohmann::json metrics, association, confidence, sweep;  // sweep: sweep_run.json
+  std::vector<nlohmann::json> timings;                     // predictions/*/timing.json
 };
+
+// The training logs of a run: its own log.jsonl (the stage told by the report it wrote), or those of the stage
+// folders its sweep_run.json names. Stage 0 when unknown.
+std::vector<std::pair<int, fs::path>> training_logs(const Run& r) {
+  std::vector<std::pair<int, fs::path>> logs;
+  if (r.sweep.contains("stage_dirs") && r.sweep["stage_dirs"].is_array()) {
+    const nlohmann::json& dirs = r.sweep["stage_dirs"];
+    const nlohmann::json stages = r.sweep.value("stages", nlohmann::json::array());
+    for (std::size_t k = 0; k < dirs.size(); ++k)
+      if (dirs[k].is_string()) {
+        const int stage = k < stages.size() && stages[k].is_number_integer() ? stages[k].get<int>() : int(k + 1);
+        logs.emplace_back(stage, fs::path(dirs[k].get<std::string>()) / "log.jsonl");
+      }
+    return logs;
+  }
+  const fs::path own = fs::path(r.path) / "log.jsonl";
+  if (fs::exists(own)) {
+    const int stage = fs::exists(fs::path(r.path) / "human_confidence.json") ? 1
+                      : fs::exists(fs::path(r.path) / "association.json")    ? 2
+                      : fs::exists(fs::path(r.path) / "metrics.json")        ? 3
+                                                                             : 0;
+    logs.emplace_back(stage, own);
+  }
+  return logs;
+}
+
+// (step, loss) of the training lines of a log.jsonl (validation lines carry "val" and are skipped). Lines that do
+// not parse are an error naming the file and line.
+PlotSeries loss_series(const fs::path& log, const std::string& name) {
+  PlotSeries s{name, {}, {}};
+  std::istringstream in(read_file(log.string()));
+  int line_no = 0;
+  for (std::string line; std::getline(in, line);) {
+    ++line_no;
+    if (line.empty()) continue;
+    nlohmann::json j;
+    try {
+      j = nlohmann::json::parse(line);
+    } catch (const nlohmann::json::exception& e) {
+      throw std::runtime_error(log.string() + ":" + std::to_string(line_no) + ": not a JSON line (" + e.what() + ")");
+    }
+    if (j.contains("val") || !j.contains("step") || !j["step"].is_number() || !j.contains("loss") ||
+        !j["loss"].is_number())
+      continue;
+    s.x.push_back(j["step"].get<double>());
+    s.y.push_back(j["loss"].get<double>());
+  }
+  return s;
+}
+
+// "a, b, c" of names, shortened to the first few and a count.
+std::string join_names(const std::vector<std::string>& names) {
+  std::string r;
+  for (std::size_t k = 0; k < names.size() && k < 3; ++k) r += (k ? ", " : "") + names[k];
+  if (names.size() > 3) r += " +" + std::to_string(names.size() - 3);
+  return r;
+}
 
 // Mean ± std of the values present ("–" when none); scale multiplies, digits after the point.
 std::string stat(const std::vector<std::optional<double>>& v, double scale, int digits) {
@@ -81,7 +139,8 @@ struct Table {
   std::vector<std::vector<std::string>> rows;
 };
 
-std::string csv_cell(const std::string& s) {
+std::string csv_cell(std::string s) {
+  std::erase(s, '`');  // Markdown code marks
   if (s.find_first_of(",\"\n") == std::string::npos) return s;
   std::string q = "\"";
   for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c);
@@ -90,7 +149,8 @@ std::string csv_cell(const std::string& s) {
 
 }  // namespace
 
-ReportFiles write_report(const std::vector<std::string>& paths, const std::string& out_md) {
+ReportFiles write_report(const std::vector<std::string>& paths, const std::string& out_md,
+                         const std::vector<std::string>& bench_files) {
   std::vector<Run> runs;
   std::set<std::string> seen;
   std::function<void(const fs::path&)> visit = [&](const fs::path& p) {
@@ -104,6 +164,7 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
       if (fs::exists(p / "metrics.json")) r.metrics = read_json(p / "metrics.json");
       if (fs::exists(p / "association.json")) r.association = read_json(p / "association.json");
       if (fs::exists(p / "human_confidence.json")) r.confidence = read_json(p / "human_confidence.json");
+      if (fs::exists(p / "sweep_run.json")) r.sweep = read_json(p / "sweep_run.json");
       if (fs::exists(p / "predictions"))
         for (const auto& e : fs::directory_iterator(p / "predictions"))
           if (fs::exists(e.path() / "timing.json")) r.timings.push_back(read_json(e.path() / "timing.json"));
@@ -214,6 +275,55 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
       }
     tables.push_back(t);
   }
+  {  // ablation: one row per variant of a sweep, its overrides, ordered as given; the CA-MPJPE order below it
+    Table t{"Ablation (all persons)",
+            "",
+            "ablation",
+            {"variant", "overrides", "CA-MPJPE (mm)", "PA-MPJPE (mm)", "AIDP", "id_coverage"},
+            {}};
+    std::vector<std::pair<double, std::string>> ca_order;
+    for (const std::string& v : order) {
+      const Run& first = *by[v].front();
+      if (first.sweep.is_null() || first.metrics.is_null()) continue;
+      std::string ov;
+      for (const char* key : {"overrides", "eval_overrides"})
+        if (first.sweep.contains(key) && first.sweep[key].is_array())
+          for (const auto& o : first.sweep[key])
+            if (o.is_string())
+              ov += (ov.empty() ? "" : "; ") + std::string(key[0] == 'e' ? "eval " : "") + "`" + o.get<std::string>() +
+                    "`";
+      const auto ca = collect(v, [&](const Run& r) { return number(r.metrics, "mean", "CA-MPJPE"); });
+      t.rows.push_back(
+          {label(v), ov.empty() ? "(base)" : ov, stat(ca, 1000, 1),
+           stat(collect(v, [&](const Run& r) { return number(r.metrics, "mean", "PA-MPJPE"); }), 1000, 1),
+           stat(collect(v, [&](const Run& r) { return number(r.metrics, "mean", "AIDP"); }), 1, 2),
+           stat(collect(v, [&](const Run& r) { return number(r.metrics, "mean", "id_coverage"); }), 100, 2)});
+      std::vector<double> x;
+      for (const auto& a : ca)
+        if (a) x.push_back(*a);
+      if (!x.empty()) {
+        double m = 0;
+        for (double a : x) m += a;
+        ca_order.emplace_back(m / double(x.size()), v);
+      }
+    }
+    if (t.rows.size() < 2) t.rows.clear();  // one variant is no ablation
+    std::stable_sort(ca_order.begin(), ca_order.end());
+    if (ca_order.size() >= 2) {
+      t.note =
+          "From each run's sweep_run.json and metrics.json (feed-forward inference on the test split). AIDP and "
+          "id_coverage in %. By CA-MPJPE, lowest first: ";
+      for (std::size_t k = 0; k < ca_order.size(); ++k) {
+        std::ostringstream os;
+        os.setf(std::ios::fixed);
+        os.precision(0);
+        os << ca_order[k].first * 1000;
+        t.note += (k ? " < " : "") + ca_order[k].second + " (" + os.str() + ")";
+      }
+      t.note += ".";
+    }
+    tables.push_back(t);
+  }
   {  // runtime by number of views
     Table t{
         "Runtime (s per scene, feed-forward; from predictions/*/timing.json)",
@@ -237,6 +347,41 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
           row.push_back(stat(col("stages_s", s), 1, 3));
         row.push_back(stat(col("total_s", nullptr), 1, 3));
         row.push_back(stat(col("peak_rss_mb", nullptr), 1, 0));
+        t.rows.push_back(row);
+      }
+    }
+    tables.push_back(t);
+  }
+  // The runtime study: `mvhr bench pipeline --out FILE` results.
+  std::vector<std::pair<std::string, nlohmann::json>> benches;
+  for (const std::string& f : bench_files) {
+    const nlohmann::json j = read_json(f);
+    if (!j.contains("results") || !j["results"].is_array())
+      throw std::runtime_error(f + ": field 'results': expected the array written by mvhr bench pipeline --out");
+    for (std::size_t k = 0; k < j["results"].size(); ++k) {
+      const nlohmann::json& r = j["results"][k];
+      if (!r.contains("views") || !r["views"].is_number_integer() || !r.contains("total_s") ||
+          !r["total_s"].is_number())
+        throw std::runtime_error(f + ": field 'results[" + std::to_string(k) +
+                                 "]': expected an integer 'views' and a number 'total_s'");
+    }
+    benches.emplace_back(f, j);
+  }
+  {
+    Table t{"Runtime study (mvhr bench pipeline: s per scene, medians; no backbone, no test-time refinement)",
+            "",
+            "runtime_study",
+            {"file", "views", "reconstruction", "segmentation", "regression", "total", "t / t(first)", "peak RSS (MB)"},
+            {}};
+    for (const auto& [f, j] : benches) {
+      const double t0 = j["results"].empty() ? 0 : j["results"][0]["total_s"].get<double>();
+      for (const nlohmann::json& r : j["results"]) {
+        std::vector<std::string> row = {"`" + f + "`", std::to_string(r["views"].get<int>())};
+        for (const char* st : {"reconstruction", "segmentation", "regression"})
+          row.push_back(stat({number(r, "stages_s", st)}, 1, 3));
+        row.push_back(stat({number(r, "total_s")}, 1, 3));
+        row.push_back(t0 > 0 ? stat({r["total_s"].get<double>() / t0}, 1, 2) : "–");
+        row.push_back(stat({number(r, "peak_rss_mb")}, 1, 0));
         t.rows.push_back(row);
       }
     }
@@ -275,6 +420,170 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
     const std::string path = stem + "_" + t.stem + ".csv";
     write_file_atomic(path, csv.str());
     out.csv.push_back(path);
+  }
+  // Plots beside the report.
+  std::vector<std::pair<std::string, std::string>> figures;  // caption, file name
+  std::vector<std::string> plot_notes;
+  auto plot = [&](const std::string& tag, const std::string& caption, PlotSpec spec) {
+    if (spec.series.empty()) return;
+    if (spec.series.size() > 10) {  // the palette has ten colours
+      plot_notes.push_back(caption + ": the first 10 of " + std::to_string(spec.series.size()) + " curves drawn");
+      spec.series.resize(10);
+    }
+    const std::string path = stem + "_" + tag + ".png";
+    write_plot_png(path, spec);
+    out.png.push_back(path);
+    figures.emplace_back(caption, fs::path(path).filename().string());
+  };
+  auto run_label = [&](const Run& r) { return by[r.variant].size() > 1 ? r.name : r.variant; };
+  {  // loss curves per stage; variants that share a stage share its log, drawn once
+    std::map<int, std::vector<std::pair<std::string, std::vector<std::string>>>> logs;  // stage → (log, names)
+    std::set<std::string> missing;
+    for (const std::string& v : order)
+      for (const Run* r : by[v])
+        for (const auto& [stage, log] : training_logs(*r)) {
+          if (!fs::exists(log)) {
+            missing.insert(log.string());
+            continue;
+          }
+          const std::string key = fs::weakly_canonical(log).string();
+          auto& list = logs[stage];
+          auto it = std::find_if(list.begin(), list.end(), [&](const auto& e) { return e.first == key; });
+          if (it == list.end()) {
+            list.push_back({key, {run_label(*r)}});
+          } else if (std::find(it->second.begin(), it->second.end(), run_label(*r)) == it->second.end()) {
+            it->second.push_back(run_label(*r));
+          }
+        }
+    for (const auto& [stage, list] : logs) {
+      PlotSpec sp;
+      sp.title = stage > 0 ? "Stage " + std::to_string(stage) + " training loss" : "Training loss";
+      sp.x_label = "step";
+      sp.y_label = "loss (log scale)";
+      sp.log_y = true;
+      for (const auto& [log, names] : list) sp.series.push_back(loss_series(log, join_names(names)));
+      plot("loss_stage" + std::to_string(stage), sp.title, sp);
+    }
+    for (const std::string& m : missing) plot_notes.push_back("training log not found: `" + m + "`");
+  }
+  {  // PR curves of the human confidence (learned h and mask fusion); runs sharing stage 1 share one curve
+    PlotSpec sp;
+    sp.title = "Human tokens: precision-recall";
+    sp.x_label = "recall";
+    sp.y_label = "precision";
+    sp.fixed_x = sp.fixed_y = true;
+    sp.x_max = sp.y_max = 1;
+    std::vector<std::pair<std::string, std::vector<std::string>>> seen_curves;  // curve JSON, names
+    std::vector<std::pair<const nlohmann::json*, std::string>> curves;          // curve, method
+    for (const std::string& v : order)
+      for (const Run* r : by[v])
+        for (const char* method : {"learned", "mask_fusion"}) {
+          if (!r->confidence.contains(method) || !r->confidence[method].contains("pr_curve")) continue;
+          const nlohmann::json& c = r->confidence[method]["pr_curve"];
+          const std::string key = std::string(method) + c.dump();
+          auto it = std::find_if(seen_curves.begin(), seen_curves.end(), [&](const auto& e) { return e.first == key; });
+          if (it != seen_curves.end()) {
+            it->second.push_back(run_label(*r));
+            continue;
+          }
+          seen_curves.push_back({key, {run_label(*r)}});
+          curves.emplace_back(&c, method);
+        }
+    for (std::size_t k = 0; k < curves.size(); ++k) {
+      const nlohmann::json& c = *curves[k].first;
+      PlotSeries se{
+          join_names(seen_curves[k].second) + (curves[k].second == "learned" ? ": learned h" : ": mask fusion"),
+          {},
+          {}};
+      if (!c.contains("recall") || !c.contains("precision") || !c["recall"].is_array() ||
+          c["recall"].size() != c["precision"].size())
+        throw std::runtime_error("human_confidence.json of " + join_names(seen_curves[k].second) + ": field '" +
+                                 curves[k].second + ".pr_curve': expected arrays recall and precision of one length");
+      for (std::size_t i = 0; i < c["recall"].size(); ++i) {
+        se.x.push_back(c["recall"][i].get<double>());
+        se.y.push_back(c["precision"][i].get<double>());
+      }
+      sp.series.push_back(se);
+    }
+    plot("pr", sp.title, sp);
+  }
+  {  // runtime and peak memory against the number of views: the bench files, then the runs' timing.json
+    PlotSpec rt, mem;
+    rt.title = "Feed-forward runtime by number of views";
+    rt.y_label = "s per scene";
+    mem.title = "Peak memory by number of views";
+    mem.y_label = "peak RSS (MB)";
+    rt.x_label = mem.x_label = "views";
+    for (const auto& [f, j] : benches) {
+      const std::string name = fs::path(f).stem().string();
+      PlotSeries total{name + ": total", {}, {}, true}, peak{name, {}, {}, true};
+      std::map<std::string, PlotSeries> stage;
+      for (const nlohmann::json& r : j["results"]) {
+        const double v = r["views"].get<int>();
+        total.x.push_back(v);
+        total.y.push_back(r["total_s"].get<double>());
+        if (auto m = number(r, "peak_rss_mb")) peak.x.push_back(v), peak.y.push_back(*m);
+        if (r.contains("stages_s") && r["stages_s"].is_object())
+          for (const auto& [k, val] : r["stages_s"].items())
+            if (val.is_number()) {
+              PlotSeries& ps = stage.try_emplace(k, PlotSeries{name + ": " + k, {}, {}, true}).first->second;
+              ps.x.push_back(v);
+              ps.y.push_back(val.get<double>());
+            }
+      }
+      rt.series.push_back(total);
+      for (auto& [k, ps] : stage) rt.series.push_back(ps);
+      if (!peak.x.empty()) mem.series.push_back(peak);
+    }
+    // Runs: mean per (variant, views); variants with one view count each (a views sweep) form one line.
+    std::vector<std::pair<std::string, std::map<int, std::pair<std::vector<double>, std::vector<double>>>>> per;
+    for (const std::string& v : order) {
+      std::map<int, std::pair<std::vector<double>, std::vector<double>>> m;
+      for (const Run* r : by[v])
+        for (const nlohmann::json& tj : r->timings) {
+          if (!tj.contains("views") || !tj["views"].is_number_integer()) continue;
+          auto& cell = m[tj["views"].get<int>()];
+          if (auto t = number(tj, "total_s")) cell.first.push_back(*t);
+          if (auto p = number(tj, "peak_rss_mb")) cell.second.push_back(*p);
+        }
+      if (!m.empty()) per.emplace_back(v, m);
+    }
+    auto mean = [](const std::vector<double>& x) {
+      double a = 0;
+      for (double y : x) a += y;
+      return x.empty() ? std::nan("") : a / double(x.size());
+    };
+    const bool one_each =
+        per.size() > 1 && std::all_of(per.begin(), per.end(), [](const auto& e) { return e.second.size() == 1; });
+    if (one_each) {
+      std::map<int, std::pair<std::vector<double>, std::vector<double>>> merged;
+      std::vector<std::string> names;
+      for (const auto& [v, m] : per) {
+        names.push_back(v);
+        for (const auto& [views, cell] : m) {
+          auto& d = merged[views];
+          d.first.insert(d.first.end(), cell.first.begin(), cell.first.end());
+          d.second.insert(d.second.end(), cell.second.begin(), cell.second.end());
+        }
+      }
+      per = {{join_names(names), merged}};
+    }
+    for (const auto& [v, m] : per) {
+      PlotSeries t{v + ": total (runs)", {}, {}, true}, p{v + " (runs)", {}, {}, true};
+      for (const auto& [views, cell] : m) {
+        t.x.push_back(views), t.y.push_back(mean(cell.first));
+        p.x.push_back(views), p.y.push_back(mean(cell.second));
+      }
+      rt.series.push_back(t);
+      mem.series.push_back(p);
+    }
+    plot("runtime", rt.title, rt);
+    plot("memory", mem.title, mem);
+  }
+  if (!figures.empty() || !plot_notes.empty()) {
+    md << "\n## Plots\n\n";
+    for (const auto& [caption, file] : figures) md << "![" << caption << "](" << file << ")\n\n";
+    for (const std::string& n : plot_notes) md << "- " << n << "\n";
   }
   md << "\n";
   for (const std::string& v : order) {

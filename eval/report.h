@@ -1,5 +1,6 @@
 // `mvhr report`: the paper's tables from run folders — human reconstruction (non-severe / severe), cameras,
-// association, 3D human confidence vs mask fusion, runtime by number of views — as Markdown and CSV. Runs whose
+// association, 3D human confidence vs mask fusion, ablation, runtime by number of views — as Markdown and CSV,
+// with PNG plots. Runs whose
 // names differ only by a trailing "_seed<k>" are one variant: mean ± std over them. Every row names its run
 // folders in a footnote.
 #pragma once
@@ -12,12 +13,18 @@ namespace mvhr::eval {
 struct ReportFiles {
   std::string markdown;          // the report.md text
   std::vector<std::string> csv;  // paths written beside it
+  std::vector<std::string> png;  // plots written beside it
   int runs = 0;                  // run folders found
 };
 
 // `paths`: run folders, or folders searched (recursively) for run folders — a folder holding metrics.json,
 // association.json or human_confidence.json. Writes out_md (atomic) and <stem>_<table>.csv beside it. Throws
 // std::runtime_error naming the path when none is found or a file does not parse.
-ReportFiles write_report(const std::vector<std::string>& paths, const std::string& out_md);
+// `bench_files`: JSON written by `mvhr bench pipeline --out` (the runtime study table and plots); errors name the
+// file and field. Plots (PNG, <stem>_<name>.png, linked from the Markdown): training loss per stage (from each
+// run's log.jsonl or the stage folders its sweep_run.json names), PR curves of the human confidence, runtime and
+// peak memory against the number of views.
+ReportFiles write_report(const std::vector<std::string>& paths, const std::string& out_md,
+                         const std::vector<std::string>& bench_files = {});
 
 }  // namespace mvhr::eval

@@ -297,8 +297,14 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
   }
   res.learned = eval::token_metrics(learned, labels, o.eval.tau);
   res.mask_fusion = eval::token_metrics(fused, labels, o.eval.tau);
-  const nlohmann::json hc = {{"learned", metrics_json(res.learned)},
-                             {"mask_fusion", metrics_json(res.mask_fusion)},
+  auto with_curve = [&](const eval::TokenMetrics& m, const std::vector<double>& scores) {
+    nlohmann::json j = metrics_json(m);
+    const eval::PrCurve c = eval::pr_curve(scores, labels);
+    j["pr_curve"] = {{"recall", c.recall}, {"precision", c.precision}, {"threshold", c.threshold}};
+    return j;
+  };
+  const nlohmann::json hc = {{"learned", with_curve(res.learned, learned)},
+                             {"mask_fusion", with_curve(res.mask_fusion, fused)},
                              {"split", o.eval_split},
                              {"scenes", eval_scenes.size()},
                              {"distance_m", o.eval.distance},

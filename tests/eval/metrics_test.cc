@@ -262,6 +262,45 @@ TEST(TokenMetrics, PrecisionRecallAndAveragePrecision) {
   EXPECT_NEAR(token_metrics(perfect, y, 0.5).PR_AUC, 1.0, 1e-12);
 }
 
+// The PR curve against the obvious computation: for each distinct score s, precision and recall of "score ≥ s";
+// its step integral is PR-AUC; the subset keeps both ends.
+TEST(TokenMetrics, PrCurveMatchesBruteForceAndIntegratesToPrAuc) {
+  std::mt19937_64 rng(5);
+  std::uniform_int_distribution<int> q(0, 40);  // quantised scores: many ties
+  std::vector<double> s(500);
+  std::vector<std::uint8_t> y(500);
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    s[i] = q(rng) / 40.0;
+    y[i] = std::uniform_real_distribution<double>(0, 1)(rng) < 0.2 + 0.6 * s[i];
+  }
+  const PrCurve c = pr_curve(s, y, 1000);
+  std::vector<double> distinct(s.begin(), s.end());
+  std::sort(distinct.begin(), distinct.end(), std::greater<>());
+  distinct.erase(std::unique(distinct.begin(), distinct.end()), distinct.end());
+  ASSERT_EQ(c.recall.size(), distinct.size());
+  const double positives = double(std::count(y.begin(), y.end(), 1));
+  double ap = 0, prev = 0;
+  for (std::size_t k = 0; k < distinct.size(); ++k) {
+    double tp = 0, fp = 0;
+    for (std::size_t i = 0; i < s.size(); ++i)
+      if (s[i] >= distinct[k]) (y[i] ? tp : fp) += 1;
+    EXPECT_DOUBLE_EQ(c.threshold[k], distinct[k]);
+    EXPECT_NEAR(c.recall[k], tp / positives, 1e-12);
+    EXPECT_NEAR(c.precision[k], tp / (tp + fp), 1e-12);
+    ap += (c.recall[k] - prev) * c.precision[k];
+    prev = c.recall[k];
+  }
+  EXPECT_NEAR(c.recall.back(), 1.0, 1e-12);
+  EXPECT_NEAR(ap, token_metrics(s, y, 0.5).PR_AUC, 1e-12);
+  const PrCurve few = pr_curve(s, y, 7);
+  ASSERT_EQ(few.recall.size(), 7u);
+  EXPECT_EQ(few.threshold.front(), c.threshold.front());
+  EXPECT_EQ(few.threshold.back(), c.threshold.back());
+  for (std::size_t k = 1; k < 7; ++k) EXPECT_LT(few.threshold[k], few.threshold[k - 1]) << "a subset, in order";
+  EXPECT_TRUE(pr_curve(s, std::vector<std::uint8_t>(500, 0)).recall.empty());
+  EXPECT_THROW(pr_curve(s, std::vector<std::uint8_t>(3, 0)), std::invalid_argument);
+}
+
 }  // namespace
 }  // namespace mvhr::eval
 

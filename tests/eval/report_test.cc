@@ -8,7 +8,9 @@
 #include <unistd.h>
 
 #include <filesystem>
+#include <opencv2/imgcodecs.hpp>
 
+#include "eval/plot.h"
 #include "util/atomic_file.h"
 
 namespace mvhr::eval {
@@ -67,6 +69,90 @@ TEST(Report, TablesSeedsFootnotesAndCsv) {
   ASSERT_FALSE(r.csv.empty());
   for (const std::string& c : r.csv) EXPECT_TRUE(fs::exists(c)) << c;
   EXPECT_THAT(read_file(root + "/report_human.csv"), Not(HasSubstr("[^")));
+}
+
+// Sweep runs: the ablation table with each variant's overrides and the CA-MPJPE order, the runtime study of a
+// bench file, and the plots — loss curves from the stage folders sweep_run.json names (a shared stage drawn once),
+// PR curves, runtime and memory by views — written beside the report and linked from it.
+TEST(Report, AblationRuntimeStudyAndPlots) {
+  const std::string root = tmp("sweep");
+  fs::remove_all(root);
+  auto log = [](double scale) {
+    std::string text;
+    for (int k = 1; k <= 5; ++k)
+      text += R"({"step": )" + std::to_string(10 * k) + R"(, "loss": )" + std::to_string(scale / k) + "}\n";
+    return text + R"({"step": 50, "val": {"loss": 0.3}})" + "\n";
+  };
+  put(root + "/cache/s1/log.jsonl", log(1.0));
+  put(root + "/cache/s3a/log.jsonl", log(2.0));
+  put(root + "/cache/s3b/log.jsonl", log(3.0));
+  auto sweep_run = [&](const std::string& s3, const std::string& overrides) {
+    return R"({"stages": [1, 3], "stage_dirs": [")" + root + R"(/cache/s1", ")" + root + "/cache/" + s3 +
+           R"("], "overrides": [)" + overrides + R"(], "eval_overrides": []})";
+  };
+  put(root + "/sweep/full_seed0/metrics.json", metrics(0.300));
+  put(root + "/sweep/full_seed0/sweep_run.json", sweep_run("s3a", ""));
+  put(root + "/sweep/no_scl_seed0/metrics.json", metrics(0.250));
+  put(root + "/sweep/no_scl_seed0/sweep_run.json", sweep_run("s3b", R"("stage3.instances=no_scl")"));
+  const std::string curve = R"({"precision": 0.9, "recall": 0.8, "F1": 0.85, "PR-AUC": 0.86,
+      "pr_curve": {"recall": [0.1, 0.5, 1.0], "precision": [1.0, 0.9, 0.4]}})";
+  for (const char* run : {"full_seed0", "no_scl_seed0"})
+    put(root + "/sweep/" + run + "/human_confidence.json",
+        std::string(R"({"learned": )") + curve + R"(, "mask_fusion": )" + curve + "}");
+  put(root + "/bench.json", R"({"results": [
+      {"views": 1, "stages_s": {"reconstruction": 0.01, "segmentation": 0.02, "regression": 0.001}, "total_s": 0.04,
+       "peak_rss_mb": 100},
+      {"views": 4, "stages_s": {"reconstruction": 0.04, "segmentation": 0.05, "regression": 0.001}, "total_s": 0.1,
+       "peak_rss_mb": 140}]})");
+  const std::string out = root + "/report.md";
+  const ReportFiles r = write_report({root + "/sweep"}, out, {root + "/bench.json"});
+  const std::string md = read_file(out);
+  EXPECT_THAT(md, HasSubstr("## Ablation"));
+  EXPECT_THAT(md, HasSubstr("| no_scl [^2] | `stage3.instances=no_scl` | 250.0 |"));
+  EXPECT_THAT(md, HasSubstr("| full [^1] | (base) | 300.0 |"));
+  EXPECT_THAT(md, HasSubstr("lowest first: no_scl (250) < full (300)."));
+  EXPECT_THAT(md, HasSubstr("| `" + root + "/bench.json` | 4 | 0.040 | 0.050 | 0.001 | 0.100 | 2.50 | 140 |"));
+  for (const char* png : {"report_loss_stage1.png", "report_loss_stage3.png", "report_pr.png", "report_runtime.png",
+                          "report_memory.png"}) {
+    EXPECT_TRUE(fs::exists(root + "/" + png)) << png;
+    EXPECT_THAT(md, HasSubstr(std::string("](") + png + ")"));
+  }
+  EXPECT_EQ(r.png.size(), 5u);
+  // Both runs share stage 1: one curve (the first colour only); their stage 3s differ: two curves.
+  auto pixels_of = [&](const std::string& png, std::size_t series) {
+    const cv::Mat img = cv::imread(root + "/" + png, cv::IMREAD_COLOR);
+    const cv::Vec3b c = plot_colour(series);
+    int n = 0;
+    for (int i = 0; i < img.rows; ++i)
+      for (int j = 0; j < img.cols; ++j) n += cv::norm(img.at<cv::Vec3b>(i, j), c, cv::NORM_L1) < 20;
+    return n;
+  };
+  EXPECT_GT(pixels_of("report_loss_stage1.png", 0), 0);
+  EXPECT_EQ(pixels_of("report_loss_stage1.png", 1), 0);
+  EXPECT_GT(pixels_of("report_loss_stage3.png", 1), 0);
+  EXPECT_THAT(read_file(root + "/report_ablation.csv"), HasSubstr("stage3.instances=no_scl"));
+  EXPECT_THAT(read_file(root + "/report_ablation.csv"), Not(HasSubstr("`")));
+
+  // A log line that is not JSON names the file and line; a bench file without results names the field.
+  put(root + "/cache/s3b/log.jsonl", log(3.0) + "{broken\n");
+  try {
+    write_report({root + "/sweep"}, out);
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr(root + "/cache/s3b/log.jsonl:7"));
+  }
+  put(root + "/cache/s3b/log.jsonl", log(3.0));
+  put(root + "/bad_bench.json", R"({"views": [1]})");
+  try {
+    write_report({root + "/sweep"}, out, {root + "/bad_bench.json"});
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr("bad_bench.json: field 'results'"));
+  }
+  // A stage folder that is gone is a note, not an error.
+  fs::remove_all(root + "/cache/s3a");
+  EXPECT_THAT(write_report({root + "/sweep"}, out).markdown,
+              HasSubstr("training log not found: `" + root + "/cache/s3a/log.jsonl`"));
 }
 
 TEST(Report, ErrorsNameThePath) {

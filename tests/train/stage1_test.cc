@@ -137,6 +137,13 @@ TEST(Stage1, WritesTheEvaluationRendersAndTokens) {
       EXPECT_LE(hc[m][k].get<double>(), 1.0);
     }
   EXPECT_EQ(hc["learned"]["PR-AUC"].get<double>(), r.learned.PR_AUC);
+  for (const char* m : {"learned", "mask_fusion"}) {  // the curve behind PR-AUC, for the report's plot
+    const auto& c = hc[m]["pr_curve"];
+    ASSERT_TRUE(c["recall"].is_array()) << m;
+    ASSERT_FALSE(c["recall"].empty()) << m;
+    EXPECT_EQ(c["recall"].size(), c["precision"].size());
+    EXPECT_NEAR(c["recall"].back().get<double>(), 1.0, 1e-12) << "the lowest threshold takes every token";
+  }
   EXPECT_GT(r.learned.positives, 0) << "some tokens lie on people";
   bool have_png = false;
   std::string ply;
