@@ -12,19 +12,8 @@
 
 namespace mvhr::cli {
 
-namespace {
-// The config file's layout: everything under "synth:", so the same section can sit in a training config.
-struct SynthConfig {
-  scene::SynthOptions synth;
-  template <class V>
-  void visit(V& v) {
-    v.section("synth", synth, "the synthetic dataset");
-  }
-};
-}  // namespace
-
 std::string resolve_synth_schema(const ConfigTree& tree, bool with_help) {
-  SynthConfig c;
+  scene::SynthConfigFile c;
   bind(tree, c);
   return to_yaml(c, with_help);
 }
@@ -48,7 +37,7 @@ int cmd_synth(std::span<const std::string> args) {
   else
     tree.source = "defaults";
   apply_overrides(tree, a.overrides());
-  SynthConfig config;
+  scene::SynthConfigFile config;
   bind(tree, config);
   const std::string out = a.get("out");
   std::filesystem::create_directories(out);

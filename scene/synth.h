@@ -98,6 +98,16 @@ struct SynthOptions {
   std::string validate() const;  // min ≤ max pairs, split sums to 1, size divisible by stride
 };
 
+// A synth config file's layout, as `mvhr synth --config` reads it: everything under "synth:", so the same
+// section can sit in a training or sweep config.
+struct SynthConfigFile {
+  SynthOptions synth;
+  template <class V>
+  void visit(V& v) {
+    v.section("synth", synth, "the synthetic dataset");
+  }
+};
+
 // The generator's joint limits: bounds of each joint's axis-angle components (x, y, z) in SMPL's rest frame
 // (x: the body's left, y: up, z: forward); joint 0 (the global orientation) is a yaw about y, not limited here.
 struct JointLimit {

@@ -225,10 +225,9 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
                         std::int64_t stop_after) {
   if (const std::string e = o.loss.validate(); !e.empty()) throw ConfigError("loss: " + e);
   prepare_stage(o.data, o.train.threads);  // bad data is reported before a run folder is made
-  const std::string hash = fnv1a64_hex(resolved_yaml);
-  RunDir run(o.train.out_dir + "/" + o.name, resume);
-  run.write_config(resolved_yaml, hash);
-  run.write_provenance(o.train.seed, omp_get_max_threads(), {{"task", "stage1"}, {"data", o.data.dir}});
+  StageRun opened = open_stage_run("stage1", o.train, o.name, resolved_yaml, resume, {{"data", o.data.dir}});
+  RunDir& run = opened.dir;
+  const std::string& hash = opened.hash;
 
   const smpl::BodyModel<double> body(smpl::load_smpl_model(o.data.body_model_path()));
   MVHR_LOG(INFO) << "stage1: loading " << o.data.dir;
@@ -272,10 +271,7 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
   };
   const LoopResult lr = loop.run(step_fn, validate, o.val_every, stop_after);
   Stage1Result res;
-  res.run_dir = run.path();
-  res.steps_done = lr.steps_done;
-  res.interrupted = lr.interrupted;
-  res.seconds = lr.seconds;
+  res.take(run, lr);
   res.mean_tokens = mean_tokens;
   if (lr.interrupted) return res;
   run.log({{"step", lr.steps_done}, {"val", validate(lr.steps_done)}});

@@ -15,6 +15,7 @@
 #include "train/human_eval.h"
 #include "train/options.h"
 #include "train/scene_data.h"
+#include "train/trainer.h"
 
 namespace mvhr::train {
 
@@ -88,11 +89,7 @@ Stage1Scene make_stage1_scene(SceneSample sample);
 std::map<std::string, double> stage1_step(ad::Tapef& tape, const fusion::GaussianHead<float>& head,
                                           const Stage1Scene& scene, const Stage1Options& options, bool backward);
 
-struct Stage1Result {
-  std::string run_dir;
-  std::int64_t steps_done = 0;
-  bool interrupted = false;
-  double seconds = 0;
+struct Stage1Result : RunOutcome {
   eval::TokenMetrics learned, mask_fusion;
   double mean_tokens = 0;  // per training scene
 };

@@ -213,13 +213,21 @@ std::vector<scene::InstanceMap> render_instance_maps(ad::Tapef& tape, const fusi
 }
 
 SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o,
-                               Stage2Forward* forward_out) {
+                               Stage2Forward* forward_out, const std::vector<std::int32_t>* given) {
   tape.reset();
   auto guard = tape.no_grad();
   const Stage2Forward F = stage2_forward(tape, m, c, o);
   if (forward_out) *forward_out = F;
   const Index T = c.s1.f.rows(), D = F.e.shape()[1];
   SceneInstances r;
+  if (given) {
+    if (given->size() != std::size_t(T))
+      throw std::invalid_argument("scene_instances: " + std::to_string(given->size()) + " given labels for " +
+                                  std::to_string(T) + " tokens");
+    r.labels = *given;
+    r.view_maps = render_instance_maps(tape, F.g, r.labels, c.s1.sample.views);
+    return r;
+  }
   r.labels.assign(std::size_t(T), 0);
   Eigen::MatrixXf e(Index(F.human.size()), D);
   Eigen::MatrixX3f x(Index(F.human.size()), 3);
@@ -546,10 +554,9 @@ std::vector<std::map<int, int>> link_by_shared_tokens(const std::vector<std::vec
 Stage2Result run_stage2(const Stage2Options& o, const std::string& resolved_yaml, bool resume,
                         std::int64_t stop_after) {
   prepare_stage(o.data, o.train.threads);  // bad data is reported before a run folder is made
-  const std::string hash = fnv1a64_hex(resolved_yaml);
-  RunDir run(o.train.out_dir + "/" + o.name, resume);
-  run.write_config(resolved_yaml, hash);
-  run.write_provenance(o.train.seed, omp_get_max_threads(), {{"task", "stage2"}, {"init_from", o.init_from}});
+  StageRun opened = open_stage_run("stage2", o.train, o.name, resolved_yaml, resume, {{"init_from", o.init_from}});
+  RunDir& run = opened.dir;
+  const std::string& hash = opened.hash;
   const smpl::BodyModel<double> body(smpl::load_smpl_model(o.data.body_model_path()));
   MVHR_LOG(INFO) << "stage2: loading " << o.data.dir;
   std::vector<Stage2Scene> train_scenes = load_stage2_scenes(o, "train", o.data.max_train_scenes, nullptr);
@@ -575,10 +582,7 @@ Stage2Result run_stage2(const Stage2Options& o, const std::string& resolved_yaml
   };
   const LoopResult lr = loop.run(step_fn, {}, 0, stop_after);
   Stage2Result res;
-  res.run_dir = run.path();
-  res.steps_done = lr.steps_done;
-  res.interrupted = lr.interrupted;
-  res.seconds = lr.seconds;
+  res.take(run, lr);
   if (lr.interrupted) return res;
 
   train_scenes.clear();

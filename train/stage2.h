@@ -9,6 +9,7 @@
 #include "contrastive/cluster.h"
 #include "fusion/cross_modal.h"
 #include "train/stage1.h"
+#include "train/trainer.h"
 
 namespace mvhr::train {
 
@@ -104,11 +105,7 @@ struct AssociationResult {
   double purity = 0;
 };
 
-struct Stage2Result {
-  std::string run_dir;
-  std::int64_t steps_done = 0;
-  bool interrupted = false;
-  double seconds = 0;
+struct Stage2Result : RunOutcome {
   AssociationResult ours, pose_reid, no_scl, oracle;  // oracle: the 3D labels rendered as ours (a bound)
 };
 

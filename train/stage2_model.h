@@ -61,9 +61,10 @@ struct SceneInstances {
   std::vector<scene::InstanceMap> view_maps;  // predicted instance maps, one per view
 };
 // Clusters the human tokens' embeddings and renders the per-view instance maps (no gradient; resets the tape).
-// forward_out (optional) receives the forward pass, valid until the tape is next reset.
+// forward_out (optional) receives the forward pass, valid until the tape is next reset. `given` (optional, one
+// label per token): these labels instead of the clusters, rendered as they are (no clustering is run).
 SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o,
-                               Stage2Forward* forward_out = nullptr);
+                               Stage2Forward* forward_out = nullptr, const std::vector<std::int32_t>* given = nullptr);
 
 // Renders the one-hot of token labels (0 = none) with the colour pass's weights; per pixel the arg-max where the
 // rendered human mask > 0.5.

@@ -94,15 +94,14 @@ struct Stage3Scene {
 Stage3Scene make_stage3_scene(const Stage2Options& o2, Stage2Scene&& c, const Stage2Model& m, ad::Tapef& tape,
                               const std::string& instances = "clusters", std::uint64_t seed = 0) {
   Stage3Scene s;
-  const SceneSample& sample = c.s1.sample;
-  s.name = sample.name;
-  s.dir = sample.dir;
-  s.views = sample.views;
+  s.name = c.s1.sample.name;
+  s.dir = c.s1.sample.dir;
   Stage2Forward F;
-  s.inst = scene_instances(tape, m, c, o2, &F);
   if (instances == "no_scl") {
-    s.inst.labels = no_scl_token_labels(c, seed);
-    s.inst.view_maps = render_instance_maps(tape, F.g, s.inst.labels, sample.views);
+    const std::vector<std::int32_t> given = no_scl_token_labels(c, seed);
+    s.inst = scene_instances(tape, m, c, o2, &F, &given);
+  } else {
+    s.inst = scene_instances(tape, m, c, o2, &F);
   }
   for (std::int32_t l : s.inst.labels) s.num_clusters = std::max(s.num_clusters, int(l));
   s.ft = copy_of(F.ft.value());
@@ -115,8 +114,9 @@ Stage3Scene make_stage3_scene(const Stage2Options& o2, Stage2Scene&& c, const St
   s.opacity_logits = copy_of(F.g.opacity_logits.value());
   s.sh = copy_of(F.g.sh.value());
   tape.reset();
-  s.labels3d = c.labels3d;
+  s.labels3d = std::move(c.labels3d);
   for (std::int32_t l : s.labels3d) s.num_gt_labels = std::max(s.num_gt_labels, int(l));
+  s.views = std::move(c.s1.sample.views);  // c is spent: its views (images included) move, not copy
   return s;
 }
 
@@ -163,21 +163,22 @@ Stage3Scene make_training_scene(const Stage2Options& o2, Stage2Scene&& c, const 
 // lifted tokens, sampling and 3D labels from that view only).
 std::vector<Stage2Scene> load_view_scenes(const Stage3Options& o, const Stage2Options& o2, const std::string& split,
                                           int max) {
-  const std::vector<std::vector<Stage2Scene>> per = load_scenes_parallel<std::vector<Stage2Scene>>(
+  std::vector<std::vector<Stage2Scene>> per = load_scenes_parallel<std::vector<Stage2Scene>>(
       o.data.dir, read_split(o.data.dir, split, max), [&](const std::string& dir) {
-        const scene::SceneBundle b = scene::read_bundle(dir);
+        scene::SceneBundle b = scene::read_bundle(dir);
+        std::vector<scene::BundleView> views = std::move(b.views);
         std::vector<Stage2Scene> out;
-        for (std::size_t v = 0; v < b.views.size(); ++v) {
-          scene::SceneBundle one = b;
-          one.views = {b.views[v]};
+        for (std::size_t v = 0; v < views.size(); ++v) {
+          scene::SceneBundle one = b;  // everything but the views (small)
+          one.views = {std::move(views[v])};
           one.cameras = {b.cameras[v]};
           out.push_back(make_stage2_scene(o2, sample_from_bundle(one, dir, o.data, o.fusion), nullptr));
         }
         return out;
       });
   std::vector<Stage2Scene> flat;
-  for (const auto& v : per)
-    for (const Stage2Scene& c : v) flat.push_back(c);
+  for (auto& v : per)
+    for (Stage2Scene& c : v) flat.push_back(std::move(c));
   return flat;
 }
 
@@ -528,14 +529,20 @@ struct InferredScene {
   nlohmann::json timing;
 };
 
+// Reconstruction (lifting, aggregation, sampling, the first decode) of a bundle, with its time in seconds.
+std::pair<Stage2Scene, double> reconstruct(const Stage3Options& o, const Stage2Options& o2,
+                                           const scene::SceneBundle& bundle, const std::string& dir) {
+  const auto t0 = std::chrono::steady_clock::now();
+  Stage2Scene c = make_stage2_scene(o2, sample_from_bundle(bundle, dir, o.data, o.fusion), nullptr);
+  return {std::move(c), std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count()};
+}
+
+// The rest of feed-forward inference on a reconstructed scene (`reconstruction_s`: the time reconstruct took).
 InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& body, const Stage3Options& o,
-                          const Stage2Options& o2, const scene::SceneBundle& bundle, const std::string& dir,
-                          ad::Tapef& tape) {
+                          const Stage2Options& o2, Stage2Scene c, double reconstruction_s, ad::Tapef& tape) {
   using clock = std::chrono::steady_clock;
   auto secs = [](clock::time_point a, clock::time_point b) { return std::chrono::duration<double>(b - a).count(); };
   InferredScene r;
-  const auto t0 = clock::now();
-  Stage2Scene c = make_stage2_scene(o2, sample_from_bundle(bundle, dir, o.data, o.fusion), nullptr);
   const auto t1 = clock::now();
   r.scene = make_stage3_scene(o2, std::move(c), m.base, tape, o.instances, no_scl_seed(o));
   const auto t2 = clock::now();
@@ -553,11 +560,11 @@ InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& bo
   // segmentation; lifting, aggregation, sampling and the first decode are reconstruction.
   r.timing = {{"views", r.scene.views.size()},
               {"stages_s",
-               {{"reconstruction", secs(t0, t1)},
+               {{"reconstruction", reconstruction_s},
                 {"segmentation", secs(t1, t2)},
                 {"regression", secs(t2, t3)},
                 {"refinement", secs(t3, t4)}}},
-              {"total_s", secs(t0, t4)},
+              {"total_s", reconstruction_s + secs(t1, t4)},
               {"peak_rss_mb", peak_rss_mb()}};
   return r;
 }
@@ -728,14 +735,14 @@ scene::SceneBundle Pipeline::read(const std::string& dir) {
 
 PipelineOutput Pipeline::run(const scene::SceneBundle& bundle, const std::string& dir, const std::string& out_dir) {
   Impl& x = *impl_;
+  auto [c, reconstruction_s] = reconstruct(x.o, x.o2, bundle, dir);
   if (!x.m) {  // the feature widths come from the first scene
-    Stage2Scene c = make_stage2_scene(x.o2, sample_from_bundle(bundle, dir, x.o.data, x.o.fusion), nullptr);
     if (x.checkpoint.empty())
       x.m.emplace(x.o, x.o2, c.s1.f.cols(), c.samples.g.cols());
     else
       x.m.emplace(load_for_inference(x.o, x.o2, x.checkpoint, c.s1.f.cols(), c.samples.g.cols()));
   }
-  const InferredScene r = infer_scene(*x.m, x.body, x.o, x.o2, bundle, dir, x.tape);
+  const InferredScene r = infer_scene(*x.m, x.body, x.o, x.o2, std::move(c), reconstruction_s, x.tape);
   if (!out_dir.empty()) write_inferred(out_dir + "/" + r.scene.name, r, bundle, x.body_data);
   return {r.scene.name, int(r.persons.size()), r.timing};
 }
@@ -770,10 +777,9 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
                         std::int64_t stop_after) {
   prepare_stage(o.data, o.train.threads);
   const Stage2Options o2 = o.stage2();
-  const std::string hash = fnv1a64_hex(resolved_yaml);
-  RunDir run(o.train.out_dir + "/" + o.name, resume);
-  run.write_config(resolved_yaml, hash);
-  run.write_provenance(o.train.seed, omp_get_max_threads(), {{"task", "stage3"}, {"init_from", o.init_from}});
+  StageRun opened = open_stage_run("stage3", o.train, o.name, resolved_yaml, resume, {{"init_from", o.init_from}});
+  RunDir& run = opened.dir;
+  const std::string& hash = opened.hash;
   const smpl::SmplModelData body_data = smpl::load_smpl_model(o.data.body_model_path());
   const smpl::BodyModel<float> body(body_data);
   MVHR_LOG(INFO) << "stage3: loading " << o.data.dir;
@@ -858,10 +864,7 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
   };
   const LoopResult lr = loop.run(step_fn, {}, 0, stop_after);
   Stage3Result res;
-  res.run_dir = run.path();
-  res.steps_done = lr.steps_done;
-  res.interrupted = lr.interrupted;
-  res.seconds = lr.seconds;
+  res.take(run, lr);
   if (lr.interrupted) return res;
 
   // Training-time camera corrections against the ground truth of the training scenes (reported, not trained on).
@@ -941,7 +944,8 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
   for (const std::string& name : eval_names) {
     const std::string dir = o.data.dir + "/" + name;
     const scene::SceneBundle bundle = scene::read_bundle(dir);
-    InferredScene r = infer_scene(m, body, o, o2, bundle, dir, tape);
+    auto [c, reconstruction_s] = reconstruct(o, o2, bundle, dir);
+    InferredScene r = infer_scene(m, body, o, o2, std::move(c), reconstruction_s, tape);
     write_inferred(pred_dir + "/" + r.scene.name, r, bundle, body_data);
     timings.push_back(r.timing);
     Stage3Scene& s = r.scene;
@@ -1001,6 +1005,17 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
   }
   row("ours, pooled over the 3D labels (association oracle)", lab);
   row("triangulation of noisy 2D keypoints (DLT, backbone cameras)", tri);
+  {  // feed-forward time per scene, from the timings above (test-time refinement apart)
+    double ff = 0, refine = 0, peak = 0;
+    for (const nlohmann::json& t : timings) {
+      ff += t["total_s"].get<double>() - t["stages_s"]["refinement"].get<double>();
+      refine += t["stages_s"]["refinement"].get<double>();
+      peak = std::max(peak, t["peak_rss_mb"].get<double>());
+    }
+    const double n = double(std::max<std::size_t>(1, timings.size()));
+    md << "\nRuntime per scene (mean over " << timings.size() << "): feed-forward " << cell(ff / n, 1, 3)
+       << " s, test-time refinement " << cell(refine / n, 1, 3) << " s; peak RSS " << cell(peak, 1, 0) << " MB.\n";
+  }
   md << "\nFolders: `predictions/` (with meshes, Gaussians, overlays, timing.json per scene), "
         "`baselines/no_refinement/`, "
         "`baselines/gt_labels/`, `baselines/triangulation/` (each with metrics.json).\n";

@@ -15,6 +15,7 @@
 #include "scene/bundle.h"
 #include "smpl/regression.h"
 #include "train/stage2.h"
+#include "train/trainer.h"
 
 namespace mvhr::train {
 
@@ -118,11 +119,7 @@ struct Stage3Options {
   Stage2Options stage2() const;
 };
 
-struct Stage3Result {
-  std::string run_dir;
-  std::int64_t steps_done = 0;
-  bool interrupted = false;
-  double seconds = 0;
+struct Stage3Result : RunOutcome {
   // Test-split means (null when nothing was matched).
   std::optional<double> ca_mpjpe, ga_mpjpe, pa_mpjpe, tri_ca_mpjpe, tri_ga_mpjpe, tri_pa_mpjpe;
   std::optional<double> ae_before, ae_after, ste_before, ste_after;

@@ -21,15 +21,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// The synth config file's layout (as `mvhr synth --config` reads it).
-struct SynthSection {
-  scene::SynthOptions synth;
-  template <class V>
-  void visit(V& v) {
-    v.section("synth", synth, "the synthetic dataset");
-  }
-};
-
 constexpr const char* kMarker = ".sweep_done";
 
 std::string where(const std::string& source, const YAML::Node& n) {
@@ -252,7 +243,7 @@ SweepPlan plan_sweep(const SweepSpec& spec) {
     std::vector<std::string> ov = {"synth.threads=" + threads};
     ov.insert(ov.end(), overrides.begin(), overrides.end());
     apply_overrides(t, ov);
-    SynthSection c;
+    scene::SynthConfigFile c;
     bind(t, c);
     const std::string h = short_hash(config_hash(c));
     SweepTask task;

@@ -1,5 +1,7 @@
 #include "train/trainer.h"
 
+#include <omp.h>
+
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -11,6 +13,16 @@
 #include "util/progress.h"
 
 namespace mvhr::train {
+
+StageRun open_stage_run(const std::string& task, const TrainOptions& train, const std::string& name,
+                        const std::string& resolved_yaml, bool resume, const nlohmann::json& extra) {
+  StageRun r{RunDir(train.out_dir + "/" + name, resume), fnv1a64_hex(resolved_yaml)};
+  r.dir.write_config(resolved_yaml, r.hash);
+  nlohmann::json prov = extra.is_object() ? extra : nlohmann::json::object();
+  prov["task"] = task;
+  r.dir.write_provenance(train.seed, omp_get_max_threads(), prov);
+  return r;
+}
 
 TrainLoop::TrainLoop(std::string task, const TrainOptions& o, RunDir& run, ad::ParameterStore<float>& store,
                      std::vector<ad::Parameter<float>*> trainable, const std::string& hash, int num_scenes, bool resume,

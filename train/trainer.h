@@ -25,6 +25,29 @@ struct LoopResult {
   double seconds = 0;
 };
 
+// A stage's run folder, opened: <train.out_dir>/<name>/ with config.yaml (the resolved config and its hash) and
+// provenance.json (seed, threads, {"task": task} plus `extra`).
+struct StageRun {
+  RunDir dir;
+  std::string hash;  // of the resolved config
+};
+StageRun open_stage_run(const std::string& task, const TrainOptions& train, const std::string& name,
+                        const std::string& resolved_yaml, bool resume, const nlohmann::json& extra);
+
+// What every stage's result starts with: its run folder and how its loop ended.
+struct RunOutcome {
+  std::string run_dir;
+  std::int64_t steps_done = 0;
+  bool interrupted = false;
+  double seconds = 0;
+  void take(const RunDir& dir, const LoopResult& loop) {
+    run_dir = dir.path();
+    steps_done = loop.steps_done;
+    interrupted = loop.interrupted;
+    seconds = loop.seconds;
+  }
+};
+
 class TrainLoop {
  public:
   // Loss terms by name; "loss" is the total that was backpropagated. The step function has filled the gradients
