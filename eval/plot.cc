@@ -216,6 +216,7 @@ cv::Mat render_plot(const PlotSpec& spec) {
     std::vector<cv::Point> run;
     auto flush = [&] {
       if (run.size() > 1) cv::polylines(area, run, false, colour, 2, cv::LINE_AA, shift);
+      if (run.size() == 1) cv::circle(area, run[0], 3 << shift, colour, cv::FILLED, cv::LINE_AA, shift);  // isolated
       run.clear();
     };
     for (const cv::Point2d& p : pts[s]) {

@@ -10,7 +10,8 @@ namespace mvhr::eval {
 
 struct PlotSeries {
   std::string name;          // legend entry (ASCII; other bytes are drawn as '?')
-  std::vector<double> x, y;  // same length; points with a non-finite coordinate break the line
+  std::vector<double> x, y;  // same length; points with a non-finite coordinate break the line (an isolated
+                             // point is drawn as a dot)
   bool markers = false;      // a dot at every point (for short series, e.g. one per number of views)
 };
 

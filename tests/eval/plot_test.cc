@@ -148,6 +148,9 @@ TEST(Plot, LogAxisDropsNonPositiveValuesAndEmptyPlotsStillDraw) {
   e.title = std::string("nothing yet");
   const cv::Mat img = render_plot(e);
   EXPECT_EQ(img.rows, e.height);
+  PlotSpec one = unit_square();  // a single point still shows, as a dot
+  one.series = {{"one", {0.5}, {0.5}}};
+  EXPECT_GT(cv::countNonZero(near_colour(render_plot(one), plot_colour(0))), 10);
   PlotSpec nan_only;
   nan_only.series = {{"n", {std::nan("")}, {1}}};
   EXPECT_NO_THROW(render_plot(nan_only));
