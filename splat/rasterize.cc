@@ -221,6 +221,8 @@ struct Frame {
   std::span<std::int32_t> vis;        // [visible] ids in depth order
   std::span<std::int32_t> g_off;      // [visible + 1] offsets into g_slots
   std::span<std::int32_t> g_slots;    // [intersections] positions in tile_list of each visible Gaussian
+  std::span<std::uint8_t> tile_on;    // [tiles] rendered tiles (RasterizeOptions::active); empty: every tile
+  bool on(int tile) const { return tile_on.empty() || tile_on[std::size_t(tile)] != 0; }
 };
 
 template <class U, class T>
@@ -645,7 +647,7 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
   const M mzero{};
   M nblend = mzero, nstop = mzero;  // per lane: blended pairs, stopped pixels (the masks subtracted)
   const int npix = tw * th;
-  const std::int32_t b = f.tile_off[std::size_t(tile)], e = f.tile_off[std::size_t(tile) + 1];
+  const std::int32_t b = f.tile_off[std::size_t(tile)], e = f.on(tile) ? f.tile_off[std::size_t(tile) + 1] : b;
   const T tmin = T(kTransmittanceMin);
   const T* rgbz = f.colours.data();
   auto drain = [&] {
@@ -1330,8 +1332,21 @@ ad::Var<T> rasterize(const GaussianVars<T>& g, const geom::Camera& camera, const
                             g.sh.id(),
                             g.features.valid() ? g.features.id() : -1,
                             has_delta ? pose_delta.id() : -1};
+  if (!opt.active.empty() && Index(opt.active.size()) != n)
+    throw std::invalid_argument(std::string(kOp) + ": active has " + std::to_string(opt.active.size()) +
+                                " entries for " + N + " Gaussians");
   const Inputs<T> in = inputs_from_tape(tape, ids, degree, K, F);
-  const Frame<T> f = build_frame(tape, in, cam, opt.antialiased, stats);
+  Frame<T> f = build_frame(tape, in, cam, opt.antialiased, stats);
+  if (!opt.active.empty()) {  // the tiles some active Gaussian touches
+    const int nt = f.tiles_x * f.tiles_y;
+    f.tile_on = arena_array<std::uint8_t>(tape, nt);
+    for (int t = 0; t < nt; ++t) {
+      std::uint8_t on = 0;
+      for (std::int32_t k = f.tile_off[std::size_t(t)]; k < f.tile_off[std::size_t(t) + 1] && !on; ++k)
+        on = opt.active[std::size_t(f.tile_list[std::size_t(k)])] != 0;
+      f.tile_on[std::size_t(t)] = on;
+    }
+  }
 
   const int H = camera.height, W = camera.width, C = in.D + 1;
   ad::TensorRef<T> out = tape.alloc(ad::Shape{H, W, C});

@@ -32,6 +32,7 @@
 
 #include <array>
 #include <cstdint>
+#include <span>
 #include <string>
 
 #include "autodiff/tape.h"
@@ -53,6 +54,11 @@ struct RasterizeOptions {
   std::array<double, 3> background{0, 0, 0};  // added to RGB as T_final·bg
   bool antialiased = false;                   // multiply opacity by √(det(Σ'−0.3I)/det Σ')
   bool detach_geometry = false;               // gradients to sh and features only
+  // [N] or empty. When given, only the 16 × 16 tiles that at least one Gaussian with active[i] != 0 touches are
+  // rendered; every other tile is left as an empty image (RGB = background, features, depth and alpha 0,
+  // T_final 1) with zero gradient. For a caller that reads only what active Gaussians can change — e.g. a
+  // composited channel bounded by the largest value among a pixel's Gaussians — the result is the full render's.
+  std::span<const std::uint8_t> active;
   // Empty when valid; else "sh_degree = 5: must be -1 or in 0..3" (and background finite).
   std::string validate() const;
 };

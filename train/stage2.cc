@@ -179,10 +179,12 @@ static std::vector<std::int32_t> spread_labels(const Stage2Scene& c, const Stage
 }
 
 // Renders the one-hot of the token labels (0 = none) with the colour pass's weights; per pixel the arg-max where the
-// rendered human mask > 0.5.
+// rendered human mask > 0.5. The mask at a pixel is Σ w_i h_i with Σ w_i ≤ 1, so it cannot pass 0.5 in a tile whose
+// Gaussians all have h ≤ 0.5: with `prune`, only tiles some Gaussian with h > 0.5 − 1e-4 touches are rendered (the
+// margin covers float rounding); the maps are the same.
 std::vector<scene::InstanceMap> render_instance_maps(ad::Tapef& tape, const fusion::GaussianParams<float>& g,
                                                      const std::vector<std::int32_t>& labels,
-                                                     const std::vector<ViewData>& views) {
+                                                     const std::vector<ViewData>& views, bool prune) {
   const Index T = g.human.shape()[0];
   const int P = labels.empty() ? 0 : std::max(0, int(*std::max_element(labels.begin(), labels.end())));
   Tensorf onehot(ad::Shape{T, P + 1});
@@ -191,10 +193,17 @@ std::vector<scene::InstanceMap> render_instance_maps(ad::Tapef& tape, const fusi
     if (labels[std::size_t(t)] > 0) onehot[t * onehot.cols() + labels[std::size_t(t)]] = 1.f;
   }
   const Varf feat = tape.constant_copy(onehot.ref());
+  std::vector<std::uint8_t> active;
+  splat::RasterizeOptions ro;
+  if (prune) {
+    active.resize(std::size_t(T));
+    for (Index t = 0; t < T; ++t) active[std::size_t(t)] = g.human.value()[t] > 0.5f - 1e-4f;
+    ro.active = active;
+  }
   std::vector<scene::InstanceMap> maps;
   for (const ViewData& v : views) {
-    const Varf out = splat::rasterize<float>({g.means, g.log_scales, g.quats, g.opacity_logits, g.sh, feat}, v.camera,
-                                             Varf(), splat::RasterizeOptions{});
+    const Varf out =
+        splat::rasterize<float>({g.means, g.log_scales, g.quats, g.opacity_logits, g.sh, feat}, v.camera, Varf(), ro);
     const Index C = out.shape()[2];
     scene::InstanceMap map = scene::InstanceMap::Zero(v.camera.height, v.camera.width);
     for (int i = 0; i < v.camera.height; ++i)

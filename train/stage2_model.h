@@ -67,9 +67,9 @@ SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stag
                                Stage2Forward* forward_out = nullptr, const std::vector<std::int32_t>* given = nullptr);
 
 // Renders the one-hot of token labels (0 = none) with the colour pass's weights; per pixel the arg-max where the
-// rendered human mask > 0.5.
+// rendered human mask > 0.5. `prune` renders only the tiles where that can happen (same maps, less work).
 std::vector<scene::InstanceMap> render_instance_maps(ad::Tapef& tape, const fusion::GaussianParams<float>& g,
                                                      const std::vector<std::int32_t>& labels,
-                                                     const std::vector<ViewData>& views);
+                                                     const std::vector<ViewData>& views, bool prune = true);
 
 }  // namespace mvhr::train

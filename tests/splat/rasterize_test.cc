@@ -326,6 +326,78 @@ TEST(Rasterize, SteadyStateMakesNoArenaAllocation) {
   EXPECT_EQ(tape.arena().system_allocations(), after_warmup);
 }
 
+// RasterizeOptions::active: tiles no active Gaussian touches are empty; the others are the full render's, with the
+// full render's gradients for a loss that reads only them.
+TEST(Rasterize, ActiveGaussiansRenderOnlyTheTilesTheyTouch) {
+  SceneTensors s = random_scene(60, 1, 3, 29, false, 0.04);
+  const geom::Camera cam = test_camera(96, 80);  // 6 × 5 tiles
+  const Index n = s.means.shape()[0];
+  std::vector<std::uint8_t> active(std::size_t(n), 0);
+  for (Index i = 0; i < n; i += 5) active[std::size_t(i)] = 1;
+  for (Index i = 0; i < n; ++i) s.features[i * 3 + 2] = active[std::size_t(i)];  // channel 5: Σ w · active
+  RasterizeOptions gated;
+  gated.active = active;
+  gated.background = {0.2, 0.3, 0.4};
+  RasterizeOptions full;
+  full.background = gated.background;
+  const std::vector<double> a = fast_render(s, cam, full), b = fast_render(s, cam, gated);
+  const RenderLayout lay{3};
+  const int C = lay.channels(), tx = (cam.width + 15) / 16, ty = (cam.height + 15) / 16;
+  std::vector<char> tile_on(std::size_t(tx * ty), 0);
+  int on = 0, off = 0;
+  for (int t = 0; t < tx * ty; ++t) {
+    bool same = true, empty = true, reached = false;
+    for (int y = (t / tx) * 16; y < std::min(cam.height, (t / tx) * 16 + 16); ++y)
+      for (int x = (t % tx) * 16; x < std::min(cam.width, (t % tx) * 16 + 16); ++x)
+        for (int c = 0; c < C; ++c) {
+          const double v = b[std::size_t((y * cam.width + x) * C + c)];
+          same = same && v == a[std::size_t((y * cam.width + x) * C + c)];
+          empty = empty && v == (c < 3 ? gated.background[std::size_t(c)] : 0.0);
+          reached = reached || (c == lay.feature(2) && a[std::size_t((y * cam.width + x) * C + c)] > 1e-12);
+        }
+    ASSERT_TRUE(same || empty) << "tile " << t << " is neither the full render nor empty";
+    // A tile where an active Gaussian has weight in the full render is rendered.
+    EXPECT_TRUE(!reached || (same && !empty)) << "tile " << t;
+    tile_on[std::size_t(t)] = same && !empty;
+    (same && !empty ? on : off) += 1;
+  }
+  EXPECT_GT(on, 0);
+  EXPECT_GT(off, 0) << "the scene should leave some tiles to skip";
+  // Everything active: the full render; nothing active: an empty image.
+  const std::vector<std::uint8_t> all(std::size_t(n), 1);  // (active is a view: the vector must outlive it)
+  gated.active = all;
+  EXPECT_EQ(fast_render(s, cam, gated), a);
+  const std::vector<std::uint8_t> none(std::size_t(n), 0);
+  gated.active = none;
+  const std::vector<double> blank = fast_render(s, cam, gated);
+  for (std::size_t k = 0; k < blank.size(); ++k)
+    ASSERT_EQ(blank[k], int(k % std::size_t(C)) < 3 ? gated.background[k % std::size_t(C)] : 0.0);
+  // Gradients of Σ W ⊙ image with W zero outside the rendered tiles: those of the full render.
+  Tensord W(Shape{cam.height, cam.width, C});
+  for (int y = 0; y < cam.height; ++y)
+    for (int x = 0; x < cam.width; ++x)
+      for (int c = 0; c < C; ++c)
+        W[(Index(y) * cam.width + x) * C + c] =
+            tile_on[std::size_t((y / 16) * tx + x / 16)] ? std::sin(0.37 * double(y * 131 + x * 7 + c)) : 0.0;
+  gated.active = active;
+  auto grads = [&](const RasterizeOptions& opt) {
+    std::vector<Tensord> in = as_inputs(s);
+    Taped tape;
+    std::vector<Vard> x;
+    for (auto& t : in) x.push_back(tape.input(t));
+    tape.backward(ad::dot(render_inputs(x, true, false, cam, opt), tape.constant(W)));
+    std::vector<double> all;
+    for (auto& v : x) all.insert(all.end(), v.grad().data(), v.grad().data() + v.grad().numel());
+    return all;
+  };
+  const std::vector<double> ga = grads(full), gb = grads(gated);
+  ASSERT_EQ(ga.size(), gb.size());
+  for (std::size_t k = 0; k < ga.size(); ++k) EXPECT_NEAR(gb[k], ga[k], 1e-12 * (1 + std::abs(ga[k]))) << k;
+  const std::vector<std::uint8_t> short_mask(3, 1);
+  gated.active = short_mask;
+  EXPECT_THROW(fast_render(s, cam, gated), std::invalid_argument);
+}
+
 TEST(Rasterize, RejectsBadShapes) {
   Taped tape;
   Tensord m(Shape{3, 3}), l(Shape{3, 3}), q(Shape{3, 3}), o(Shape{3}), sh(Shape{3, 1, 3});
