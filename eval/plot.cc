@@ -160,7 +160,7 @@ cv::Mat render_plot(const PlotSpec& spec) {
   for (const std::string& l : ay.labels) ytick_w = std::max(ytick_w, text_size(l, kTickScale).width);
   int legend_w = 0;
   for (const PlotSeries& se : spec.series) legend_w = std::max(legend_w, text_size(se.name, kTickScale).width);
-  legend_w = spec.series.empty() || !spec.legend ? 0 : std::min(legend_w + 40, spec.width / 3);
+  legend_w = spec.series.empty() || !spec.legend ? 0 : std::min(legend_w + 40, spec.width * 2 / 5);
   const int left = 16 + (spec.y_label.empty() ? 0 : 22) + ytick_w + 8, right = spec.width - 16 - legend_w;
   const int top = spec.title.empty() ? 16 : 40, bottom = spec.height - (spec.x_label.empty() ? 30 : 52);
   if (right - left < 40 || bottom - top < 40)

@@ -104,11 +104,11 @@ PlotSeries loss_series(const fs::path& log, const std::string& name) {
   return s;
 }
 
-// "a, b, c" of names, shortened to the first few and a count.
+// "a, b" of names, shortened to the first two and a count.
 std::string join_names(const std::vector<std::string>& names) {
   std::string r;
-  for (std::size_t k = 0; k < names.size() && k < 3; ++k) r += (k ? ", " : "") + names[k];
-  if (names.size() > 3) r += " +" + std::to_string(names.size() - 3);
+  for (std::size_t k = 0; k < names.size() && k < 2; ++k) r += (k ? ", " : "") + names[k];
+  if (names.size() > 2) r += " +" + std::to_string(names.size() - 2);
   return r;
 }
 
@@ -569,7 +569,7 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
       per = {{join_names(names), merged}};
     }
     for (const auto& [v, m] : per) {
-      PlotSeries t{v + ": total (runs)", {}, {}, true}, p{v + " (runs)", {}, {}, true};
+      PlotSeries t{v + ": total", {}, {}, true}, p{v, {}, {}, true};
       for (const auto& [views, cell] : m) {
         t.x.push_back(views), t.y.push_back(mean(cell.first));
         p.x.push_back(views), p.y.push_back(mean(cell.second));
