@@ -48,7 +48,8 @@ int bench_pipeline(std::span<const std::string> args) {
   ArgParser p("mvhr bench pipeline",
               "The runtime study: feed-forward inference (lift + aggregate + decode | sampling, fusion, embeddings,\n"
               "clusters, instance maps | pooling + SMPL), without the backbone and without test-time refinement, on\n"
-              "one generated scene per view count (mvhr synth defaults otherwise, 2 persons, seeded). Medians of\n"
+              "one generated scene (mvhr synth defaults otherwise, 2 persons, seeded) with as many cameras as the\n"
+              "largest count, evenly spaced on a ring; each count uses an evenly spread subset. Medians of\n"
               "--reps runs per stage, peak RSS per view count, and t(max)/t(min). With --checkpoint the trained\n"
               "model runs (its --config is required); without, untrained networks of the default config.");
   p.option("views", "LIST", "view counts", "1,2,4,8,16,32")
@@ -84,26 +85,43 @@ int bench_pipeline(std::span<const std::string> args) {
   nlohmann::json results = nlohmann::json::array();
   std::optional<train::Pipeline> pipe;
   double t_first = 0, t_last = 0;
+  // One generated scene with the most cameras (evenly spaced on a ring); each view count takes an evenly spread
+  // subset of them, so every count sees the same people and occluders.
+  const int vmax = *std::max_element(views.begin(), views.end());
+  scene::SynthOptions so;
+  so.scenes = 1;
+  so.min_views = so.max_views = vmax;
+  so.min_persons = so.max_persons = 2;
+  so.width = so.height = int(size);
+  so.split = {1, 0, 0};
+  so.threads = int(threads);
+  const std::string dir = root + "/views_" + std::to_string(vmax);
+  if (!std::filesystem::exists(dir + "/splits.json")) {
+    std::filesystem::create_directories(dir);
+    smpl::write_smpl_model(dir + "/test_body.npz", body, false);
+    scene::generate_dataset(so, body, dir, to_yaml(so), config_hash(so));
+  }
+  const std::string bundle_dir = dir + "/" + scene::synth_scene_name(0);
   for (int V : views) {
-    scene::SynthOptions so;
-    so.scenes = 1;
-    so.min_views = so.max_views = V;
-    so.min_persons = so.max_persons = 2;
-    so.width = so.height = int(size);
-    so.split = {1, 0, 0};
-    so.threads = int(threads);
-    const std::string dir = root + "/views_" + std::to_string(V);
-    if (!std::filesystem::exists(dir + "/splits.json")) {
-      std::filesystem::create_directories(dir);
-      smpl::write_smpl_model(dir + "/test_body.npz", body, false);
-      scene::generate_dataset(so, body, dir, to_yaml(so), config_hash(so));
-    }
-    const std::string bundle_dir = dir + "/" + scene::synth_scene_name(0);
     if (!pipe) {
       if (!a.has("config")) o.data.dir = dir;  // the generated body model
       pipe.emplace(o, a.has("checkpoint") ? a.get("checkpoint") : std::string());
     }
-    const scene::SceneBundle bundle = train::Pipeline::read(bundle_dir);
+    // Read the whole bundle, keep V of its views and drop the rest before the memory high-water mark is reset.
+    scene::SceneBundle bundle = train::Pipeline::read(bundle_dir);
+    std::vector<scene::BundleView> all_views = std::move(bundle.views);
+    const std::vector<geom::Camera> all_cameras = std::move(bundle.cameras);
+    bundle.views.clear();
+    bundle.cameras.clear();
+    std::vector<std::string> used;
+    for (int k = 0; k < V; ++k) {
+      const std::size_t i = static_cast<std::size_t>(static_cast<long long>(k) * vmax / V);
+      bundle.views.push_back(std::move(all_views[i]));
+      bundle.cameras.push_back(all_cameras[i]);
+      used.push_back(all_cameras[i].name);
+    }
+    all_views.clear();
+    all_views.shrink_to_fit();
     reset_peak_rss();
     std::map<std::string, std::vector<double>> stages;
     std::vector<double> totals;
@@ -120,8 +138,12 @@ int bench_pipeline(std::span<const std::string> args) {
     const double t = median(totals);
     if (results.empty()) t_first = t;
     t_last = t;
-    results.push_back(
-        {{"views", V}, {"stages_s", st}, {"total_s", t}, {"persons", persons}, {"peak_rss_mb", peak_rss_mb()}});
+    results.push_back({{"views", V},
+                       {"cameras", used},
+                       {"stages_s", st},
+                       {"total_s", t},
+                       {"persons", persons},
+                       {"peak_rss_mb", peak_rss_mb()}});
     std::cerr << "pipeline: " << V << " views: " << t << " s\n";
   }
   if (temp) std::filesystem::remove_all(root);

@@ -1,0 +1,49 @@
+// mvhr bench pipeline end to end on a tiny generated scene: one result per view count, each an evenly spread
+// subset of the same scene's cameras, the per-stage times, and errors for bad --views.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+#include <set>
+
+#include "tests/apps/cli_fixture.h"
+#include "util/atomic_file.h"
+
+namespace mvhr::cli {
+namespace {
+
+using ::testing::HasSubstr;
+
+TEST_F(CliTest, BenchPipelineUsesSubsetsOfOneScene) {
+  const std::string out = (dir_ / "runtime.json").string();
+  const Result r = run({"bench", "pipeline", "--views", "1,2,4", "--size", "128", "--reps", "1", "--warmup", "0",
+                        "--threads", "1", "--out", out});
+  ASSERT_EQ(r.status, 0) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(read_file(out));
+  ASSERT_EQ(j["results"].size(), 3u);
+  std::vector<std::string> four;
+  for (std::size_t k = 0; k < 3; ++k) {
+    const nlohmann::json& e = j["results"][k];
+    const int v = e["views"].get<int>();
+    EXPECT_EQ(v, 1 << k);
+    ASSERT_EQ(e["cameras"].size(), std::size_t(v));
+    const std::set<std::string> distinct(e["cameras"].begin(), e["cameras"].end());
+    EXPECT_EQ(distinct.size(), std::size_t(v));
+    for (const char* s : {"reconstruction", "segmentation", "regression", "refinement"})
+      EXPECT_TRUE(e["stages_s"].contains(s)) << s;
+    EXPECT_GT(e["total_s"].get<double>(), 0);
+    EXPECT_GT(e["peak_rss_mb"].get<double>(), 0);
+    if (v == 4) four = e["cameras"].get<std::vector<std::string>>();
+  }
+  // The 2-view subset is every other camera of the 4-view scene: opposite sides of the ring.
+  EXPECT_EQ(j["results"][1]["cameras"], nlohmann::json({four[0], four[2]}));
+  EXPECT_NEAR(j["ratio_last_first"].get<double>(),
+              j["results"][2]["total_s"].get<double>() / j["results"][0]["total_s"].get<double>(), 1e-9);
+  EXPECT_FALSE(j["trained"].get<bool>());
+  const Result bad = run({"bench", "pipeline", "--views", "1,x"});
+  EXPECT_EQ(bad.status, 2);
+  EXPECT_THAT(bad.err, HasSubstr("--views: 'x' is not a count in 1..32"));
+}
+
+}  // namespace
+}  // namespace mvhr::cli
