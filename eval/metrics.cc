@@ -144,6 +144,23 @@ AssociationMetrics association_metrics(const ViewIdentities& ids) {
   return m;
 }
 
+void append_scene_identities(ViewIdentities& all, const std::string& scene, int scene_index,
+                             const ViewIdentities& ids) {
+  constexpr int kIds = 1 << 20;
+  if (scene_index < 0 || scene_index >= (1 << 10))
+    throw std::invalid_argument("append_scene_identities: scene index " + std::to_string(scene_index) +
+                                " outside [0, 1024)");
+  for (const auto& [view, m] : ids) {
+    std::map<int, int>& dst = all[scene + "/" + view];
+    for (const auto& [gt, pred] : m) {
+      if (gt < 0 || gt >= kIds)
+        throw std::invalid_argument("append_scene_identities: " + scene + "/" + view + ": person id " +
+                                    std::to_string(gt) + " outside [0, 2^20)");
+      dst[scene_index * kIds + gt] = pred;
+    }
+  }
+}
+
 std::map<int, int> identities_from_instances(const Eigen::Matrix<std::uint16_t, Eigen::Dynamic, Eigen::Dynamic>& gt,
                                              const Eigen::Matrix<std::uint16_t, Eigen::Dynamic, Eigen::Dynamic>& pred) {
   if (gt.rows() != pred.rows() || gt.cols() != pred.cols())

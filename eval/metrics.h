@@ -56,6 +56,12 @@ struct AssociationMetrics {
 //        / |{(v, w, p): v < w, id_v(p) ≠ −1, id_w(p) ≠ −1}|.
 AssociationMetrics association_metrics(const ViewIdentities& ids);
 
+// Pools one scene's identities into `all` for a dataset-wide AIDP and id_coverage: views become "<scene>/<view>"
+// and ground-truth ids are renumbered per scene (scene_index · 2^20 + id), so association_metrics counts only pairs
+// of views of the same scene — person 1 of one scene is not person 1 of another. Throws std::invalid_argument for
+// a negative scene index or ids outside [0, 2^20).
+void append_scene_identities(ViewIdentities& all, const std::string& scene, int scene_index, const ViewIdentities& ids);
+
 // Identities of one view from instance maps: Hungarian on 1 − IoU between ground-truth and predicted instance
 // masks (labels > 0), keeping matches with IoU ≥ 0.5. Every gt id present in the map appears in the result.
 // Both maps must be the same size (std::invalid_argument otherwise).

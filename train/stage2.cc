@@ -490,11 +490,6 @@ nlohmann::json assoc_json(const AssociationResult& r) {
   return j;
 }
 
-// Merges per-scene identities into one ViewIdentities (scene-qualified view names) for a dataset-wide AIDP.
-void append(eval::ViewIdentities& all, const std::string& scene, const eval::ViewIdentities& ids) {
-  for (const auto& [view, m] : ids) all[scene + "/" + view] = m;
-}
-
 }  // namespace
 
 std::vector<std::int32_t> no_scl_token_labels(const Stage2Scene& c, std::uint64_t seed) {
@@ -601,17 +596,22 @@ Stage2Result run_stage2(const Stage2Options& o, const std::string& resolved_yaml
   const std::vector<Stage2Scene> eval_scenes = load_stage2_scenes(o, o.eval_split, max_eval, &body);
   eval::ViewIdentities ours, reid, noscl, oracle;
   std::vector<std::int32_t> all_labels, all_person;
+  // Pooled over the split; only view pairs within one scene count (append_scene_identities).
+  int scene_index = 0;
   for (const Stage2Scene& c : eval_scenes) {
+    const int si = scene_index++;
+    auto append = [&](eval::ViewIdentities& all, const eval::ViewIdentities& ids) {
+      eval::append_scene_identities(all, c.s1.sample.name, si, ids);
+    };
     const SceneInstances inst = scene_instances(tape, m, c, o);
-    append(ours, c.s1.sample.name, ids_from_maps(c, inst.view_maps));
-    append(reid, c.s1.sample.name, pose_reid(c));
-    append(noscl, c.s1.sample.name, no_scl(c, std::uint64_t(o.train.seed) + 17));
+    append(ours, ids_from_maps(c, inst.view_maps));
+    append(reid, pose_reid(c));
+    append(noscl, no_scl(c, std::uint64_t(o.train.seed) + 17));
     {  // bound of the rendering: the 3D labels (instance-mask majority) rendered the same way
       tape.reset();
       auto guard = tape.no_grad();
       const Stage2Forward F = stage2_forward(tape, m, c, o);
-      append(oracle, c.s1.sample.name,
-             ids_from_maps(c, render_instance_maps(tape, F.g, c.labels3d, c.s1.sample.views)));
+      append(oracle, ids_from_maps(c, render_instance_maps(tape, F.g, c.labels3d, c.s1.sample.views)));
     }
     // Purity per scene (cluster ids are per scene): offset them to keep scenes apart.
     const std::int32_t off = all_labels.empty() ? 0 : *std::max_element(all_labels.begin(), all_labels.end());

@@ -262,6 +262,28 @@ TEST(TokenMetrics, PrecisionRecallAndAveragePrecision) {
   EXPECT_NEAR(token_metrics(perfect, y, 0.5).PR_AUC, 1.0, 1e-12);
 }
 
+// Pooling scenes: person 1 of scene A and person 1 of scene B are different people, so no pair spans two scenes.
+TEST(Association, PooledScenesCountOnlyPairsWithinAScene) {
+  // Each scene alone: views agree on every person (AIDP 100), but the predicted ids differ between scenes.
+  const ViewIdentities a = {{"cam0", {{1, 7}, {2, 8}}}, {"cam1", {{1, 7}, {2, 8}}}};
+  const ViewIdentities b = {{"cam0", {{1, 3}, {2, -1}}}, {"cam1", {{1, 3}, {2, 4}}}};
+  ViewIdentities all;
+  append_scene_identities(all, "sA", 0, a);
+  append_scene_identities(all, "sB", 1, b);
+  const AssociationMetrics m = association_metrics(all);
+  EXPECT_EQ(m.pairs, 3);  // A: persons 1 and 2; B: person 1 (person 2 has no id in cam0)
+  EXPECT_NEAR(*m.AIDP, 100.0, 1e-12);
+  EXPECT_NEAR(*m.id_coverage, 7.0 / 8, 1e-12);
+  // Without the renumbering, the views of A and B would be compared with each other: the old pooled AIDP.
+  ViewIdentities naive;
+  for (const auto& [v, ids] : a) naive["sA/" + v] = ids;
+  for (const auto& [v, ids] : b) naive["sB/" + v] = ids;
+  EXPECT_GT(association_metrics(naive).pairs, m.pairs);
+  EXPECT_LT(*association_metrics(naive).AIDP, 100.0);
+  EXPECT_THROW(append_scene_identities(all, "sC", -1, a), std::invalid_argument);
+  EXPECT_THROW(append_scene_identities(all, "sC", 2, {{"cam0", {{1 << 20, 1}}}}), std::invalid_argument);
+}
+
 // The PR curve against the obvious computation: for each distinct score s, precision and recall of "score ≥ s";
 // its step integral is PR-AUC; the subset keeps both ends.
 TEST(TokenMetrics, PrCurveMatchesBruteForceAndIntegratesToPrAuc) {
