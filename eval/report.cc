@@ -112,15 +112,23 @@ std::string join_names(const std::vector<std::string>& names) {
   return r;
 }
 
+// Mean of the values present (nullopt when none).
+std::optional<double> mean_of(const std::vector<std::optional<double>>& v) {
+  double s = 0;
+  int n = 0;
+  for (const auto& a : v)
+    if (a) s += *a, ++n;
+  if (n == 0) return std::nullopt;
+  return s / n;
+}
+
 // Mean ± std of the values present ("–" when none); scale multiplies, digits after the point.
 std::string stat(const std::vector<std::optional<double>>& v, double scale, int digits) {
   std::vector<double> x;
   for (const auto& a : v)
     if (a) x.push_back(*a * scale);
   if (x.empty()) return "–";
-  double m = 0;
-  for (double a : x) m += a;
-  m /= double(x.size());
+  const double m = *mean_of(v) * scale;
   std::ostringstream os;
   os.setf(std::ios::fixed);
   os.precision(digits);
@@ -298,14 +306,7 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
            stat(collect(v, [&](const Run& r) { return number(r.metrics, "mean", "PA-MPJPE"); }), 1000, 1),
            stat(collect(v, [&](const Run& r) { return number(r.metrics, "mean", "AIDP"); }), 1, 2),
            stat(collect(v, [&](const Run& r) { return number(r.metrics, "mean", "id_coverage"); }), 100, 2)});
-      std::vector<double> x;
-      for (const auto& a : ca)
-        if (a) x.push_back(*a);
-      if (!x.empty()) {
-        double m = 0;
-        for (double a : x) m += a;
-        ca_order.emplace_back(m / double(x.size()), v);
-      }
+      if (const std::optional<double> m = mean_of(ca)) ca_order.emplace_back(*m, v);
     }
     if (t.rows.size() < 2) t.rows.clear();  // one variant is no ablation
     std::stable_sort(ca_order.begin(), ca_order.end());
@@ -548,10 +549,8 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
         }
       if (!m.empty()) per.emplace_back(v, m);
     }
-    auto mean = [](const std::vector<double>& x) {
-      double a = 0;
-      for (double y : x) a += y;
-      return x.empty() ? std::nan("") : a / double(x.size());
+    auto mean = [](const std::vector<double>& x) {  // NaN (a gap in the line) when empty
+      return mean_of(std::vector<std::optional<double>>(x.begin(), x.end())).value_or(std::nan(""));
     };
     const bool one_each =
         per.size() > 1 && std::all_of(per.begin(), per.end(), [](const auto& e) { return e.second.size() == 1; });
