@@ -103,14 +103,15 @@ int bench_stage1(std::span<const std::string> args) {
 }  // namespace
 
 int cmd_bench(std::span<const std::string> args) {
-  const std::string suites = "autodiff, smpl, splat, stage1, pipeline";
+  const std::string suites = "autodiff, smpl, splat, stage1, pipeline, register";
   if (args.empty() || args[0] == "--help" || args[0] == "-h") {
     std::cout << "usage: mvhr bench SUITE [options]\n\nRuns a benchmark suite and prints JSON results.\n\n"
                  "suites:\n  autodiff  the autodiff engine (mvhr bench autodiff --help)\n"
                  "  smpl      the SMPL body model (mvhr bench smpl --help)\n"
                  "  splat     the Gaussian splatting rasterizer (mvhr bench splat --help)\n"
                  "  stage1    one stage-1 training step (mvhr bench stage1 --help)\n"
-                 "  pipeline  feed-forward inference by number of views (mvhr bench pipeline --help)\n";
+                 "  pipeline  feed-forward inference by number of views (mvhr bench pipeline --help)\n"
+                 "  register  camera registration before fusion, metrics before/after (mvhr bench register --help)\n";
     return args.empty() ? 2 : 0;
   }
   if (args[0] == "autodiff") return bench_autodiff(args.subspan(1));
@@ -118,6 +119,7 @@ int cmd_bench(std::span<const std::string> args) {
   if (args[0] == "splat") return bench_splat(args.subspan(1));
   if (args[0] == "stage1") return bench_stage1(args.subspan(1));
   if (args[0] == "pipeline") return bench_pipeline(args.subspan(1));
+  if (args[0] == "register") return bench_register(args.subspan(1));
   throw UsageError("unknown benchmark suite '" + args[0] + "'; known: " + suites);
 }
 

@@ -49,6 +49,23 @@ SceneSample load_scene_sample(const std::string& dir, const DataOptions& data, c
   return sample_from_bundle(scene::read_bundle(dir), dir, data, fo);
 }
 
+std::vector<fusion::ViewInput> view_inputs(const SceneSample& s, const scene::SceneBundle& b) {
+  std::vector<fusion::ViewInput> inputs;
+  for (std::size_t v = 0; v < s.views.size(); ++v) {
+    const ViewData& vd = s.views[v];
+    fusion::ViewInput in;
+    in.camera = vd.camera;
+    in.width = vd.feature_width;
+    in.height = vd.feature_height;
+    in.depth = vd.depth;
+    in.confidence = b.views[v].backbone.channel("conf", s.dir + "/views/" + b.views[v].name + "/backbone.exr");
+    in.features = &vd.geo;
+    in.image = std::span<const float>(vd.image.data(), std::size_t(vd.image.numel()));
+    inputs.push_back(in);
+  }
+  return inputs;
+}
+
 SceneSample sample_from_bundle(const scene::SceneBundle& b, const std::string& dir, const DataOptions& data,
                                const fusion::AggregateOptions& fo) {
   SceneSample s;
@@ -58,9 +75,6 @@ SceneSample sample_from_bundle(const scene::SceneBundle& b, const std::string& d
   s.persons = b.persons;
   s.keypoints2d = b.keypoints2d;
   s.gt_cameras = b.gt_cameras;
-  std::vector<fusion::RowMatrixXf> feats(b.views.size());
-  std::vector<std::vector<float>> images(b.views.size());
-  std::vector<fusion::ViewInput> inputs;
   for (std::size_t v = 0; v < b.views.size(); ++v) {
     const scene::BundleView& bv = b.views[v];
     const geom::Camera& cam = b.cameras[v];
@@ -72,7 +86,6 @@ SceneSample sample_from_bundle(const scene::SceneBundle& b, const std::string& d
     const int W = cam.width, H = cam.height;
     vd.image = ad::Tensorf(ad::Shape{ad::Index(W) * H, 3});
     vd.mask = ad::Tensorf(ad::Shape{ad::Index(W) * H, 1});
-    images[v].resize(std::size_t(W) * H * 3);
     for (int i = 0; i < H; ++i)
       for (int j = 0; j < W; ++j) {
         const cv::Vec3b px = bv.image.at<cv::Vec3b>(i, j);  // RGB
@@ -80,7 +93,6 @@ SceneSample sample_from_bundle(const scene::SceneBundle& b, const std::string& d
         for (int c = 0; c < 3; ++c) {
           const float x = float(px[c]) / 255.f;
           vd.image[ad::Index(q) * 3 + c] = x;
-          images[v][q * 3 + std::size_t(c)] = x;
         }
         vd.mask[ad::Index(q)] = bv.instances(i, j) > 0 ? 1.f : 0.f;
       }
@@ -89,10 +101,10 @@ SceneSample sample_from_bundle(const scene::SceneBundle& b, const std::string& d
     vd.feature_height = bv.backbone.height;
     vd.depth = bv.backbone.channel("Z", where);
     const std::size_t n = std::size_t(vd.feature_width) * std::size_t(vd.feature_height);
-    feats[v].resize(Eigen::Index(n), Eigen::Index(geo.size()));
+    vd.geo.resize(Eigen::Index(n), Eigen::Index(geo.size()));
     for (std::size_t c = 0; c < geo.size(); ++c) {
       const std::vector<float>& ch = bv.backbone.channel(geo[c], where);
-      for (std::size_t q = 0; q < n; ++q) feats[v](Eigen::Index(q), Eigen::Index(c)) = ch[q];
+      for (std::size_t q = 0; q < n; ++q) vd.geo(Eigen::Index(q), Eigen::Index(c)) = ch[q];
     }
     // Pixels whose feature pixel is not lifted (low confidence: the sky) cannot be explained by any token.
     const std::vector<float>& conf = bv.backbone.channel("conf", where);
@@ -116,20 +128,12 @@ SceneSample sample_from_bundle(const scene::SceneBundle& b, const std::string& d
       }
       (group[0] == 'p' ? vd.pose : vd.app) = std::move(m);
     }
-    vd.geo = feats[v];
     s.views.push_back(std::move(vd));
   }
-  for (std::size_t v = 0; v < b.views.size(); ++v) {
-    const scene::BundleView& bv = b.views[v];
-    fusion::ViewInput in;
-    in.camera = b.cameras[v];
-    in.width = bv.backbone.width;
-    in.height = bv.backbone.height;
-    in.depth = s.views[v].depth;
-    in.confidence = bv.backbone.channel("conf", dir + "/views/" + bv.name + "/backbone.exr");
-    in.features = &feats[v];
-    in.image = images[v];
-    inputs.push_back(in);
+  std::vector<fusion::ViewInput> inputs = view_inputs(s, b);
+  if (fo.registration.enabled) {
+    const std::vector<geom::Camera> cams = fusion::register_views(inputs, fo.registration, &s.registration);
+    for (std::size_t v = 0; v < inputs.size(); ++v) inputs[v].camera = s.views[v].camera = cams[v];
   }
   const fusion::LiftedPoints pts = fusion::lift(inputs, float(data.min_confidence));
   s.tokens = fusion::aggregate(pts, fo, &s.stats);

@@ -54,7 +54,8 @@ struct SceneSample {
   fusion::TokenSet tokens;
   std::vector<std::int32_t> pair_i, pair_j;  // neighbour graph
   fusion::AggregateStats stats;
-  std::optional<geom::Sim3> frame;  // estimated → true world (synthetic)
+  fusion::RegisterReport registration;  // when fusion.registration is enabled
+  std::optional<geom::Sim3> frame;      // estimated → true world (synthetic)
   // Ground truth kept for stage 3's losses (empty when the bundle has none).
   std::vector<scene::GtPerson> persons;                                              // joints in metres, true world
   std::map<std::string, std::map<int, std::vector<scene::Keypoint2d>>> keypoints2d;  // view → person id → joints
@@ -88,6 +89,9 @@ std::vector<T> load_scenes_parallel(const std::string& dataset_dir, const std::v
   if (error) std::rethrow_exception(error);
   return out;
 }
+
+// The backbone inputs of a sample's views for fusion::lift / register_views (views into s and b's confidence).
+std::vector<fusion::ViewInput> view_inputs(const SceneSample& s, const scene::SceneBundle& b);
 
 // Reads, lifts and aggregates one bundle. Throws std::runtime_error naming the file (bundle validation) and
 // std::invalid_argument when its backbone maps have no geo.* channels.

@@ -704,6 +704,7 @@ std::map<std::string, std::string> model_config(const Stage3Options& o) {
   m.smpl_head = o.smpl_head;
   std::map<std::string, std::string> out;
   flatten(YAML::Load(to_yaml(m)), "", out);
+  std::erase_if(out, [](const auto& kv) { return kv.first.starts_with("fusion.registration."); });
   return out;
 }
 

@@ -1,5 +1,6 @@
 // mvhr bench pipeline end to end on a tiny generated scene: one result per view count, each an evenly spread
-// subset of the same scene's cameras, the per-stage times, and errors for bad --views.
+// subset of the same scene's cameras, the per-stage times, and errors for bad --views. mvhr bench register on a
+// tiny dataset: per-scene camera metrics before and after, and their means.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -43,6 +44,31 @@ TEST_F(CliTest, BenchPipelineUsesSubsetsOfOneScene) {
   const Result bad = run({"bench", "pipeline", "--views", "1,x"});
   EXPECT_EQ(bad.status, 2);
   EXPECT_THAT(bad.err, HasSubstr("--views: 'x' is not a count in 1..32"));
+}
+
+TEST_F(CliTest, BenchRegisterScoresTheCamerasBeforeAndAfter) {
+  const std::string cfg = write("synth.yaml",
+                                "synth:\n  scenes: 4\n  width: 128\n  height: 128\n  max_persons: 2\n"
+                                "  geo_channels: 4\n  pose_channels: 0\n  app_channels: 0\n  split: [0.5, 0, 0.5]\n");
+  const std::string data = (dir_ / "data").string(), out = (dir_ / "register.json").string();
+  Result r = run({"synth", "--config", cfg, "--out", data});
+  ASSERT_EQ(r.status, 0) << r.err;
+  r = run({"bench", "register", "--dataset", data, "--split", "test", "--iterations", "5", "--out", out});
+  ASSERT_EQ(r.status, 0) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(read_file(out));
+  ASSERT_EQ(j["scenes"].size(), 2u);
+  double before = 0;
+  for (const nlohmann::json& s : j["scenes"]) {
+    before += s["before"]["AE"].get<double>() / 2;
+    EXPECT_GT(s["iterations"].get<int>(), 0);
+    EXPECT_EQ(s["residuals"].size(), 3u);  // one count per blur level
+  }
+  EXPECT_NEAR(j["mean_before"]["AE"].get<double>(), before, 1e-9);
+  EXPECT_NEAR(j["AE_change"].get<double>(),
+              j["mean_after"]["AE"].get<double>() / j["mean_before"]["AE"].get<double>() - 1, 1e-9);
+  const Result bad = run({"bench", "register", "--dataset", data, "--blur", "2,x"});
+  EXPECT_EQ(bad.status, 2);
+  EXPECT_THAT(bad.err, HasSubstr("--blur: 'x' is not a blur in [0, 64]"));
 }
 
 }  // namespace

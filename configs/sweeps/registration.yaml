@@ -1,0 +1,14 @@
+# Registering the backbone's views before fusion (fusion.registration: depth and colour consistency of the lifted
+# pixels, no ground truth) in every stage, against the same chain without it:
+# mvhr sweep --config configs/sweeps/registration.yaml
+base: configs/sweeps/base.yaml
+out: runs/sweeps/registration
+cache: runs/sweeps/cache   # shared by the sweeps: the same base trains once for all of them
+threads: 2
+seeds: [0]
+variants:
+  unregistered: {}
+  registered:
+    stage1.fusion.registration.enabled: true
+    stage2.fusion.registration.enabled: true
+    stage3.fusion.registration.enabled: true
