@@ -9,6 +9,8 @@
 #include "apps/commands.h"
 #include "eval/alignment.h"
 #include "eval/metrics.h"
+#include "geom/se3.h"
+#include "train/config.h"
 #include "train/scene_data.h"
 #include "util/atomic_file.h"
 
@@ -18,16 +20,13 @@ int bench_register(std::span<const std::string> args) {
   ArgParser p("mvhr bench register",
               "Registers the views of every scene of a split (fusion.registration: depth and colour consistency\n"
               "of the lifted feature pixels, no ground truth) and scores the cameras before and after against\n"
-              "gt/cameras.json, with the default fusion.registration settings unless overridden here.");
+              "gt/cameras.json, with the default fusion.registration settings unless overridden here (key=value).");
   p.option("dataset", "DIR", "a dataset folder (mvhr synth)")
       .option("split", "NAME", "train | val | test", "test")
       .option("max-scenes", "N", "at most this many scenes (0 = all)", "0")
-      .option("blur", "LIST", "image blur per level in pixels, coarse to fine (default: the config default)")
-      .option("pixel-step", "PX",
-              "points on an image grid of this step (0 = the feature pixels; default: the config default)")
-      .option("iterations", "N", "Levenberg–Marquardt iterations per level (default: the config default)")
       .option("threads", "N", "threads (scenes in parallel)", "2")
-      .option("out", "FILE", "also write the JSON here");
+      .option("out", "FILE", "also write the JSON here")
+      .overrides("override a fusion.registration key, e.g. depth_sigma=0.05 blur_px=[4,2,1]");
   const ParsedArgs a = p.parse(args);
   if (a.help_requested()) return print_help(p);
   if (!a.has("dataset")) throw UsageError("--dataset is required");
@@ -35,32 +34,10 @@ int bench_register(std::span<const std::string> args) {
   if (threads < 1 || max_scenes < 0) throw UsageError("--threads >= 1, --max-scenes >= 0");
   fusion::AggregateOptions fo;  // the sample as fusion gives it, unregistered
   fusion::RegisterOptions ro;
-  ro.threads = 1;
-  if (a.has("iterations")) {
-    ro.iterations = int(a.get_int("iterations"));
-    if (ro.iterations < 1) throw UsageError("--iterations must be >= 1");
-  }
-  if (a.has("pixel-step")) {
-    ro.pixel_step = int(a.get_int("pixel-step"));
-    if (ro.pixel_step < 0 || ro.pixel_step > 64) throw UsageError("--pixel-step must be in 0..64");
-  }
-  if (a.has("blur")) {
-    ro.blur_px.clear();
-    std::stringstream in(a.get("blur"));
-    for (std::string tok; std::getline(in, tok, ',');) {
-      std::size_t used = 0;
-      double x = -1;
-      try {
-        x = std::stod(tok, &used);
-      } catch (...) {
-        used = 0;
-      }
-      if (used != tok.size() || !(x >= 0 && x <= 64))
-        throw UsageError("--blur: '" + tok + "' is not a blur in [0, 64]");
-      ro.blur_px.push_back(x);
-    }
-    if (ro.blur_px.empty()) throw UsageError("--blur: no levels given");
-  }
+  ConfigTree tree = parse_config_string("{}", "mvhr bench register");
+  apply_overrides(tree, a.overrides());
+  bind(tree, ro);
+  ro.threads = 1;  // scenes run in parallel instead
   train::DataOptions data;
   const std::string dir = a.get("dataset");
   const std::vector<std::string> names = train::read_split(dir, a.get("split"), int(max_scenes));
@@ -68,6 +45,7 @@ int bench_register(std::span<const std::string> args) {
   struct Row {
     eval::CameraMetrics before, after;
     fusion::RegisterReport report;
+    std::vector<double> view_before, view_after;  // per view: ∠ of R_v R_0ᵀ against the ground truth (deg)
   };
   std::vector<Row> rows = train::load_scenes_parallel<Row>(dir, names, [&](const std::string& scene_dir) {
     const scene::SceneBundle b = scene::read_bundle(scene_dir);
@@ -79,6 +57,15 @@ int bench_register(std::span<const std::string> args) {
     for (const auto& v : s.views) est.push_back(v.camera);
     r.before = eval::camera_metrics(est, s.gt_cameras, eval::align_cameras(est, s.gt_cameras));
     r.after = eval::camera_metrics(cams, s.gt_cameras, eval::align_cameras(cams, s.gt_cameras));
+    const auto& g = s.gt_cameras;
+    for (std::size_t v = 0; v < cams.size(); ++v) {
+      const Eigen::Matrix3d gt_rel = g[v].R * g[0].R.transpose();
+      auto error = [&](const std::vector<geom::Camera>& c) {
+        return geom::so3_log((c[v].R * c[0].R.transpose()) * gt_rel.transpose()).norm() * 180.0 / M_PI;
+      };
+      r.view_before.push_back(error(est));
+      r.view_after.push_back(error(cams));
+    }
     return r;
   });
   auto metrics_json = [](const eval::CameraMetrics& m) {
@@ -96,6 +83,7 @@ int bench_register(std::span<const std::string> args) {
                       {"iterations", r.report.iterations},
                       {"residuals", r.report.residuals},
                       {"accepted", r.report.accepted},
+                      {"view_rotation_error_deg", {{"before", r.view_before}, {"after", r.view_after}}},
                       {"check", {r.report.check_before, r.report.check_after}}});
     for (auto [m, x] : {std::pair{&mb, &r.before}, std::pair{&ma, &r.after}}) {
       m->AE += x->AE / double(rows.size());

@@ -20,7 +20,7 @@ constexpr std::array kCommands = {
                 &cmd_sweep},
     CommandInfo{"report", "the paper's tables (Markdown + CSV) from run folders, mean ± std over seeds", &cmd_report},
     CommandInfo{"eval", "score predictions.json against ground-truth bundles (cameras, MPJPE, AIDP)", &cmd_eval},
-    CommandInfo{"bench", "benchmark suites printed as JSON (autodiff, splat, smpl)", &cmd_bench},
+    CommandInfo{"bench", "benchmark suites printed as JSON (autodiff, smpl, splat, stage1, pipeline, register)", &cmd_bench},
     CommandInfo{"smpl", "pose an SMPL-layout body model (JSON/OBJ/PLY out); write the generated test body", &cmd_smpl},
     CommandInfo{"render", "render a 3DGS .ply from a camera of a cameras.json to EXR/PNG", &cmd_render},
     CommandInfo{"ckpt", "checkpoint tools: export parameters as .npz, list tensors", &cmd_ckpt},

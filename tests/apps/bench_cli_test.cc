@@ -53,7 +53,7 @@ TEST_F(CliTest, BenchRegisterScoresTheCamerasBeforeAndAfter) {
   const std::string data = (dir_ / "data").string(), out = (dir_ / "register.json").string();
   Result r = run({"synth", "--config", cfg, "--out", data});
   ASSERT_EQ(r.status, 0) << r.err;
-  r = run({"bench", "register", "--dataset", data, "--split", "test", "--iterations", "5", "--out", out});
+  r = run({"bench", "register", "--dataset", data, "--split", "test", "--out", out, "iterations=5"});
   ASSERT_EQ(r.status, 0) << r.err;
   const nlohmann::json j = nlohmann::json::parse(read_file(out));
   ASSERT_EQ(j["scenes"].size(), 2u);
@@ -66,9 +66,9 @@ TEST_F(CliTest, BenchRegisterScoresTheCamerasBeforeAndAfter) {
   EXPECT_NEAR(j["mean_before"]["AE"].get<double>(), before, 1e-9);
   EXPECT_NEAR(j["AE_change"].get<double>(),
               j["mean_after"]["AE"].get<double>() / j["mean_before"]["AE"].get<double>() - 1, 1e-9);
-  const Result bad = run({"bench", "register", "--dataset", data, "--blur", "2,x"});
+  const Result bad = run({"bench", "register", "--dataset", data, "blur_px=[2,-1]"});
   EXPECT_EQ(bad.status, 2);
-  EXPECT_THAT(bad.err, HasSubstr("--blur: 'x' is not a blur in [0, 64]"));
+  EXPECT_THAT(bad.err, HasSubstr("blur_px"));
 }
 
 }  // namespace
