@@ -529,7 +529,8 @@ struct InferredScene {
   nlohmann::json timing;
 };
 
-// Reconstruction (lifting, aggregation, sampling, the first decode) of a bundle, with its time in seconds.
+// Reconstruction (lifting, aggregation, sampling, the first decode) of a bundle, with its time in seconds (the
+// registration of the views, when on, included: infer_scene moves it to refinement).
 std::pair<Stage2Scene, double> reconstruct(const Stage3Options& o, const Stage2Options& o2,
                                            const scene::SceneBundle& bundle, const std::string& dir) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -543,6 +544,9 @@ InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& bo
   using clock = std::chrono::steady_clock;
   auto secs = [](clock::time_point a, clock::time_point b) { return std::chrono::duration<double>(b - a).count(); };
   InferredScene r;
+  // Registering the views (fusion.registration) refines the cameras: timed as refinement, not reconstruction.
+  const double registration_s = c.s1.sample.registration.seconds;
+  reconstruction_s -= registration_s;
   const auto t1 = clock::now();
   r.scene = make_stage3_scene(o2, std::move(c), m.base, tape, o.instances, no_scl_seed(o));
   const auto t2 = clock::now();
@@ -563,8 +567,8 @@ InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& bo
                {{"reconstruction", reconstruction_s},
                 {"segmentation", secs(t1, t2)},
                 {"regression", secs(t2, t3)},
-                {"refinement", secs(t3, t4)}}},
-              {"total_s", reconstruction_s + secs(t1, t4)},
+                {"refinement", registration_s + secs(t3, t4)}}},
+              {"total_s", reconstruction_s + registration_s + secs(t1, t4)},
               {"peak_rss_mb", peak_rss_mb()}};
   return r;
 }
@@ -953,7 +957,9 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
     attach_ground_truth(s, bundle.persons, bundle.keypoints2d, bundle.gt_cameras, bundle.frame);
     std::vector<geom::Camera> est;
     for (const ViewData& v : s.views) est.push_back(v.camera);
-    write_predictions(raw_dir + "/" + s.name, s, est, persons_json(r.persons), false);
+    // The backbone's cameras as they came (before fusion.registration and test-time refinement; view 0, the
+    // frame, is never moved, so the persons stay where they are).
+    write_predictions(raw_dir + "/" + s.name, s, bundle.cameras, persons_json(r.persons), false);
     write_predictions(tri_dir + "/" + s.name, s, est, triangulation_persons(s, o.keypoint_noise_px, rng), false);
     {  // the association oracle: persons pooled over the 3D labels (mask majority), as in training
       tape.reset();
@@ -998,14 +1004,20 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
        << cell(num(m0, "s-TE"), 1, 3) << " | " << cell(num(m0, "s-CCA@10"), 1, 2) << " | "
        << cell(num(m0, "AUC@10"), 1, 2) << " |\n";
   };
-  if (o.refine.test_time) {
-    row("ours (test-time refined cameras)", ours);
+  const bool registered = o.fusion.registration.enabled;
+  if (o.refine.test_time || registered) {
+    row(registered && o.refine.test_time ? "ours (registered and test-time refined cameras)"
+        : registered                     ? "ours (cameras registered before fusion)"
+                                         : "ours (test-time refined cameras)",
+        ours);
     row("ours, backbone cameras", before);
   } else {
     row("ours (backbone cameras; test-time refinement off)", ours);
   }
   row("ours, pooled over the 3D labels (association oracle)", lab);
-  row("triangulation of noisy 2D keypoints (DLT, backbone cameras)", tri);
+  row(registered ? "triangulation of noisy 2D keypoints (DLT, registered cameras)"
+                 : "triangulation of noisy 2D keypoints (DLT, backbone cameras)",
+      tri);
   {  // feed-forward time per scene, from the timings above (test-time refinement apart)
     double ff = 0, refine = 0, peak = 0;
     for (const nlohmann::json& t : timings) {

@@ -8,9 +8,14 @@
 #include "eval/metrics.h"
 #include "fusion/register.h"
 #include "scene/synth.h"
+#include "smpl/model_io.h"
 #include "smpl/test_body.h"
 #include "train/scene_data.h"
 #include "train/stage3.h"
+
+#include <unistd.h>
+#include <filesystem>
+#include <nlohmann/json.hpp>
 
 namespace mvhr {
 namespace {
@@ -118,6 +123,38 @@ TEST(Registration, IsAnInputStepNotAModelKey) {
   EXPECT_EQ(reg.views[0].camera.R, plain.views[0].camera.R);
   EXPECT_GT((reg.views[1].camera.R - plain.views[1].camera.R).norm(), 1e-6);
   EXPECT_GT(reg.registration.iterations, 0);
+}
+
+TEST(Registration, InferenceTimesItAsRefinement) {
+  namespace fs = std::filesystem;
+  const fs::path d = fs::temp_directory_path() / ("mvhr_registration_test_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  scene::SynthOptions so = four_views();
+  so.scenes = 1;
+  so.width = so.height = 128;
+  so.split = {1, 0, 0};
+  so.pose_channels = so.app_channels = 2;
+  const smpl::SmplModelData body = smpl::make_test_body();
+  smpl::write_smpl_model((d / "test_body.npz").string(), body, false);
+  scene::generate_dataset(so, body, d.string(), "test", "h");
+  const std::string dir = (d / scene::synth_scene_name(0)).string();
+  const scene::SceneBundle b = train::Pipeline::read(dir);
+  train::Stage3Options o;
+  o.data.dir = d.string();
+  o.refine.test_time = false;
+  const nlohmann::json off = train::Pipeline(o, "").run(b, dir, "").timing;
+  o.fusion.registration.enabled = true;
+  const nlohmann::json on = train::Pipeline(o, "").run(b, dir, "").timing;
+  fs::remove_all(d);
+  const double refine_off = off["stages_s"]["refinement"].get<double>();
+  const double refine_on = on["stages_s"]["refinement"].get<double>();
+  EXPECT_LT(refine_off, 1e-3);  // nothing to refine
+  // The registration (tens of milliseconds here) is refinement; reconstruction stays the feed-forward part.
+  EXPECT_GT(refine_on, 10 * std::max(refine_off, 1e-4));
+  EXPECT_LT(on["stages_s"]["reconstruction"].get<double>(), refine_on);
+  double sum = 0;
+  for (const auto& [k, v] : on["stages_s"].items()) sum += v.get<double>();
+  EXPECT_NEAR(on["total_s"].get<double>(), sum, 1e-9);
 }
 
 }  // namespace
