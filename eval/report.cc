@@ -196,12 +196,26 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
                                ": no run folder (one holding metrics.json, association.json or "
                                "human_confidence.json) found there");
   }
-  // Variants in order of first appearance, with their runs and a footnote number.
+  // Variants in order of first appearance — or, when every run comes from one sweep file, in that file's order
+  // (sweep_run.json's variant_index) — with their runs and a footnote number.
   std::vector<std::string> order;
   std::map<std::string, std::vector<const Run*>> by;
   for (const Run& r : runs) {
     if (!by.count(r.variant)) order.push_back(r.variant);
     by[r.variant].push_back(&r);
+  }
+  {
+    std::set<std::string> sources;
+    bool indexed = true;
+    for (const Run& r : runs) {
+      indexed = indexed && r.sweep.contains("variant_index") && r.sweep["variant_index"].is_number_integer() &&
+                r.sweep.contains("sweep") && r.sweep["sweep"].is_string();
+      if (indexed) sources.insert(r.sweep["sweep"].get<std::string>());
+    }
+    if (indexed && sources.size() == 1)
+      std::stable_sort(order.begin(), order.end(), [&](const std::string& a, const std::string& b) {
+        return by[a].front()->sweep["variant_index"].get<int>() < by[b].front()->sweep["variant_index"].get<int>();
+      });
   }
   std::map<std::string, int> note;
   for (std::size_t k = 0; k < order.size(); ++k) note[order[k]] = int(k + 1);

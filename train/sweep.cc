@@ -396,6 +396,8 @@ void finish_task(const SweepPlan& plan, const SweepTask& task, double seconds) {
     j["metrics_from"] = src;
   }
   j["variant"] = run.variant;
+  for (std::size_t k = 0; k < plan.spec.variants.size(); ++k)  // the sweep file's order, for mvhr report
+    if (plan.spec.variants[k].name == run.variant) j["variant_index"] = k;
   j["seed"] = run.seed;
   j["sweep"] = plan.spec.source;
   j["base"] = plan.spec.base;

@@ -155,6 +155,33 @@ TEST(Report, AblationRuntimeStudyAndPlots) {
               HasSubstr("training log not found: `" + root + "/cache/s3a/log.jsonl`"));
 }
 
+TEST(Report, VariantsOfOneSweepFollowItsFile) {
+  const std::string root = tmp("order");
+  fs::remove_all(root);
+  // Folder order (alphabetical) is b, a, c reversed in the sweep file: c first, then a, then b.
+  const std::vector<std::pair<std::string, int>> runs = {{"a", 1}, {"b", 2}, {"c", 0}};
+  for (const auto& [v, k] : runs) {
+    put(root + "/sweep/" + v + "_seed0/metrics.json", metrics(0.3));
+    put(root + "/sweep/" + v + "_seed0/sweep_run.json",
+        R"({"variant": ")" + v + R"(", "variant_index": )" + std::to_string(k) + R"(, "sweep": "s.yaml"})");
+  }
+  write_report({root + "/sweep"}, root + "/r.md");
+  const std::string md = read_file(root + "/r.md");
+  const std::size_t c = md.find("| c [^1]"), a = md.find("| a [^2]"), b = md.find("| b [^3]");
+  ASSERT_NE(c, std::string::npos) << md;
+  ASSERT_NE(a, std::string::npos) << md;
+  ASSERT_NE(b, std::string::npos) << md;
+  EXPECT_LT(c, a);
+  EXPECT_LT(a, b);
+  // Runs of two sweep files keep the order they were found in.
+  put(root + "/sweep/b_seed0/sweep_run.json", R"({"variant": "b", "variant_index": 2, "sweep": "other.yaml"})");
+  write_report({root + "/sweep"}, root + "/r.md");
+  const std::string md2 = read_file(root + "/r.md");
+  EXPECT_LT(md2.find("| a [^1]"), md2.find("| b [^2]"));
+  EXPECT_LT(md2.find("| b [^2]"), md2.find("| c [^3]"));
+  fs::remove_all(root);
+}
+
 TEST(Report, ErrorsNameThePath) {
   const std::string root = tmp("bad");
   fs::remove_all(root);

@@ -150,6 +150,7 @@ TEST_F(SweepPlanTest, MarkersDecideWhatIsDoneAndRunsCheckTheirStages) {
   EXPECT_TRUE(task_done(p, rt));
   EXPECT_TRUE(fs::exists(run.dir + "/human_confidence.json"));
   EXPECT_TRUE(fs::exists(run.dir + "/association.json"));
+  EXPECT_THAT(read_file(run.dir + "/sweep_run.json"), HasSubstr("\"variant_index\": 0"));  // report order
   const SweepPlan other = plan("  a: {stage3.train.steps: 4}\n");
   EXPECT_FALSE(task_done(other, other.task("run:a_seed0"))) << "same run name, another stage 3: not done";
   // A stage folder with a checkpoint resumes; one without is started again.
