@@ -32,8 +32,8 @@ struct RegisterOptions {
   double min_confidence = 0.1;                    // feature pixels below this are not used
   int pixel_step = 0;               // points on an image grid of this step, depth interpolated (0 = the feature pixels)
   double smooth_tolerance = 0.25;   // interpolated points: the 4 feature depths' spread / min at most this
-  double prior_rotation_deg = 5.0;  // prior std of a correction's rotation
-  double prior_translation = 0.1;   // prior std of its translation (estimated-frame units)
+  double prior_rotation_deg = 1.0;  // prior std of a correction's rotation: the backbone's expected error
+  double prior_translation = 0.02;  // prior std of its translation (estimated-frame units; mean depth 1)
   int threads = 1;
   template <class V>
   void visit(V& v) {
@@ -51,8 +51,10 @@ struct RegisterOptions {
       InRange{0, 64});
     v("smooth_tolerance", smooth_tolerance, "interpolated points need (max − min) / min of the 4 depths below this",
       Positive{});
-    v("prior_rotation_deg", prior_rotation_deg, "prior std of a correction's rotation (deg)", Positive{});
-    v("prior_translation", prior_translation, "prior std of a correction's translation (frame units)", Positive{});
+    v("prior_rotation_deg", prior_rotation_deg,
+      "prior std of a correction's rotation (deg): the backbone's expected camera error", Positive{});
+    v("prior_translation", prior_translation,
+      "prior std of a correction's translation (frame units, mean depth 1): the backbone's expected error", Positive{});
     v("threads", threads, "Ceres threads", InRange{1, 256});
   }
   std::string validate() const { return blur_px.empty() ? "blur_px must list at least one level" : ""; }

@@ -74,7 +74,7 @@ TEST(Registration, LeavesExactCamerasWhereTheyAre) {
   const Scored r = register_scene(so, 1);
   EXPECT_LT(r.before.AE, 1e-6);
   // The depth noise (1 %) still pulls on the solution, along the nearly flat direction where a camera's rotation
-  // and a sideways move of it look alike from 4–6 m: 0.29° and 1.2 cm here (0.22° at stride 1, so not the
+  // and a sideways move of it look alike from 4–6 m: 0.28° and 1.2 cm here (0.22° at stride 1, so not the
   // feature pixels' sampling), a quarter of the default noise.
   EXPECT_LT(r.after.AE, 0.4);
   EXPECT_LT(r.after.sTE, 0.02);
