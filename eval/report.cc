@@ -301,7 +301,7 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
     Table t{"Ablation (all persons)",
             "",
             "ablation",
-            {"variant", "overrides", "CA-MPJPE (mm)", "PA-MPJPE (mm)", "AIDP", "id_coverage"},
+            {"variant", "overrides", "CA-MPJPE (mm)", "PA-MPJPE (mm)", "matched", "missed", "AIDP", "id_coverage"},
             {}};
     std::vector<std::pair<double, std::string>> ca_order;
     for (const std::string& v : order) {
@@ -318,6 +318,8 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
       t.rows.push_back(
           {label(v), ov.empty() ? "(base)" : ov, stat(ca, 1000, 1),
            stat(collect(v, [&](const Run& r) { return number(r.metrics, "mean", "PA-MPJPE"); }), 1000, 1),
+           stat(collect(v, [&](const Run& r) { return number(r.metrics, "mean", "persons_matched"); }), 1, 2),
+           stat(collect(v, [&](const Run& r) { return number(r.metrics, "mean", "persons_missed"); }), 1, 2),
            stat(collect(v, [&](const Run& r) { return number(r.metrics, "mean", "AIDP"); }), 1, 2),
            stat(collect(v, [&](const Run& r) { return number(r.metrics, "mean", "id_coverage"); }), 100, 2)});
       if (const std::optional<double> m = mean_of(ca)) ca_order.emplace_back(*m, v);
@@ -326,8 +328,9 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
     std::stable_sort(ca_order.begin(), ca_order.end());
     if (ca_order.size() >= 2) {
       t.note =
-          "From each run's sweep_run.json and metrics.json (feed-forward inference on the test split). AIDP and "
-          "id_coverage in %. By CA-MPJPE, lowest first: ";
+          "From each run's sweep_run.json and metrics.json (feed-forward inference on the test split). MPJPE is over "
+          "the matched persons only, so a variant that misses more people can score lower: matched and missed are "
+          "ground-truth persons per scene. AIDP and id_coverage in %. By CA-MPJPE, lowest first: ";
       for (std::size_t k = 0; k < ca_order.size(); ++k) {
         std::ostringstream os;
         os.setf(std::ios::fixed);

@@ -31,7 +31,7 @@ void put(const std::string& path, const std::string& text) {
 
 std::string metrics(double ca) {
   return R"({"mean": {"CA-MPJPE": )" + std::to_string(ca) +
-         R"(, "AE": 1.5, "s-TE": 0.05, "s-CCA@10": 1, "AUC@10": 0.9},
+         R"(, "persons_matched": 2.5, "persons_missed": 0.5, "AE": 1.5, "s-TE": 0.05, "s-CCA@10": 1, "AUC@10": 0.9},
             "mean_non_severe": {"CA-MPJPE": )" +
          std::to_string(ca) + R"(, "GA-MPJPE": 0.1, "PA-MPJPE": 0.05},
             "mean_severe": {"CA-MPJPE": null}})";
@@ -110,6 +110,8 @@ TEST(Report, AblationRuntimeStudyAndPlots) {
   EXPECT_THAT(md, HasSubstr("## Ablation"));
   EXPECT_THAT(md, HasSubstr("| no_scl [^2] | `stage3.instances=no_scl` | 250.0 |"));
   EXPECT_THAT(md, HasSubstr("| full [^1] | (base) | 300.0 |"));
+  EXPECT_THAT(md, HasSubstr("| 2.50 | 0.50 |"));  // matched and missed persons per scene beside the MPJPE
+  EXPECT_THAT(md, HasSubstr("MPJPE is over the matched persons only"));
   EXPECT_THAT(md, HasSubstr("lowest first: no_scl (250) < full (300)."));
   EXPECT_THAT(md, HasSubstr("| `" + root + "/bench.json` | 4 | 0.040 | 0.050 | 0.001 | 0.100 | 2.50 | 140 |"));
   for (const char* png : {"report_loss_stage1.png", "report_loss_stage3.png", "report_pr.png", "report_runtime.png",
