@@ -126,10 +126,13 @@ int bench_pipeline(std::span<const std::string> args) {
     std::map<std::string, std::vector<double>> stages;
     std::vector<double> totals;
     int persons = 0;
+    long long tokens = 0, human_tokens = 0;
     for (long long r = 0; r < warmup + reps; ++r) {
       const train::PipelineOutput out = pipe->run(bundle, bundle_dir, "");
       if (r < warmup) continue;
       persons = out.persons;
+      tokens = out.timing["tokens"].get<long long>();
+      human_tokens = out.timing["human_tokens"].get<long long>();
       totals.push_back(out.timing["total_s"].get<double>());
       for (const auto& [k, v] : out.timing["stages_s"].items()) stages[k].push_back(v.get<double>());
     }
@@ -143,6 +146,8 @@ int bench_pipeline(std::span<const std::string> args) {
                        {"stages_s", st},
                        {"total_s", t},
                        {"persons", persons},
+                       {"tokens", tokens},
+                       {"human_tokens", human_tokens},
                        {"peak_rss_mb", peak_rss_mb()}});
     std::cerr << "pipeline: " << V << " views: " << t << " s\n";
   }

@@ -44,56 +44,72 @@ TokenSet aggregate(const LiftedPoints& pts, const AggregateOptions& o, Aggregate
   for (Eigen::Index i = 0; i < N; ++i) cells[cell_of(pts.x.row(i).transpose(), o.sigma)].push_back(std::int32_t(i));
   const Grid coarse = make_grid(pts.x, 3 * o.sigma);
   const double r2 = 9 * o.sigma * o.sigma, inv2s2 = 1.0 / (2 * o.sigma * o.sigma);
+  // Each seed on its own (in parallel; every seed's sums run in a fixed order), then the kept ones compacted in
+  // cell order.
+  std::vector<const std::vector<std::int32_t>*> seeds;
+  seeds.reserve(cells.size());
+  for (const auto& [key, members] : cells) seeds.push_back(&members);
+  const Eigen::Index S = Eigen::Index(seeds.size());
   TokenSet t;
-  t.p.resize(Eigen::Index(cells.size()), 3);
-  t.f.resize(Eigen::Index(cells.size()), F);
-  t.c.resize(Eigen::Index(cells.size()));
-  t.weight.resize(Eigen::Index(cells.size()));
-  Eigen::Index k = 0;
-  std::int64_t dropped = 0;
-  Eigen::VectorXd facc(F);
-  for (const auto& [key, members] : cells) {
-    Eigen::Vector3d s = Eigen::Vector3d::Zero();
-    double csum = 0;
-    for (std::int32_t j : members) {
-      s += double(pts.c[j]) * pts.x.row(j).transpose().cast<double>();
-      csum += pts.c[j];
-    }
-    if (!(csum > 0)) {
-      ++dropped;
-      continue;
-    }
-    s /= csum;
-    const double ci = csum / double(members.size());
-    const CellKey cc = cell_of(s.cast<float>(), 3 * o.sigma);
-    Eigen::Vector3d pacc = Eigen::Vector3d::Zero();
-    facc.setZero();
-    double wsum = 0;
-    for (std::int64_t dx = -1; dx <= 1; ++dx)
-      for (std::int64_t dy = -1; dy <= 1; ++dy)
-        for (std::int64_t dz = -1; dz <= 1; ++dz) {
-          const auto it = coarse.find({cc.x + dx, cc.y + dy, cc.z + dz});
-          if (it == coarse.end()) continue;
-          for (std::int32_t j : it->second) {
-            const Eigen::Vector3d xj = pts.x.row(j).transpose().cast<double>();
-            const double d2 = (xj - s).squaredNorm();
-            if (d2 > r2) continue;
-            const double w = ci * double(pts.c[j]) * std::exp(-d2 * inv2s2);
-            wsum += w;
-            pacc += w * xj;
-            facc += w * pts.f.row(j).transpose().cast<double>();
+  t.p.resize(S, 3);
+  t.f.resize(S, F);
+  t.c.resize(S);
+  t.weight.resize(S);
+  std::vector<char> kept(seeds.size(), 0);
+#pragma omp parallel if (S > 256)
+  {
+    Eigen::VectorXd facc(F);
+#pragma omp for schedule(dynamic, 64)
+    for (Eigen::Index i = 0; i < S; ++i) {
+      const std::vector<std::int32_t>& members = *seeds[std::size_t(i)];
+      Eigen::Vector3d s = Eigen::Vector3d::Zero();
+      double csum = 0;
+      for (std::int32_t j : members) {
+        s += double(pts.c[j]) * pts.x.row(j).transpose().cast<double>();
+        csum += pts.c[j];
+      }
+      if (!(csum > 0)) continue;
+      s /= csum;
+      const double ci = csum / double(members.size());
+      const CellKey cc = cell_of(s.cast<float>(), 3 * o.sigma);
+      Eigen::Vector3d pacc = Eigen::Vector3d::Zero();
+      facc.setZero();
+      double wsum = 0;
+      for (std::int64_t dx = -1; dx <= 1; ++dx)
+        for (std::int64_t dy = -1; dy <= 1; ++dy)
+          for (std::int64_t dz = -1; dz <= 1; ++dz) {
+            const auto it = coarse.find({cc.x + dx, cc.y + dy, cc.z + dz});
+            if (it == coarse.end()) continue;
+            for (std::int32_t j : it->second) {
+              const Eigen::Vector3d xj = pts.x.row(j).transpose().cast<double>();
+              const double d2 = (xj - s).squaredNorm();
+              if (d2 > r2) continue;
+              const double w = ci * double(pts.c[j]) * std::exp(-d2 * inv2s2);
+              wsum += w;
+              pacc += w * xj;
+              facc += w * pts.f.row(j).transpose().cast<double>();
+            }
           }
-        }
-    if (!(wsum >= o.min_weight) || !(wsum > 0)) {
-      ++dropped;
-      continue;
+      if (!(wsum >= o.min_weight) || !(wsum > 0)) continue;
+      t.p.row(i) = (pacc / wsum).cast<float>().transpose();
+      t.f.row(i) = (facc / wsum).cast<float>().transpose();
+      t.c[i] = float(ci);
+      t.weight[i] = float(wsum);
+      kept[std::size_t(i)] = 1;
     }
-    t.p.row(k) = (pacc / wsum).cast<float>().transpose();
-    t.f.row(k) = (facc / wsum).cast<float>().transpose();
-    t.c[k] = float(ci);
-    t.weight[k] = float(wsum);
+  }
+  Eigen::Index k = 0;
+  for (Eigen::Index i = 0; i < S; ++i) {
+    if (!kept[std::size_t(i)]) continue;
+    if (k != i) {
+      t.p.row(k) = t.p.row(i);
+      t.f.row(k) = t.f.row(i);
+      t.c[k] = t.c[i];
+      t.weight[k] = t.weight[i];
+    }
     ++k;
   }
+  const std::int64_t dropped = std::int64_t(S - k);
   t.p.conservativeResize(k, 3);
   t.f.conservativeResize(k, F);
   t.c.conservativeResize(k);

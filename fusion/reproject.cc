@@ -1,5 +1,6 @@
 #include "fusion/reproject.h"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -23,35 +24,60 @@ Samples sample_views(const Eigen::MatrixX3f& p, std::span<const std::int32_t> to
     if (C >= 0 && c != C) throw std::invalid_argument("sample_views: views have different map channel counts");
     C = c;
   }
-  Samples s;
-  std::vector<float> rows;
-  std::vector<float> buf;
-  for (std::int32_t t : tokens) {
+  for (std::int32_t t : tokens)
     if (t < 0 || t >= p.rows()) throw std::invalid_argument("sample_views: token index out of range");
-    const Eigen::Vector3d x = p.row(t).transpose().cast<double>();
-    for (std::size_t v = 0; v < views.size(); ++v) {
-      const SampleView& V = views[v];
-      const Eigen::Vector3d xc = V.camera.to_camera(x);
-      if (!(xc.z() > geom::kNearPlane)) continue;
-      const double u = V.camera.fx * xc.x() / xc.z() + V.camera.cx, w = V.camera.fy * xc.y() / xc.z() + V.camera.cy;
-      if (u < 0 || w < 0 || u >= V.camera.width || w >= V.camera.height) continue;
-      const double fu = u * V.width / V.camera.width, fw = w * V.height / V.camera.height;
-      float D = 0;
-      sample_bilinear(V.depth, V.width, V.height, 1, fu, fw, &D);
-      if (!(std::abs(xc.z() - double(D)) < eps * xc.z())) continue;
-      s.token.push_back(t);
-      s.view.push_back(std::int32_t(v));
-      s.uv.emplace_back(float(u), float(w));
-      for (const RowMatrixXf* m : V.maps) {
-        buf.resize(std::size_t(m->cols()));
-        sample_bilinear(std::span<const float>(m->data(), std::size_t(m->size())), V.width, V.height, int(m->cols()),
-                        fu, fw, buf.data());
-        rows.insert(rows.end(), buf.begin(), buf.end());
+  // Tokens in chunks, each chunk's samples on its own (in parallel), then joined in token order.
+  struct Chunk {
+    std::vector<std::int32_t> token, view;
+    std::vector<Eigen::Vector2f> uv;
+    std::vector<float> rows;
+  };
+  constexpr std::size_t kChunk = 256;
+  const std::size_t nchunks = (tokens.size() + kChunk - 1) / kChunk;
+  std::vector<Chunk> chunks(nchunks);
+#pragma omp parallel for schedule(dynamic, 1) if (nchunks > 1)
+  for (std::size_t ci = 0; ci < nchunks; ++ci) {
+    Chunk& out = chunks[ci];
+    const std::size_t end = std::min(tokens.size(), (ci + 1) * kChunk);
+    for (std::size_t k = ci * kChunk; k < end; ++k) {
+      const std::int32_t t = tokens[k];
+      const Eigen::Vector3d x = p.row(t).transpose().cast<double>();
+      for (std::size_t v = 0; v < views.size(); ++v) {
+        const SampleView& V = views[v];
+        const Eigen::Vector3d xc = V.camera.to_camera(x);
+        if (!(xc.z() > geom::kNearPlane)) continue;
+        const double u = V.camera.fx * xc.x() / xc.z() + V.camera.cx, w = V.camera.fy * xc.y() / xc.z() + V.camera.cy;
+        if (u < 0 || w < 0 || u >= V.camera.width || w >= V.camera.height) continue;
+        const double fu = u * V.width / V.camera.width, fw = w * V.height / V.camera.height;
+        float D = 0;
+        sample_bilinear(V.depth, V.width, V.height, 1, fu, fw, &D);
+        if (!(std::abs(xc.z() - double(D)) < eps * xc.z())) continue;
+        out.token.push_back(t);
+        out.view.push_back(std::int32_t(v));
+        out.uv.emplace_back(float(u), float(w));
+        for (const RowMatrixXf* m : V.maps) {
+          const std::size_t at = out.rows.size();
+          out.rows.resize(at + std::size_t(m->cols()));
+          sample_bilinear(std::span<const float>(m->data(), std::size_t(m->size())), V.width, V.height, int(m->cols()),
+                          fu, fw, out.rows.data() + at);
+        }
       }
     }
   }
-  s.g = RowMatrixXf(Eigen::Index(s.token.size()), std::max<Eigen::Index>(C, 0));
-  if (!rows.empty()) std::copy(rows.begin(), rows.end(), s.g.data());
+  Samples s;
+  std::size_t total = 0;
+  for (const Chunk& c : chunks) total += c.token.size();
+  s.token.reserve(total);
+  s.view.reserve(total);
+  s.uv.reserve(total);
+  s.g = RowMatrixXf(Eigen::Index(total), std::max<Eigen::Index>(C, 0));
+  float* g = s.g.data();
+  for (const Chunk& c : chunks) {
+    s.token.insert(s.token.end(), c.token.begin(), c.token.end());
+    s.view.insert(s.view.end(), c.view.begin(), c.view.end());
+    s.uv.insert(s.uv.end(), c.uv.begin(), c.uv.end());
+    g = std::copy(c.rows.begin(), c.rows.end(), g);
+  }
   return s;
 }
 

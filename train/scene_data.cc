@@ -66,6 +66,68 @@ std::vector<fusion::ViewInput> view_inputs(const SceneSample& s, const scene::Sc
   return inputs;
 }
 
+namespace {
+
+// One view of a bundle as the stages read it (images as floats, masks, feature groups).
+ViewData view_data(const scene::BundleView& bv, const geom::Camera& cam, const std::string& where,
+                   const DataOptions& data) {
+  const std::vector<std::string> geo = bv.backbone.group("geo.");
+  if (geo.empty()) throw std::invalid_argument(where + ": no geo.NNN channels");
+  ViewData vd;
+  vd.camera = cam;
+  const int W = cam.width, H = cam.height;
+  vd.image = ad::Tensorf(ad::Shape{ad::Index(W) * H, 3});
+  vd.mask = ad::Tensorf(ad::Shape{ad::Index(W) * H, 1});
+  for (int i = 0; i < H; ++i) {
+    const cv::Vec3b* row = bv.image.ptr<cv::Vec3b>(i);  // RGB
+    float* im = vd.image.data() + ad::Index(i) * W * 3;
+    for (int j = 0; j < W; ++j)
+      for (int c = 0; c < 3; ++c) im[j * 3 + c] = float(row[j][c]) / 255.f;
+  }
+  // The instance map is column-major: walk it down its columns.
+  for (int j = 0; j < W; ++j) {
+    const std::uint16_t* col = bv.instances.data() + ad::Index(j) * H;
+    for (int i = 0; i < H; ++i) vd.mask[ad::Index(i) * W + j] = col[i] > 0 ? 1.f : 0.f;
+  }
+  vd.instances = bv.instances;
+  vd.feature_width = bv.backbone.width;
+  vd.feature_height = bv.backbone.height;
+  vd.depth = bv.backbone.channel("Z", where);
+  const std::size_t n = std::size_t(vd.feature_width) * std::size_t(vd.feature_height);
+  vd.geo.resize(Eigen::Index(n), Eigen::Index(geo.size()));
+  for (std::size_t c = 0; c < geo.size(); ++c) {
+    const std::vector<float>& ch = bv.backbone.channel(geo[c], where);
+    for (std::size_t q = 0; q < n; ++q) vd.geo(Eigen::Index(q), Eigen::Index(c)) = ch[q];
+  }
+  // Pixels whose feature pixel is not lifted (low confidence: the sky) cannot be explained by any token.
+  const std::vector<float>& conf = bv.backbone.channel("conf", where);
+  vd.valid = ad::Tensorf(ad::Shape{ad::Index(W) * H, 1});
+  double nvalid = 0;
+  for (int i = 0; i < H; ++i) {
+    const int fi = std::min(vd.feature_height - 1, i * vd.feature_height / H);
+    const float* crow = conf.data() + std::size_t(fi) * std::size_t(vd.feature_width);
+    float* out = vd.valid.data() + ad::Index(i) * W;
+    for (int j = 0; j < W; ++j) {
+      const int fj = std::min(vd.feature_width - 1, j * vd.feature_width / W);
+      out[j] = crow[fj] >= data.min_confidence;
+      nvalid += out[j];
+    }
+  }
+  vd.valid_fraction = nvalid / (double(W) * H);
+  for (const char* group : {"pose.", "app."}) {
+    const std::vector<std::string> names = bv.backbone.group(group);
+    fusion::RowMatrixXf m(Eigen::Index(names.empty() ? 0 : n), Eigen::Index(names.size()));
+    for (std::size_t c = 0; c < names.size(); ++c) {
+      const std::vector<float>& ch = bv.backbone.channel(names[c], where);
+      for (std::size_t q = 0; q < n; ++q) m(Eigen::Index(q), Eigen::Index(c)) = ch[q];
+    }
+    (group[0] == 'p' ? vd.pose : vd.app) = std::move(m);
+  }
+  return vd;
+}
+
+}  // namespace
+
 SceneSample sample_from_bundle(const scene::SceneBundle& b, const std::string& dir, const DataOptions& data,
                                const fusion::AggregateOptions& fo) {
   SceneSample s;
@@ -75,61 +137,10 @@ SceneSample sample_from_bundle(const scene::SceneBundle& b, const std::string& d
   s.persons = b.persons;
   s.keypoints2d = b.keypoints2d;
   s.gt_cameras = b.gt_cameras;
-  for (std::size_t v = 0; v < b.views.size(); ++v) {
-    const scene::BundleView& bv = b.views[v];
-    const geom::Camera& cam = b.cameras[v];
-    const std::string where = dir + "/views/" + bv.name + "/backbone.exr";
-    const std::vector<std::string> geo = bv.backbone.group("geo.");
-    if (geo.empty()) throw std::invalid_argument(where + ": no geo.NNN channels");
-    ViewData vd;
-    vd.camera = cam;
-    const int W = cam.width, H = cam.height;
-    vd.image = ad::Tensorf(ad::Shape{ad::Index(W) * H, 3});
-    vd.mask = ad::Tensorf(ad::Shape{ad::Index(W) * H, 1});
-    for (int i = 0; i < H; ++i)
-      for (int j = 0; j < W; ++j) {
-        const cv::Vec3b px = bv.image.at<cv::Vec3b>(i, j);  // RGB
-        const std::size_t q = std::size_t(i) * W + j;
-        for (int c = 0; c < 3; ++c) {
-          const float x = float(px[c]) / 255.f;
-          vd.image[ad::Index(q) * 3 + c] = x;
-        }
-        vd.mask[ad::Index(q)] = bv.instances(i, j) > 0 ? 1.f : 0.f;
-      }
-    vd.instances = bv.instances;
-    vd.feature_width = bv.backbone.width;
-    vd.feature_height = bv.backbone.height;
-    vd.depth = bv.backbone.channel("Z", where);
-    const std::size_t n = std::size_t(vd.feature_width) * std::size_t(vd.feature_height);
-    vd.geo.resize(Eigen::Index(n), Eigen::Index(geo.size()));
-    for (std::size_t c = 0; c < geo.size(); ++c) {
-      const std::vector<float>& ch = bv.backbone.channel(geo[c], where);
-      for (std::size_t q = 0; q < n; ++q) vd.geo(Eigen::Index(q), Eigen::Index(c)) = ch[q];
-    }
-    // Pixels whose feature pixel is not lifted (low confidence: the sky) cannot be explained by any token.
-    const std::vector<float>& conf = bv.backbone.channel("conf", where);
-    vd.valid = ad::Tensorf(ad::Shape{ad::Index(W) * H, 1});
-    double nvalid = 0;
-    for (int i = 0; i < H; ++i)
-      for (int j = 0; j < W; ++j) {
-        const int fi = std::min(vd.feature_height - 1, i * vd.feature_height / H);
-        const int fj = std::min(vd.feature_width - 1, j * vd.feature_width / W);
-        const float ok = conf[std::size_t(fi) * std::size_t(vd.feature_width) + std::size_t(fj)] >= data.min_confidence;
-        vd.valid[ad::Index(i) * W + j] = ok;
-        nvalid += ok;
-      }
-    vd.valid_fraction = nvalid / (double(W) * H);
-    for (const char* group : {"pose.", "app."}) {
-      const std::vector<std::string> names = bv.backbone.group(group);
-      fusion::RowMatrixXf m(Eigen::Index(names.empty() ? 0 : n), Eigen::Index(names.size()));
-      for (std::size_t c = 0; c < names.size(); ++c) {
-        const std::vector<float>& ch = bv.backbone.channel(names[c], where);
-        for (std::size_t q = 0; q < n; ++q) m(Eigen::Index(q), Eigen::Index(c)) = ch[q];
-      }
-      (group[0] == 'p' ? vd.pose : vd.app) = std::move(m);
-    }
-    s.views.push_back(std::move(vd));
-  }
+  s.views.resize(b.views.size());
+  parallel_for(b.views.size(), [&](std::size_t v) {
+    s.views[v] = view_data(b.views[v], b.cameras[v], dir + "/views/" + b.views[v].name + "/backbone.exr", data);
+  });
   std::vector<fusion::ViewInput> inputs = view_inputs(s, b);
   if (fo.registration.enabled) {
     const std::vector<geom::Camera> cams = fusion::register_views(inputs, fo.registration, &s.registration);

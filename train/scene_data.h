@@ -3,7 +3,6 @@
 // scene and cached for the run.
 #pragma once
 
-#include <exception>
 #include <optional>
 #include <string>
 #include <vector>
@@ -13,6 +12,7 @@
 #include "geom/se3.h"
 #include "scene/bundle.h"
 #include "util/options.h"
+#include "util/parallel.h"
 
 namespace mvhr::train {
 
@@ -71,22 +71,12 @@ std::vector<std::string> read_split(const std::string& dataset_dir, const std::s
 void prepare_stage(const DataOptions& data, int threads);
 
 // make(dir) for every named scene of the dataset, in parallel (each load single-threaded), in the order given;
-// the first exception is rethrown after the loop.
+// the exception of the first failing scene in that order is rethrown after the loop.
 template <class T, class Make>
 std::vector<T> load_scenes_parallel(const std::string& dataset_dir, const std::vector<std::string>& names,
                                     const Make& make) {
   std::vector<T> out(names.size());
-  std::exception_ptr error;
-#pragma omp parallel for schedule(dynamic, 1)
-  for (std::size_t k = 0; k < names.size(); ++k) {
-    try {
-      out[k] = make(dataset_dir + "/" + names[k]);
-    } catch (...) {
-#pragma omp critical(mvhr_load_scenes)
-      if (!error) error = std::current_exception();
-    }
-  }
-  if (error) std::rethrow_exception(error);
+  parallel_for(names.size(), [&](std::size_t k) { out[k] = make(dataset_dir + "/" + names[k]); });
   return out;
 }
 

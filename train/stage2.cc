@@ -182,7 +182,7 @@ static std::vector<std::int32_t> spread_labels(const Stage2Scene& c, const Stage
 // rendered human mask > 0.5. The mask at a pixel is Σ w_i h_i with Σ w_i ≤ 1, so it cannot pass 0.5 in a tile whose
 // Gaussians all have h ≤ 0.5: with `prune`, only tiles some Gaussian with h > 0.5 − 1e-4 touches are rendered (the
 // margin covers float rounding); the maps are the same.
-std::vector<scene::InstanceMap> render_instance_maps(ad::Tapef& tape, const fusion::GaussianParams<float>& g,
+std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParams<float>& g,
                                                      const std::vector<std::int32_t>& labels,
                                                      const std::vector<ViewData>& views, bool prune) {
   const Index T = g.human.shape()[0];
@@ -192,18 +192,24 @@ std::vector<scene::InstanceMap> render_instance_maps(ad::Tapef& tape, const fusi
     onehot[t * onehot.cols()] = g.human.value()[t];  // channel 0: the human mask
     if (labels[std::size_t(t)] > 0) onehot[t * onehot.cols() + labels[std::size_t(t)]] = 1.f;
   }
-  const Varf feat = tape.constant_copy(onehot.ref());
   std::vector<std::uint8_t> active;
   splat::RasterizeOptions ro;
+  ro.sh_degree = 0;  // the colour is not read: the weights do not depend on it
   if (prune) {
     active.resize(std::size_t(T));
     for (Index t = 0; t < T; ++t) active[std::size_t(t)] = g.human.value()[t] > 0.5f - 1e-4f;
     ro.active = active;
   }
   std::vector<scene::InstanceMap> maps;
+  // Each view on a tape of its own, reset between views, so the renders reuse one arena.
+  ad::Tapef local;
   for (const ViewData& v : views) {
-    const Varf out =
-        splat::rasterize<float>({g.means, g.log_scales, g.quats, g.opacity_logits, g.sh, feat}, v.camera, Varf(), ro);
+    local.reset();
+    auto guard = local.no_grad();
+    const Varf out = splat::rasterize<float>(
+        {local.constant(g.means.value()), local.constant(g.log_scales.value()), local.constant(g.quats.value()),
+         local.constant(g.opacity_logits.value()), local.constant(g.sh.value()), local.constant(onehot.ref())},
+        v.camera, Varf(), ro);
     const Index C = out.shape()[2];
     scene::InstanceMap map = scene::InstanceMap::Zero(v.camera.height, v.camera.width);
     for (int i = 0; i < v.camera.height; ++i)
@@ -234,7 +240,7 @@ SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stag
       throw std::invalid_argument("scene_instances: " + std::to_string(given->size()) + " given labels for " +
                                   std::to_string(T) + " tokens");
     r.labels = *given;
-    r.view_maps = render_instance_maps(tape, F.g, r.labels, c.s1.sample.views);
+    r.view_maps = render_instance_maps(F.g, r.labels, c.s1.sample.views);
     return r;
   }
   r.labels.assign(std::size_t(T), 0);
@@ -253,7 +259,7 @@ SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stag
     r.labels[std::size_t(F.human[k])] = cl[k];
     P = std::max(P, int(cl[k]));
   }
-  r.view_maps = render_instance_maps(tape, F.g, spread_labels(c, F, r.labels, cl, o), c.s1.sample.views);
+  r.view_maps = render_instance_maps(F.g, spread_labels(c, F, r.labels, cl, o), c.s1.sample.views);
   return r;
 }
 
@@ -611,7 +617,7 @@ Stage2Result run_stage2(const Stage2Options& o, const std::string& resolved_yaml
       tape.reset();
       auto guard = tape.no_grad();
       const Stage2Forward F = stage2_forward(tape, m, c, o);
-      append(oracle, ids_from_maps(c, render_instance_maps(tape, F.g, c.labels3d, c.s1.sample.views)));
+      append(oracle, ids_from_maps(c, render_instance_maps(F.g, c.labels3d, c.s1.sample.views)));
     }
     // Purity per scene (cluster ids are per scene): offset them to keep scenes apart.
     const std::int32_t off = all_labels.empty() ? 0 : *std::max_element(all_labels.begin(), all_labels.end());

@@ -68,7 +68,7 @@ SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stag
 
 // Renders the one-hot of token labels (0 = none) with the colour pass's weights; per pixel the arg-max where the
 // rendered human mask > 0.5. `prune` renders only the tiles where that can happen (same maps, less work).
-std::vector<scene::InstanceMap> render_instance_maps(ad::Tapef& tape, const fusion::GaussianParams<float>& g,
+std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParams<float>& g,
                                                      const std::vector<std::int32_t>& labels,
                                                      const std::vector<ViewData>& views, bool prune = true);
 

@@ -562,7 +562,11 @@ InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& bo
   const auto t4 = clock::now();
   // make_stage3_scene holds the second decode (with the enhanced features) and the instances: it is counted as
   // segmentation; lifting, aggregation, sampling and the first decode are reconstruction.
+  Index human = 0;
+  for (Index t = 0; t < r.scene.h.numel(); ++t) human += r.scene.h[t] > float(o2.sampling.tau_h);
   r.timing = {{"views", r.scene.views.size()},
+              {"tokens", r.scene.h.numel()},
+              {"human_tokens", human},
               {"stages_s",
                {{"reconstruction", reconstruction_s},
                 {"segmentation", secs(t1, t2)},

@@ -3,6 +3,8 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <omp.h>
+
 #include <Eigen/Geometry>
 #include <random>
 
@@ -83,20 +85,21 @@ LiftedPoints random_points(int n, std::uint64_t seed) {
   return P;
 }
 
-TEST(Aggregate, MatchesASlowReference) {
-  const LiftedPoints P = random_points(600, 1);
+// aggregate against seeds found by brute force and every point weighed against every seed.
+void expect_aggregate_matches_reference(int n) {
+  const LiftedPoints P = random_points(n, 1);
   AggregateOptions o;
   o.sigma = 0.02;
   o.min_weight = 0.5;
   AggregateStats st;
   const TokenSet T = aggregate(P, o, &st);
-  EXPECT_EQ(st.points, 600);
+  EXPECT_EQ(st.points, n);
   EXPECT_EQ(st.tokens + st.dropped, st.seeds);
   EXPECT_GT(st.tokens, 20);
   EXPECT_GT(st.dropped, 0) << "the threshold was not exercised";
   // Reference: seeds from cells by brute force, then every point against every seed.
   std::map<std::tuple<long, long, long>, std::vector<int>> cells;
-  for (int k = 0; k < 600; ++k)
+  for (int k = 0; k < n; ++k)
     cells[{long(std::floor(P.x(k, 0) / o.sigma)), long(std::floor(P.x(k, 1) / o.sigma)),
            long(std::floor(P.x(k, 2) / o.sigma))}]
         .push_back(k);
@@ -110,7 +113,7 @@ TEST(Aggregate, MatchesASlowReference) {
     double W = 0;
     Eigen::Vector3d p = Eigen::Vector3d::Zero();
     Eigen::Vector4d f = Eigen::Vector4d::Zero();
-    for (int j = 0; j < 600; ++j) {
+    for (int j = 0; j < n; ++j) {
       const Eigen::Vector3d x = P.x.row(j).transpose().cast<double>();
       const double d2 = (x - s).squaredNorm();
       if (d2 > 9 * o.sigma * o.sigma) continue;
@@ -126,6 +129,29 @@ TEST(Aggregate, MatchesASlowReference) {
     ++t;
   }
   EXPECT_EQ(t, T.size());
+}
+
+TEST(Aggregate, MatchesASlowReference) { expect_aggregate_matches_reference(600); }
+
+// Enough seeds (> 256) that the seeds are weighed on several threads.
+TEST(Aggregate, MatchesASlowReferenceOnSeveralThreads) {
+  omp_set_num_threads(2);
+  expect_aggregate_matches_reference(5000);
+}
+
+// Every seed's sums run in a fixed order whatever the threads: the tokens are the same to the bit.
+TEST(Aggregate, TheSameTokensOnOneAndTwoThreads) {
+  const LiftedPoints P = random_points(5000, 3);
+  AggregateOptions o;
+  omp_set_num_threads(1);
+  const TokenSet a = aggregate(P, o);
+  omp_set_num_threads(2);
+  const TokenSet b = aggregate(P, o);
+  ASSERT_GT(a.size(), 256);
+  EXPECT_TRUE(a.p == b.p);
+  EXPECT_TRUE(a.f == b.f);
+  EXPECT_TRUE(a.c == b.c);
+  EXPECT_TRUE(a.weight == b.weight);
 }
 
 TEST(Aggregate, NeighbourPairsMatchBruteForce) {

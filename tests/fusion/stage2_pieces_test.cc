@@ -2,6 +2,7 @@
 // without samples alone, weights views by m / (Σm + δ), and passes the gradient checker.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <omp.h>
 
 #include "autodiff/gradcheck.h"
 #include "fusion/cross_modal.h"
@@ -41,6 +42,49 @@ TEST(SampleViews, VisibilityAgainstTheBackboneDepthAndBilinearSamples) {
   EXPECT_NEAR(s.g(0, 0), 0.25f * (5 + 6 + 9 + 10), 1e-5);
   // Only the listed tokens are considered.
   EXPECT_EQ(sample_views(p, std::vector<std::int32_t>{1}, views, 0.1).size(), 0u);
+}
+
+// Many tokens (several chunks, on two threads) give the samples of each token alone, joined in the order listed.
+TEST(SampleViews, ManyTokensAreTheSamplesOfEachTokenInOrder) {
+  omp_set_num_threads(2);
+  const int w = 8, h = 8;
+  RowMatrixXf geo(w * h, 3), pose(w * h, 2);
+  std::vector<float> depth(std::size_t(w * h));
+  for (int q = 0; q < w * h; ++q) {
+    depth[std::size_t(q)] = 2.0f + 0.01f * float(q % 7);
+    for (int c = 0; c < 3; ++c) geo(q, c) = float(q * 3 + c);
+    for (int c = 0; c < 2; ++c) pose(q, c) = -float(q + c);
+  }
+  std::vector<SampleView> views(3);
+  for (int v = 0; v < 3; ++v)
+    views[std::size_t(v)] = {cam(std::string(1, char('a' + v)), 0.1 * v), w, h, depth, {&geo, &pose}};
+  const int n = 1500;
+  Eigen::MatrixX3f p(n, 3);
+  std::vector<std::int32_t> tokens;
+  for (int t = 0; t < n; ++t) {
+    const float z = 2.0f + 0.3f * float(t % 3 == 0);  // every third token hidden behind the surface in some views
+    p.row(t) << 0.9f * (float(t % 37) / 37 - 0.5f) * z, 0.9f * (float(t % 23) / 23 - 0.5f) * z, z;
+    tokens.push_back(std::int32_t((t * 7) % n));  // a permuted order
+  }
+  const Samples all = sample_views(p, tokens, views, 0.05);
+  Samples ref;
+  std::vector<float> rows;
+  for (std::int32_t t : tokens) {
+    const Samples one = sample_views(p, std::vector<std::int32_t>{t}, views, 0.05);
+    ref.token.insert(ref.token.end(), one.token.begin(), one.token.end());
+    ref.view.insert(ref.view.end(), one.view.begin(), one.view.end());
+    ref.uv.insert(ref.uv.end(), one.uv.begin(), one.uv.end());
+    rows.insert(rows.end(), one.g.data(), one.g.data() + one.g.size());
+  }
+  ASSERT_GT(all.size(), 1000u);
+  ASSERT_LT(all.size(), 3u * n) << "some samples must be invisible";
+  EXPECT_EQ(all.token, ref.token);
+  EXPECT_EQ(all.view, ref.view);
+  ASSERT_EQ(all.uv.size(), ref.uv.size());
+  for (std::size_t k = 0; k < all.uv.size(); ++k) EXPECT_EQ(all.uv[k], ref.uv[k]);
+  ASSERT_EQ(all.g.cols(), 5);
+  ASSERT_EQ(std::size_t(all.g.size()), rows.size());
+  EXPECT_TRUE(std::equal(rows.begin(), rows.end(), all.g.data()));
 }
 
 TEST(CrossModalFusion, ResidualPerTokenWithViewWeights) {

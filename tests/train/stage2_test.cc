@@ -72,8 +72,8 @@ TEST(InstanceMaps, PruningTilesKeepsTheMaps) {
     c.cy = 40;
     c.R = Eigen::AngleAxisd(0.1 * double(v), Eigen::Vector3d::UnitY()).toRotationMatrix();
   }
-  const std::vector<scene::InstanceMap> full = render_instance_maps(tape, g, labels, views, false);
-  const std::vector<scene::InstanceMap> pruned = render_instance_maps(tape, g, labels, views, true);
+  const std::vector<scene::InstanceMap> full = render_instance_maps(g, labels, views, false);
+  const std::vector<scene::InstanceMap> pruned = render_instance_maps(g, labels, views, true);
   ASSERT_EQ(full.size(), pruned.size());
   for (std::size_t v = 0; v < full.size(); ++v) {
     EXPECT_GT((full[v].array() > 0).count(), 0) << "some person pixels in view " << v;
