@@ -73,14 +73,17 @@ mvhr_module(contrastive DEPS mvhr_autodiff)
 mvhr_module(scene DEPS mvhr_geom mvhr_smpl ${OpenCV_LIBS} OpenEXR::OpenEXR)
 mvhr_module(eval DEPS mvhr_scene Ceres::ceres)
 mvhr_module(train DEPS mvhr_eval mvhr_fusion mvhr_contrastive mvhr_splat yaml-cpp)
-# The source revision, for provenance.json (re-read at configure time).
-execute_process(COMMAND git rev-parse --short=12 HEAD WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
-                OUTPUT_VARIABLE MVHR_GIT_REVISION OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-if(NOT MVHR_GIT_REVISION)
-  set(MVHR_GIT_REVISION "unknown")
-endif()
+# The source revision, for provenance.json: re-read at every build (cmake/git_revision.cmake), so a binary names
+# the commit it was built from, with "-dirty" when the tracked files had changes.
+set(MVHR_GENERATED_DIR ${CMAKE_BINARY_DIR}/generated)
+add_custom_target(mvhr_git_revision
+                  COMMAND ${CMAKE_COMMAND} -DSRC=${PROJECT_SOURCE_DIR} -DOUT=${MVHR_GENERATED_DIR}/mvhr_git_revision.h
+                          -P ${PROJECT_SOURCE_DIR}/cmake/git_revision.cmake
+                  BYPRODUCTS ${MVHR_GENERATED_DIR}/mvhr_git_revision.h
+                  COMMENT "git revision for provenance.json" VERBATIM)
+add_dependencies(mvhr_train mvhr_git_revision)
 set_source_files_properties(${PROJECT_SOURCE_DIR}/train/run_dir.cc PROPERTIES
-                            COMPILE_DEFINITIONS MVHR_GIT_REVISION="${MVHR_GIT_REVISION}")
+                            INCLUDE_DIRECTORIES ${MVHR_GENERATED_DIR})
 
 # Benchmark cases shared by `mvhr bench` and the Google Benchmark programs.
 file(GLOB bench_case_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/bench/*/*_cases.cc)

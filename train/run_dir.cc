@@ -12,11 +12,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "mvhr_git_revision.h"  // generated at build time (cmake/git_revision.cmake)
 #include "util/atomic_file.h"
-
-#ifndef MVHR_GIT_REVISION
-#define MVHR_GIT_REVISION "unknown"
-#endif
 
 namespace mvhr::train {
 
