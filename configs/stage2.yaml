@@ -28,6 +28,7 @@ cluster:
   similarity: 0.6
   link_radius: 0.06
   min_weight: 3.0
+  merge_radius: 0.05
 train:
   steps: 1500
   lr: 2.0e-3

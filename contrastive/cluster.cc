@@ -54,4 +54,64 @@ std::vector<std::int32_t> cluster_embeddings(const Eigen::MatrixXf& e, const Eig
   return label;
 }
 
+std::vector<std::int32_t> merge_stacked_clusters(const std::vector<std::int32_t>& labels, const Eigen::MatrixX3f& x,
+                                                 const Eigen::VectorXf& w, const Eigen::Vector3d& up_in,
+                                                 double radius) {
+  const Eigen::Index N = x.rows();
+  if (Eigen::Index(labels.size()) != N || w.size() != N)
+    throw std::invalid_argument("merge_stacked_clusters: labels, positions and weights need the same count");
+  if (!(radius > 0)) return labels;
+  if (!(up_in.norm() > 0) || !up_in.allFinite())
+    throw std::invalid_argument("merge_stacked_clusters: the up direction must be finite and non-zero");
+  const Eigen::Vector3d up = up_in.normalized();
+  int P = 0;
+  for (std::int32_t l : labels) {
+    if (l < 0) throw std::invalid_argument("merge_stacked_clusters: labels must be ≥ 0");
+    P = std::max(P, int(l));
+  }
+  std::vector<Eigen::Vector3d> centre(std::size_t(P) + 1, Eigen::Vector3d::Zero());
+  std::vector<double> mass(std::size_t(P) + 1, 0);
+  std::vector<char> present(std::size_t(P) + 1, 0);
+  for (Eigen::Index i = 0; i < N; ++i) {
+    const std::size_t l = std::size_t(labels[std::size_t(i)]);
+    if (l == 0) continue;
+    centre[l] += double(w[i]) * x.row(i).transpose().cast<double>();
+    mass[l] += double(w[i]);
+    present[l] = 1;
+  }
+  // Union–find over the clusters present; the root of a set is its lowest label.
+  std::vector<int> parent(std::size_t(P) + 1);
+  std::iota(parent.begin(), parent.end(), 0);
+  auto find = [&](int a) {
+    while (parent[std::size_t(a)] != a) a = parent[std::size_t(a)] = parent[std::size_t(parent[std::size_t(a)])];
+    return a;
+  };
+  for (int a = 1; a <= P; ++a) {
+    if (!(mass[std::size_t(a)] > 0)) continue;
+    const Eigen::Vector3d ca = centre[std::size_t(a)] / mass[std::size_t(a)];
+    for (int b = a + 1; b <= P; ++b) {
+      if (!(mass[std::size_t(b)] > 0)) continue;
+      const Eigen::Vector3d d = centre[std::size_t(b)] / mass[std::size_t(b)] - ca;
+      if ((d - d.dot(up) * up).norm() >= radius) continue;
+      const int ra = find(a), rb = find(b);
+      parent[std::size_t(std::max(ra, rb))] = std::min(ra, rb);
+    }
+  }
+  std::vector<std::int32_t> renumber(std::size_t(P) + 1, 0);
+  std::int32_t next = 1;
+  for (int a = 1; a <= P; ++a)
+    if (present[std::size_t(a)] && find(a) == a) renumber[std::size_t(a)] = next++;
+  std::vector<std::int32_t> out(labels.size(), 0);
+  for (std::size_t i = 0; i < labels.size(); ++i)
+    if (labels[i] > 0) out[i] = renumber[std::size_t(find(int(labels[i])))];
+  return out;
+}
+
+Eigen::Vector3d up_from_cameras(const std::vector<Eigen::Matrix3d>& rotations) {
+  Eigen::Vector3d up = Eigen::Vector3d::Zero();
+  for (const Eigen::Matrix3d& R : rotations) up -= R.row(1).transpose();  // Rᵀ e_y is R's second row
+  if (!(up.norm() > 1e-9)) throw std::invalid_argument("up_from_cameras: no cameras, or their up directions cancel");
+  return up.normalized();
+}
+
 }  // namespace mvhr::contrastive

@@ -253,7 +253,12 @@ SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stag
     for (int a = 0; a < 3; ++a) x(Index(k), a) = c.s1.p[t * 3 + a];
     w[Index(k)] = F.g.human.value()[t];
   }
-  const std::vector<std::int32_t> cl = contrastive::cluster_embeddings(e, x, w, o.cluster);
+  std::vector<std::int32_t> cl = contrastive::cluster_embeddings(e, x, w, o.cluster);
+  if (o.cluster.merge_radius > 0) {
+    std::vector<Eigen::Matrix3d> rotations;
+    for (const ViewData& v : c.s1.sample.views) rotations.push_back(v.camera.R);
+    cl = contrastive::merge_stacked_clusters(cl, x, w, contrastive::up_from_cameras(rotations), o.cluster.merge_radius);
+  }
   int P = 0;
   for (std::size_t k = 0; k < F.human.size(); ++k) {
     r.labels[std::size_t(F.human[k])] = cl[k];
