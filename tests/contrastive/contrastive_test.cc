@@ -3,6 +3,8 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
+
 #include <cmath>
 #include <map>
 #include <random>
@@ -147,6 +149,86 @@ TEST(Cluster, TouchingBlobsSeparateByEmbeddingAndFarBlobsBySpace) {
   // A cluster below the minimum weight is dropped.
   o.min_weight = 100;
   for (std::int32_t v : cluster_embeddings(b.e, b.x, b.w, o)) EXPECT_EQ(v, 0);
+}
+
+// Tokens of labelled clusters around given centres (unit weights unless given).
+struct Labelled {
+  Eigen::MatrixX3f x;
+  Eigen::VectorXf w;
+  std::vector<std::int32_t> labels;
+};
+Labelled labelled(const std::vector<std::pair<std::int32_t, Eigen::Vector3f>>& clusters, int per) {
+  std::mt19937 rng(5);
+  std::normal_distribution<float> n(0, 0.005f);
+  Labelled L;
+  L.x.resize(Eigen::Index(clusters.size()) * per, 3);
+  L.w = Eigen::VectorXf::Ones(L.x.rows());
+  for (std::size_t c = 0; c < clusters.size(); ++c)
+    for (int k = 0; k < per; ++k) {
+      const Eigen::Index i = Eigen::Index(c) * per + k;
+      for (int a = 0; a < 3; ++a) L.x(i, a) = clusters[c].second[a] + n(rng);
+      L.labels.push_back(clusters[c].first);
+    }
+  return L;
+}
+
+TEST(MergeStackedClusters, MergesClustersAboveOneAnotherAndRenumbers) {
+  const Eigen::Vector3d up(0, 2, 0);  // any length
+  // Labels with gaps: 2 (a torso), 5 (its legs, under it), 7 (a second person beside it), 0 (no cluster).
+  const Labelled L = labelled({{2, {0, 1, 0}}, {5, {0.02f, 0.3f, 0.01f}}, {7, {0.5f, 1, 0}}, {0, {0, 0.6f, 0}}}, 10);
+  const std::vector<std::int32_t> m = merge_stacked_clusters(L.labels, L.x, L.w, up, 0.05);
+  for (int k = 0; k < 10; ++k) {
+    EXPECT_EQ(m[std::size_t(k)], 1) << "torso";
+    EXPECT_EQ(m[std::size_t(10 + k)], 1) << "legs, merged into the torso";
+    EXPECT_EQ(m[std::size_t(20 + k)], 2) << "the other person";
+    EXPECT_EQ(m[std::size_t(30 + k)], 0) << "no cluster stays none";
+  }
+  // Across another up direction (z) the legs are 0.7 away: nothing merges, the labels are only renumbered.
+  const std::vector<std::int32_t> side = merge_stacked_clusters(L.labels, L.x, L.w, {0, 0, 1}, 0.05);
+  for (int k = 0; k < 10; ++k)
+    EXPECT_EQ(std::vector<std::int32_t>({side[std::size_t(k)], side[std::size_t(10 + k)], side[std::size_t(20 + k)]}),
+              std::vector<std::int32_t>({1, 2, 3}));
+  // A radius of 0 changes nothing.
+  EXPECT_EQ(merge_stacked_clusters(L.labels, L.x, L.w, up, 0), L.labels);
+}
+
+TEST(MergeStackedClusters, MergesTransitivelyByWeightedCentroids) {
+  // 1–2 and 2–3 are 0.04 apart across up (y), 1–3 are 0.08 apart: all three become one.
+  Labelled L = labelled({{1, {0, 1, 0}}, {2, {0.04f, 0.5f, 0}}, {3, {0.08f, 0.2f, 0}}}, 8);
+  std::vector<std::int32_t> m = merge_stacked_clusters(L.labels, L.x, L.w, {0, 1, 0}, 0.05);
+  for (std::int32_t v : m) EXPECT_EQ(v, 1);
+  // A heavy token of cluster 2 far to the side moves its weighted centroid out of reach of both.
+  L.x.row(8) << 1.0f, 0.5f, 0;
+  L.w[8] = 100;
+  m = merge_stacked_clusters(L.labels, L.x, L.w, {0, 1, 0}, 0.05);
+  EXPECT_EQ(m[0], 1);
+  EXPECT_EQ(m[8], 2);
+  EXPECT_EQ(m[16], 3) << "1 and 3 are 0.08 apart";
+}
+
+TEST(MergeStackedClusters, BadInputsAreErrors) {
+  const Labelled L = labelled({{1, {0, 0, 0}}}, 3);
+  EXPECT_THROW(merge_stacked_clusters({1, 1}, L.x, L.w, {0, 1, 0}, 0.05), std::invalid_argument);
+  EXPECT_THROW(merge_stacked_clusters(L.labels, L.x, L.w, {0, 0, 0}, 0.05), std::invalid_argument);
+  EXPECT_THROW(merge_stacked_clusters({1, -1, 1}, L.x, L.w, {0, 1, 0}, 0.05), std::invalid_argument);
+}
+
+// Cameras on a ring around the origin at some height, looking at it (so pitched), image y down.
+TEST(UpFromCameras, TheMeanUprightDirectionOfARingOfCameras) {
+  const Eigen::Vector3d u = Eigen::Vector3d(0.3, -1, 0.2).normalized();
+  const Eigen::Vector3d a = u.unitOrthogonal(), b = u.cross(a);
+  std::vector<Eigen::Matrix3d> rotations;
+  for (int k = 0; k < 6; ++k) {
+    const double phi = 2 * M_PI * k / 6;
+    const Eigen::Vector3d centre = 4 * (std::cos(phi) * a + std::sin(phi) * b) + 1.5 * u;
+    const Eigen::Vector3d z = (-centre).normalized(), x = z.cross(u).normalized(), y = z.cross(x);
+    Eigen::Matrix3d R;
+    R.row(0) = x.transpose(), R.row(1) = y.transpose(), R.row(2) = z.transpose();
+    rotations.push_back(R);
+    EXPECT_GT(-y.dot(u), 0.9) << "camera " << k << " is held upright, pitched down";
+  }
+  EXPECT_LT((up_from_cameras(rotations) - u).norm(), 1e-9);
+  EXPECT_THROW(up_from_cameras({}), std::invalid_argument);
 }
 
 }  // namespace
