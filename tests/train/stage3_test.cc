@@ -189,6 +189,21 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
     for (std::size_t v = 0; v < a.cameras.size(); ++v)
       EXPECT_LT((a.cameras[v].t - b.cameras[v].t).norm(), 1e-6) << "test-time refinement is deterministic";
   }
+  // Split persons are merged (cluster.merge_radius). Clusters made small on purpose (similarity 0.99, no minimum
+  // weight) give several persons per scene; a merge radius wider than the scene makes them one.
+  Stage3Options split = o;
+  split.cluster.similarity = 0.99;
+  split.cluster.min_weight = 0;
+  split.cluster.merge_radius = 0;
+  Stage3Options merged = split;
+  merged.cluster.merge_radius = 100;
+  run_inference(split, run + "/checkpoint.ckpt", dirs, out + "/split");
+  run_inference(merged, run + "/checkpoint.ckpt", dirs, out + "/merged");
+  for (const std::string& p : preds) {
+    const std::string name = fs::path(p).parent_path().filename().string();
+    EXPECT_GE(eval::read_predictions(out + "/split/" + name + "/predictions.json").persons->size(), 2u) << name;
+    EXPECT_EQ(eval::read_predictions(out + "/merged/" + name + "/predictions.json").persons->size(), 1u) << name;
+  }
   // A config whose model differs from the checkpoint's is rejected with the key named.
   Stage3Options other = o;
   other.pooling.token_dim = 8;
