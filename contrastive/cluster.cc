@@ -108,9 +108,16 @@ std::vector<std::int32_t> merge_stacked_clusters(const std::vector<std::int32_t>
 }
 
 Eigen::Vector3d up_from_cameras(const std::vector<Eigen::Matrix3d>& rotations) {
+  if (rotations.empty()) throw std::invalid_argument("up_from_cameras: no cameras");
   Eigen::Vector3d up = Eigen::Vector3d::Zero();
   for (const Eigen::Matrix3d& R : rotations) up -= R.row(1).transpose();  // Rᵀ e_y is R's second row
-  if (!(up.norm() > 1e-9)) throw std::invalid_argument("up_from_cameras: no cameras, or their up directions cancel");
+  up /= double(rotations.size());
+  if (!(up.norm() >= kMinUpAgreement))
+    throw std::invalid_argument(
+        "up_from_cameras: the cameras do not agree on an up direction (their mean upright "
+        "vector has length " +
+        std::to_string(up.norm()) + ", below " + std::to_string(kMinUpAgreement) +
+        "; e.g. cameras looking straight down)");
   return up.normalized();
 }
 

@@ -44,7 +44,9 @@ std::vector<std::int32_t> merge_stacked_clusters(const std::vector<std::int32_t>
                                                  const Eigen::Vector3d& up, double radius);
 
 // The up direction of a capture from its cameras' orientations (world → camera rotations, image y pointing down):
-// the normalised mean of −R_vᵀ e_y, i.e. cameras held roughly upright.
+// the normalised mean of −R_vᵀ e_y, i.e. cameras held roughly upright. Throws std::invalid_argument without cameras
+// or when the mean is shorter than kMinUpAgreement (the cameras disagree, e.g. they look straight down).
+inline constexpr double kMinUpAgreement = 0.5;
 Eigen::Vector3d up_from_cameras(const std::vector<Eigen::Matrix3d>& rotations);
 
 }  // namespace mvhr::contrastive

@@ -257,7 +257,14 @@ SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stag
   if (o.cluster.merge_radius > 0) {
     std::vector<Eigen::Matrix3d> rotations;
     for (const ViewData& v : c.s1.sample.views) rotations.push_back(v.camera.R);
-    cl = contrastive::merge_stacked_clusters(cl, x, w, contrastive::up_from_cameras(rotations), o.cluster.merge_radius);
+    Eigen::Vector3d up;
+    try {
+      up = contrastive::up_from_cameras(rotations);
+    } catch (const std::invalid_argument& e) {
+      throw std::runtime_error(c.s1.sample.dir + ": cluster.merge_radius needs the cameras' up direction: " + e.what() +
+                               "; set cluster.merge_radius: 0 for this capture");
+    }
+    cl = contrastive::merge_stacked_clusters(cl, x, w, up, o.cluster.merge_radius);
   }
   int P = 0;
   for (std::size_t k = 0; k < F.human.size(); ++k) {

@@ -229,6 +229,21 @@ TEST(UpFromCameras, TheMeanUprightDirectionOfARingOfCameras) {
   }
   EXPECT_LT((up_from_cameras(rotations) - u).norm(), 1e-9);
   EXPECT_THROW(up_from_cameras({}), std::invalid_argument);
+  // Cameras looking straight down from a ring, image tops pointing outwards: no agreed up direction.
+  std::vector<Eigen::Matrix3d> down;
+  for (int k = 0; k < 4; ++k) {
+    const double phi = 2 * M_PI * k / 4;
+    const Eigen::Vector3d z = -u, y = -(std::cos(phi) * a + std::sin(phi) * b), x = y.cross(z);
+    Eigen::Matrix3d R;
+    R.row(0) = x.transpose(), R.row(1) = y.transpose(), R.row(2) = z.transpose();
+    down.push_back(R);
+  }
+  try {
+    up_from_cameras(down);
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(std::string(e.what()), ::testing::HasSubstr("do not agree"));
+  }
 }
 
 }  // namespace
