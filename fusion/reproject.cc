@@ -81,4 +81,22 @@ Samples sample_views(const Eigen::MatrixX3f& p, std::span<const std::int32_t> to
   return s;
 }
 
+RowMatrixXf mean_samples(const Samples& s, Eigen::Index tokens, double delta) {
+  if (s.token.size() != std::size_t(s.g.rows()))
+    throw std::invalid_argument("mean_samples: " + std::to_string(s.token.size()) + " token indices for " +
+                                std::to_string(s.g.rows()) + " sample rows");
+  RowMatrixXf out = RowMatrixXf::Zero(tokens, s.g.cols());
+  std::vector<float> n(std::size_t(tokens), 0.f);
+  for (std::size_t k = 0; k < s.token.size(); ++k) {
+    const std::int32_t t = s.token[k];
+    if (t < 0 || t >= tokens)
+      throw std::invalid_argument("mean_samples: sample " + std::to_string(k) + " has token " + std::to_string(t) +
+                                  ", outside 0.." + std::to_string(tokens - 1));
+    out.row(t) += s.g.row(Eigen::Index(k));
+    n[std::size_t(t)] += 1.f;
+  }
+  for (Eigen::Index t = 0; t < tokens; ++t) out.row(t) /= n[std::size_t(t)] + float(delta);
+  return out;
+}
+
 }  // namespace mvhr::fusion

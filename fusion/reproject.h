@@ -35,4 +35,9 @@ struct Samples {
 Samples sample_views(const Eigen::MatrixX3f& positions, std::span<const std::int32_t> tokens,
                      std::span<const SampleView> views, double epsilon);
 
+// Each token's sampled map vectors averaged over its visible views, ḡ_i = Σ_v m_i^(v) g_i^(v) / (Σ_v m_i^(v) + δ)
+// (the weights of CrossModalFusion); [tokens, G], zero rows for tokens without samples. Throws
+// std::invalid_argument for a sample whose token is outside 0..tokens − 1.
+RowMatrixXf mean_samples(const Samples& samples, Eigen::Index tokens, double delta);
+
 }  // namespace mvhr::fusion

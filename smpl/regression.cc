@@ -104,8 +104,9 @@ PooledPersons<T> PersonPooling<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& 
   const ad::Var<T> W = ad::segment_sum(w, seg, P);   // [P, 1] s_p
   // c_p = Σ w p / Σ w; the denominator is clamped at ε so that a person without weight gets 0, not NaN.
   const ad::Var<T> c = ad::segment_sum(w * p_sel, seg, P) / ad::clamp(W, eps, std::numeric_limits<T>::max());
-  const ad::Var<T> rel = p_sel - ad::gather_rows(c, seg);                                  // [M, 3]
-  const ad::Var<T> d = mlp_.forward(tape, ad::concat({ad::gather_rows(f, sel), rel}, 1));  // [M, D]
+  const ad::Var<T> rel = p_sel - ad::gather_rows(c, seg);  // [M, 3]
+  const ad::Var<T> x = options_.position_scale == 1.0 ? rel : rel * T(options_.position_scale);
+  const ad::Var<T> d = mlp_.forward(tape, ad::concat({ad::gather_rows(f, sel), x}, 1));  // [M, D]
   out.tokens = ad::segment_sum(w * d, seg, P) / (W + eps);
   out.centroids = c;
   out.weight_sums = W;

@@ -1,11 +1,10 @@
 // Stage-3 regression: PersonPooling ψ (confidence-weighted pooling of each person's tokens into one descriptor
 // t_p) and SmplHead ρ (t_p → SMPL 6D pose, betas, translation, scale), both on the tape, feeding body_forward.
 //
-//   w_i = h_i^γ;  c_p = Σ_{ℓ_i=p} w_i p_i / Σ_{ℓ_i=p} w_i;  d_i = pool_mlp([f̃_i ; p_i − c_{ℓ_i}]);
-//   t_p = Σ_{ℓ_i=p} w_i d_i / (Σ_{ℓ_i=p} w_i + ε);  s_p = Σ_{ℓ_i=p} w_i, person p valid when it has tokens and
-//   s_p ≥ max(s_min, ε) (below ε its centroid is undefined).
-//   z_p = smpl_mlp(t_p);  θ_p = W_θ z_p + b_θ (24 × 6D);  β_p = W_β z_p + b_β;  transl_p = c_p + W_t z_p + b_t;
-//   scale_p = softplus(W_s z_p + b_s) + scale_eps.
+//   w_i = h_i^γ;  c_p = Σ_{ℓ_i=p} w_i p_i / Σ_{ℓ_i=p} w_i;  d_i = pool_mlp([f̃_i ; κ (p_i − c_{ℓ_i})]) (κ =
+//   position_scale); t_p = Σ_{ℓ_i=p} w_i d_i / (Σ_{ℓ_i=p} w_i + ε);  s_p = Σ_{ℓ_i=p} w_i, person p valid when it has
+//   tokens and s_p ≥ max(s_min, ε) (below ε its centroid is undefined). z_p = smpl_mlp(t_p);  θ_p = W_θ z_p + b_θ (24 ×
+//   6D);  β_p = W_β z_p + b_β;  transl_p = c_p + W_t z_p + b_t; scale_p = softplus(W_s z_p + b_s) + scale_eps.
 // At initialisation the heads' weights are zero and their biases give identity rotations, zero betas, zero offset
 // and scale 1 (so the first step's gradient reaches only the heads, not z_p or the pooling).
 #pragma once
@@ -27,6 +26,8 @@ struct PersonPoolingOptions {
   double gamma = 1.0;              // w_i = h_i^γ
   double s_min = 1.0;              // a person is valid when s_p = Σ w_i ≥ s_min
   double eps = 1e-6;               // ε in t_p = Σ w d / (Σ w + ε)
+  double position_scale = 1.0;     // p_i − c_p enters pool_mlp multiplied by this
+  bool sampled_maps = false;       // train/: the features also carry each token's mean sampled map vector ḡ_i
   template <class V>
   void visit(V& v) {
     v("hidden", hidden, "pool_mlp hidden widths", Positive{});
@@ -34,6 +35,9 @@ struct PersonPoolingOptions {
     v("gamma", gamma, "exponent γ of the token weights w = h^γ", Positive{});
     v("s_min", s_min, "smallest total weight Σ w of a valid person", NonNegative{});
     v("eps", eps, "ε in t = Σ w d / (Σ w + ε)", Positive{});
+    v("position_scale", position_scale, "p − c enters pool_mlp multiplied by this", Positive{});
+    v("sampled_maps", sampled_maps,
+      "pool_mlp also reads each token's sampled map vector averaged over its visible views, [f̃; ḡ; p − c]");
   }
 };
 

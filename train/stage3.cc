@@ -92,7 +92,7 @@ struct Stage3Scene {
 // The frozen stage-2 outputs of a scene (instances included); no ground truth is read.
 // instances "no_scl": the persons come from the shuffled-and-linked 2D masks instead of the clusters.
 Stage3Scene make_stage3_scene(const Stage2Options& o2, Stage2Scene&& c, const Stage2Model& m, ad::Tapef& tape,
-                              const std::string& instances = "clusters", std::uint64_t seed = 0) {
+                              bool sampled_maps, const std::string& instances = "clusters", std::uint64_t seed = 0) {
   Stage3Scene s;
   s.name = c.s1.sample.name;
   s.dir = c.s1.sample.dir;
@@ -105,6 +105,17 @@ Stage3Scene make_stage3_scene(const Stage2Options& o2, Stage2Scene&& c, const St
   }
   for (std::int32_t l : s.inst.labels) s.num_clusters = std::max(s.num_clusters, int(l));
   s.ft = copy_of(F.ft.value());
+  if (sampled_maps) {  // [f̃ | ḡ]: the sampled maps averaged over each token's visible views
+    const Index T = s.ft.shape()[0], Fd = s.ft.shape()[1];
+    const fusion::RowMatrixXf gm = fusion::mean_samples(c.samples, T, o2.cross_modal.delta);
+    const Index G = gm.cols();
+    Tensorf w(ad::Shape{T, Fd + G});
+    for (Index t = 0; t < T; ++t) {
+      std::copy_n(s.ft.data() + t * Fd, Fd, w.data() + t * (Fd + G));
+      std::copy_n(gm.row(t).data(), G, w.data() + t * (Fd + G) + Fd);
+    }
+    s.ft = std::move(w);
+  }
   s.p = c.s1.p;
   s.h = Tensorf(ad::Shape{F.g.human.shape()[0], 1});
   for (Index t = 0; t < s.h.numel(); ++t) s.h[t] = F.g.human.value()[t];
@@ -148,13 +159,13 @@ void attach_ground_truth(Stage3Scene& s, const std::vector<scene::GtPerson>& per
 }
 
 Stage3Scene make_training_scene(const Stage2Options& o2, Stage2Scene&& c, const Stage2Model& m, ad::Tapef& tape,
-                                const std::string& instances, std::uint64_t seed) {
+                                bool sampled_maps, const std::string& instances, std::uint64_t seed) {
   const SceneSample& x = c.s1.sample;
   const auto persons = x.persons;
   const auto keypoints = x.keypoints2d;
   const auto gt_cameras = x.gt_cameras;
   const auto frame = x.frame;
-  Stage3Scene s = make_stage3_scene(o2, std::move(c), m, tape, instances, seed);
+  Stage3Scene s = make_stage3_scene(o2, std::move(c), m, tape, sampled_maps, instances, seed);
   attach_ground_truth(s, persons, keypoints, gt_cameras, frame);
   return s;
 }
@@ -190,7 +201,7 @@ struct Stage3Model {
   smpl::SmplHead<float> head;
   Stage3Model(const Stage3Options& o, const Stage2Options& o2, Index F, Index G) : base(o2, F, G) {
     const std::uint64_t seed = std::uint64_t(o.train.seed);
-    pool = smpl::PersonPooling<float>(base.store, "pool_mlp", F, o.pooling, seed + 4);
+    pool = smpl::PersonPooling<float>(base.store, "pool_mlp", o.pooling.sampled_maps ? F + G : F, o.pooling, seed + 4);
     head = smpl::SmplHead<float>(base.store, "smpl_head", o.pooling.token_dim, o.smpl_head, seed + 5);
   }
   // The root rotation the pose head starts at (the other joints start at identity).
@@ -548,7 +559,7 @@ InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& bo
   const double registration_s = c.s1.sample.registration.seconds;
   reconstruction_s -= registration_s;
   const auto t1 = clock::now();
-  r.scene = make_stage3_scene(o2, std::move(c), m.base, tape, o.instances, no_scl_seed(o));
+  r.scene = make_stage3_scene(o2, std::move(c), m.base, tape, o.pooling.sampled_maps, o.instances, no_scl_seed(o));
   const auto t2 = clock::now();
   {
     tape.reset();
@@ -808,8 +819,16 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
   }
   ad::Tapef tape;
   std::vector<Stage3Scene> scenes;
-  for (Stage2Scene& c : raw)
-    scenes.push_back(make_training_scene(o2, std::move(c), m.base, tape, o.instances, no_scl_seed(o)));
+  for (Stage2Scene& c : raw) {
+    scenes.push_back(
+        make_training_scene(o2, std::move(c), m.base, tape, o.pooling.sampled_maps, o.instances, no_scl_seed(o)));
+    c = Stage2Scene();
+    if (!o.refine.train) {  // only the photometric term reads the images and the Gaussians: free them
+      Stage3Scene& s = scenes.back();
+      for (ViewData& v : s.views) v.image = v.mask = v.valid = Tensorf(), v.depth = {}, v.geo = v.pose = v.app = {};
+      s.means = s.log_scales = s.quats = s.opacity_logits = s.sh = Tensorf();
+    }
+  }
   raw.clear();
   {  // how many tokens a person is pooled over: the 3D labels (training) vs the human tokens (h > τ_h)
     double labelled = 0, human = 0, persons = 0;
@@ -915,7 +934,8 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
     for (Stage2Scene& c : load_view_scenes(o, o2, o.eval_split, max_eval)) {
       const std::string name = c.s1.sample.name;
       cameras[name].push_back(c.s1.sample.views[0].camera);
-      Stage3Scene s = make_training_scene(o2, std::move(c), m.base, tape, o.instances, no_scl_seed(o));
+      Stage3Scene s =
+          make_training_scene(o2, std::move(c), m.base, tape, o.pooling.sampled_maps, o.instances, no_scl_seed(o));
       tape.reset();
       auto guard = tape.no_grad();
       const Persons pr = predict_persons(tape, m, body, s, s.labels3d, s.num_gt_labels);

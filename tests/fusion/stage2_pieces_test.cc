@@ -87,6 +87,27 @@ TEST(SampleViews, ManyTokensAreTheSamplesOfEachTokenInOrder) {
   EXPECT_TRUE(std::equal(rows.begin(), rows.end(), all.g.data()));
 }
 
+TEST(MeanSamples, ViewAverageWithTheFusionWeightsAndZeroRowsForTokensWithoutSamples) {
+  Samples s;
+  s.token = {2, 0, 2, 2};
+  s.view = {0, 0, 1, 2};
+  s.uv.assign(4, Eigen::Vector2f::Zero());
+  s.g.resize(4, 2);
+  s.g << 1, 2, 3, 4, 5, 6, 7, 9;
+  const double delta = 0.5;
+  const RowMatrixXf m = mean_samples(s, 4, delta);
+  ASSERT_EQ(m.rows(), 4);
+  ASSERT_EQ(m.cols(), 2);
+  EXPECT_FLOAT_EQ(m(0, 0), 3 / 1.5f);
+  EXPECT_FLOAT_EQ(m(0, 1), 4 / 1.5f);
+  EXPECT_FLOAT_EQ(m(2, 0), (1 + 5 + 7) / 3.5f);
+  EXPECT_FLOAT_EQ(m(2, 1), (2 + 6 + 9) / 3.5f);
+  for (int t : {1, 3}) EXPECT_EQ(m.row(t).squaredNorm(), 0.f) << "token " << t << " has no samples";
+  s.token[1] = 4;
+  EXPECT_THAT([&] { mean_samples(s, 4, delta); },
+              ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("sample 1 has token 4")));
+}
+
 TEST(CrossModalFusion, ResidualPerTokenWithViewWeights) {
   ad::ParameterStore<double> store;
   CrossModalOptions o;

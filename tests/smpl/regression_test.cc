@@ -127,7 +127,7 @@ RefPool ref_pool(ad::ParameterStore<double>& store, const std::string& name, int
       if (labels[std::size_t(i)] == person) {
         std::vector<double> x(std::size_t(F + 3));
         for (Index k = 0; k < F; ++k) x[std::size_t(k)] = f[i * F + k];
-        for (int k = 0; k < 3; ++k) x[std::size_t(F + k)] = p[i * 3 + k] - c[k];
+        for (int k = 0; k < 3; ++k) x[std::size_t(F + k)] = o.position_scale * (p[i * 3 + k] - c[k]);
         const std::vector<double> d = ref_mlp(store, name, layers, x);
         for (std::size_t k = 0; k < t.size(); ++k) t[k] += std::pow(h[i], o.gamma) * d[k];
       }
@@ -145,6 +145,7 @@ PersonPoolingOptions small_pooling() {
   o.token_dim = 4;
   o.gamma = 1.5;
   o.s_min = 0.5;
+  o.position_scale = 2.5;
   return o;
 }
 
