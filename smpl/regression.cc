@@ -171,9 +171,41 @@ SmplHeadOutputs<T> SmplHead<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& t, 
 
 template struct PooledPersons<float>;
 template struct PooledPersons<double>;
+
+// ---- root-relative joint term ---------------------------------------------------------------------------------
+
+template <class T>
+ad::Var<T> root_relative_joint_loss(const BodyModel<T>& body, const ad::Var<T>& pose6d, const ad::Var<T>& betas,
+                                    const ad::Var<T>& scale, const ad::Tensor<T>& root6d, const ad::Tensor<T>& target) {
+  const ad::Index Q = root6d.shape().rank() == 2 ? root6d.shape()[0] : -1, J = kNumJoints;
+  const std::string q = std::to_string(Q);
+  if (Q < 1 || root6d.shape()[1] != 6) throw std::invalid_argument("root_relative_joint_loss: root6d must be [Q, 6]");
+  if (pose6d.shape() != ad::Shape{Q, 6 * J})
+    ad::shape_error("root_relative_joint_loss", "pose6d", "[" + q + ", 144]", pose6d.shape());
+  if (scale.shape() != ad::Shape{Q, 1})
+    ad::shape_error("root_relative_joint_loss", "scale", "[" + q + ", 1]", scale.shape());
+  if (target.shape() != ad::Shape{Q * J, 3})
+    ad::shape_error("root_relative_joint_loss", "target", "[" + std::to_string(Q * J) + ", 3]", target.shape());
+  ad::Tape<T>& tape = *pose6d.tape();
+  const ad::Var<T> pose = ad::concat({tape.constant_copy(root6d.ref()), ad::slice(pose6d, 1, 6, 6 * J)}, 1);
+  const ad::Var<T> joints =
+      ad::reshape(body_forward(body, BodyInputs<T>{pose, betas, ad::Var<T>(), scale}).joints, ad::Shape{Q * J, 3});
+  std::vector<std::int32_t> pelvis;
+  for (ad::Index k = 0; k < Q; ++k)
+    for (ad::Index j = 0; j < J; ++j) pelvis.push_back(std::int32_t(k * J));
+  const ad::Var<T> d = joints - ad::gather_rows(joints, pelvis) - tape.constant_copy(target.ref());
+  return ad::mean(ad::sqrt(ad::sum(ad::square(d), 1, true) + T(1e-8)));
+}
+
 template class PersonPooling<float>;
 template class PersonPooling<double>;
 template class SmplHead<float>;
 template class SmplHead<double>;
+template ad::Var<float> root_relative_joint_loss(const BodyModel<float>&, const ad::Var<float>&, const ad::Var<float>&,
+                                                 const ad::Var<float>&, const ad::Tensor<float>&,
+                                                 const ad::Tensor<float>&);
+template ad::Var<double> root_relative_joint_loss(const BodyModel<double>&, const ad::Var<double>&,
+                                                  const ad::Var<double>&, const ad::Var<double>&,
+                                                  const ad::Tensor<double>&, const ad::Tensor<double>&);
 
 }  // namespace mvhr::smpl

@@ -118,6 +118,15 @@ class SmplHead {
   ad::Linear<T> pose_, betas_, transl_, scale_;
 };
 
+// The root-relative joint term: the bodies posed with the given root rotations root6d [Q, 6] in place of the first
+// 6D of pose6d [Q, 144], with betas [Q, b] and scale [Q, 1] (translation 0), their smpl24 joints taken relative to
+// the pelvis (joint 0) and compared with target [Q·24, 3] (ground-truth joints relative to their pelvis):
+// mean over the Q·24 joints of √(‖d‖² + 1e-8). No gradient reaches the root part of pose6d. Throws
+// std::invalid_argument naming the input for bad shapes.
+template <class T>
+ad::Var<T> root_relative_joint_loss(const BodyModel<T>& body, const ad::Var<T>& pose6d, const ad::Var<T>& betas,
+                                    const ad::Var<T>& scale, const ad::Tensor<T>& root6d, const ad::Tensor<T>& target);
+
 // The 6D representation of the identity rotation, [1 0 0 0 1 0] (first two columns of I).
 inline constexpr double kIdentity6d[6] = {1, 0, 0, 0, 1, 0};
 

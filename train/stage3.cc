@@ -87,6 +87,7 @@ struct Stage3Scene {
   std::map<std::string, std::map<int, std::vector<scene::Keypoint2d>>> keypoints2d;
   std::vector<geom::Camera> gt_cameras;
   std::vector<Eigen::Matrix3d> gt_root;  // ground-truth root rotations (true world), persons with SMPL
+  std::map<int, Eigen::Matrix3d> root;   // ground-truth person id → root rotation in the estimated frame
 };
 
 // The frozen stage-2 outputs of a scene (instances included); no ground truth is read.
@@ -151,9 +152,11 @@ void attach_ground_truth(Stage3Scene& s, const std::vector<scene::GtPerson>& per
       throw std::runtime_error(s.dir + "/gt/persons.json: person " + std::to_string(q.id) + " has " +
                                std::to_string(q.joints3d.rows()) + " joints; stage 3 trains on smpl24");
     s.joints_w[q.id] = q.joints3d;
-    if (q.smpl && q.smpl->global_orient.size() == 3)
+    if (q.smpl && q.smpl->global_orient.size() == 3) {
       s.gt_root.push_back(geom::axis_angle_to_matrix(
           Eigen::Vector3d(q.smpl->global_orient[0], q.smpl->global_orient[1], q.smpl->global_orient[2])));
+      s.root[q.id] = s.frame.R.transpose() * s.gt_root.back();
+    }
     s.joints[q.id] = inv.apply_rows(q.joints3d);
   }
 }
@@ -296,6 +299,33 @@ StepLosses stage3_loss(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyMo
       const Tensorf t(ad::Shape{Index(rows.size()), 3}, std::span<const float>(tv));
       const Varf d = ad::gather_rows(joints, rows) - tape.constant_copy(t.ref());
       add_term(L, "j3d", ad::mean(ad::sqrt(ad::sum(ad::square(d), 1, true) + 1e-8f)), o.loss.lambda_j3d);
+    }
+    // L_j3d_local: the predicted body pose, betas and scale posed with the ground-truth root orientation, joints
+    // relative to the pelvis, vs the ground truth relative to its pelvis. Under L_j3d alone an uncertain root
+    // pulls the limbs towards the body's centre (the pose that is least wrong whatever the facing); this term
+    // gives the body pose its own signal.
+    if (o.loss.lambda_j3d_local > 0) {
+      std::vector<std::int32_t> qs;
+      std::vector<float> root6, target;
+      for (Index q = 0; q < P; ++q) {
+        const int id = pr.ids[std::size_t(q)];
+        const auto jt = s.joints.find(id);
+        const auto rt = s.root.find(id);
+        if (jt == s.joints.end() || rt == s.root.end()) continue;
+        qs.push_back(std::int32_t(q));
+        const geom::Vector6d r6 = geom::matrix_to_rot6d(rt->second);
+        for (int a = 0; a < 6; ++a) root6.push_back(float(r6[a]));
+        for (Index j = 0; j < J; ++j)
+          for (int a = 0; a < 3; ++a) target.push_back(float(jt->second(j, a) - jt->second(0, a)));
+      }
+      if (!qs.empty()) {
+        const Index Q = Index(qs.size());
+        const Varf term = smpl::root_relative_joint_loss(
+            body, ad::gather_rows(pr.out.pose6d, qs), ad::gather_rows(pr.out.betas, qs),
+            ad::gather_rows(pr.out.scale, qs), Tensorf(ad::Shape{Q, 6}, std::span<const float>(root6)),
+            Tensorf(ad::Shape{Q * J, 3}, std::span<const float>(target)));
+        add_term(L, "j3d_local", term, o.loss.lambda_j3d_local);
+      }
     }
     // L_j2d: visible ground-truth keypoints in every view, Huber on coordinates / image size.
     if (o.loss.lambda_j2d > 0) {

@@ -20,17 +20,22 @@
 namespace mvhr::train {
 
 struct Stage3LossOptions {
-  double lambda_j2d = 1.0;   // projected joints vs 2D keypoints (visible), Huber on image-normalised coordinates
-  double lambda_j3d = 1.0;   // joints vs ground truth in the estimated frame (mean distance, estimated units)
-  double lambda_seg = 0.1;   // posed vertices splatted as isotropic Gaussians, BCE against the person's mask
-  double j2d_delta = 0.01;   // Huber δ of L_j2d (fraction of the image size)
-  double seg_radius = 0.02;  // radius of the vertex Gaussians (m)
-  double lambda_rgb = 1.0;   // photometric term when camera corrections train
+  double lambda_j2d = 1.0;        // projected joints vs 2D keypoints (visible), Huber on image-normalised coordinates
+  double lambda_j3d = 1.0;        // joints vs ground truth in the estimated frame (mean distance, estimated units)
+  double lambda_j3d_local = 0.0;  // root-relative joints posed with the ground-truth root orientation
+  double lambda_seg = 0.1;        // posed vertices splatted as isotropic Gaussians, BCE against the person's mask
+  double j2d_delta = 0.01;        // Huber δ of L_j2d (fraction of the image size)
+  double seg_radius = 0.02;       // radius of the vertex Gaussians (m)
+  double lambda_rgb = 1.0;        // photometric term when camera corrections train
   double lambda_betas = 1e-3;
   template <class V>
   void visit(V& v) {
     v("lambda_j2d", lambda_j2d, "weight of the 2D keypoint term", NonNegative{});
     v("lambda_j3d", lambda_j3d, "weight of the 3D joint term", NonNegative{});
+    v("lambda_j3d_local", lambda_j3d_local,
+      "weight of the root-relative 3D joint term with the ground-truth root orientation (the body pose learns "
+      "apart from the root's errors)",
+      NonNegative{});
     v("lambda_seg", lambda_seg, "weight of the silhouette term", NonNegative{});
     v("j2d_delta", j2d_delta, "Huber threshold of the 2D term (fraction of the image size)", Positive{});
     v("seg_radius", seg_radius, "radius of the splatted vertex Gaussians (m)", Positive{});

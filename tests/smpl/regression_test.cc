@@ -15,6 +15,7 @@
 
 #include "autodiff/gradcheck.h"
 #include "autodiff/ops.h"
+#include "geom/rotation.h"
 #include "smpl/test_body.h"
 
 namespace mvhr::smpl {
@@ -408,6 +409,89 @@ TEST(SmplRegression, EndToEndThroughBodyForwardGivesTheRestPoseAtInit) {
   for (double g : store.get("smpl_head.transl.bias").grad.span()) transl_grad += std::abs(g);
   EXPECT_GT(pose_grad, 0);
   EXPECT_GT(transl_grad, 0);
+}
+
+// ---- root-relative joint term ----------------------------------------------------------------------------------
+
+// 6D of axis-angle poses [Q, 72] (24 joints each).
+Tensord pose6d_of(const Tensord& aa) {
+  const Index Q = aa.shape()[0];
+  Tensord out(Shape{Q, 144});
+  for (Index q = 0; q < Q; ++q)
+    for (Index j = 0; j < 24; ++j) {
+      const geom::Vector6d x = geom::matrix_to_rot6d(geom::axis_angle_to_matrix(
+          Eigen::Vector3d(aa[q * 72 + j * 3], aa[q * 72 + j * 3 + 1], aa[q * 72 + j * 3 + 2])));
+      for (int a = 0; a < 6; ++a) out[q * 144 + j * 6 + a] = x[a];
+    }
+  return out;
+}
+
+TEST(RootRelativeJointLoss, IgnoresThePredictedRootAndTranslationAndVanishesAtTheTruth) {
+  const BodyModel<double> model(make_test_body());
+  const Index Q = 2;
+  const Tensord aa = ad::random_tensor(Shape{Q, 72}, 51, -0.4, 0.4), betas = ad::random_tensor(Shape{Q, 10}, 52),
+                scale = ad::random_tensor(Shape{Q, 1}, 53, 0.5, 1.5),
+                transl = ad::random_tensor(Shape{Q, 3}, 54, -3, 3);
+  // The truth: the true pose (root included), translated; joints relative to the pelvis.
+  Taped tape;
+  const BodyOutputs<double> truth = body_forward(
+      model, BodyInputs<double>{tape.constant(aa), tape.constant(betas), tape.constant(transl), tape.constant(scale)});
+  Tensord target(Shape{Q * 24, 3}), root6d(Shape{Q, 6});
+  for (Index q = 0; q < Q; ++q)
+    for (Index j = 0; j < 24; ++j)
+      for (int a = 0; a < 3; ++a)
+        target[(q * 24 + j) * 3 + a] = truth.joints.value()[q * 72 + j * 3 + a] - truth.joints.value()[q * 72 + a];
+  Tensord pred = pose6d_of(aa);
+  for (Index q = 0; q < Q; ++q)
+    for (int a = 0; a < 6; ++a) root6d[q * 6 + a] = pred[q * 144 + a];
+  // A wrong predicted root: the term only sees the body pose, betas and scale.
+  const Tensord wrong = pose6d_of(ad::random_tensor(Shape{Q, 72}, 55, -2, 2));
+  for (Index q = 0; q < Q; ++q)
+    for (int a = 0; a < 6; ++a) pred[q * 144 + a] = wrong[q * 144 + a];
+  const Vard x = tape.constant(pred);
+  const Vard L = root_relative_joint_loss(model, x, tape.constant(betas), tape.constant(scale), root6d, target);
+  EXPECT_NEAR(L.value()[0], 1e-4, 1e-9);  // √(0 + 1e-8) at every joint
+  // Another body pose is penalised.
+  Tensord bent = pred;
+  bent[0 * 144 + 5 * 6 + 1] += 0.3;  // a knee
+  const Vard Lb =
+      root_relative_joint_loss(model, tape.constant(bent), tape.constant(betas), tape.constant(scale), root6d, target);
+  EXPECT_GT(Lb.value()[0], 1e-3);
+}
+
+TEST(RootRelativeJointLoss, GradientsAndNoneIntoTheRoot) {
+  const BodyModel<double> model(make_test_body());
+  const Index Q = 1;  // the checker runs the body model twice per input element
+  Tensord pose = pose6d_of(ad::random_tensor(Shape{Q, 72}, 61, -0.5, 0.5));
+  const Tensord noise = ad::random_tensor(Shape{Q, 144}, 62, -0.05, 0.05);
+  for (Index k = 0; k < pose.numel(); ++k) pose[k] += noise[k];
+  const Tensord full = pose6d_of(ad::random_tensor(Shape{Q, 72}, 63, -1, 1));
+  Tensord root6d(Shape{Q, 6});
+  for (Index q = 0; q < Q; ++q)
+    for (int a = 0; a < 6; ++a) root6d[q * 6 + a] = full[q * 144 + a];
+  const Tensord target = ad::random_tensor(Shape{Q * 24, 3}, 64, -0.5, 0.5);
+  const auto fn = [&](Taped&, std::span<const Vard> in) {
+    return root_relative_joint_loss(model, in[0], in[1], in[2], root6d, target);
+  };
+  const ad::GradCheckResult r = ad::check_gradients(
+      fn, {pose, ad::random_tensor(Shape{Q, 10}, 65), ad::random_tensor(Shape{Q, 1}, 66, 0.5, 1.5)});
+  EXPECT_TRUE(r.ok) << r.report;
+  Taped tape;
+  const Vard x = tape.input(pose);
+  const Tensord b = ad::random_tensor(Shape{Q, 10}, 65), sc = ad::random_tensor(Shape{Q, 1}, 66, 0.5, 1.5);
+  tape.backward(root_relative_joint_loss(model, x, tape.constant(b), tape.constant(sc), root6d, target));
+  double root = 0, body = 0;
+  for (Index q = 0; q < Q; ++q)
+    for (Index k = 0; k < 144; ++k) (k < 6 ? root : body) += std::abs(x.grad()[q * 144 + k]);
+  EXPECT_EQ(root, 0.0);
+  EXPECT_GT(body, 0.0);
+  Taped t2;
+  const Tensord one(Shape{Q, 1});
+  EXPECT_THAT(
+      [&] {
+        root_relative_joint_loss(model, t2.input(pose), Vard(), t2.constant(one), root6d, Tensord(Shape{Q * 23, 3}));
+      },
+      ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("target")));
 }
 
 }  // namespace
