@@ -52,7 +52,7 @@ PersonPooling<T>::PersonPooling(ad::ParameterStore<T>& store, const std::string&
     throw std::invalid_argument("PersonPooling " + name + ": feature_dim must be > 0, got " +
                                 std::to_string(feature_dim));
   ad::MlpSpec spec;
-  spec.dims.push_back(feature_dim + 3);
+  spec.dims.push_back(o.moments ? 4 * feature_dim + 3 : feature_dim + 3);
   for (int h : o.hidden) spec.dims.push_back(h);
   spec.dims.push_back(o.token_dim);
   mlp_ = ad::Mlp<T>(store, name, spec, seed);
@@ -106,7 +106,12 @@ PooledPersons<T> PersonPooling<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& 
   const ad::Var<T> c = ad::segment_sum(w * p_sel, seg, P) / ad::clamp(W, eps, std::numeric_limits<T>::max());
   const ad::Var<T> rel = p_sel - ad::gather_rows(c, seg);  // [M, 3]
   const ad::Var<T> x = options_.position_scale == 1.0 ? rel : rel * T(options_.position_scale);
-  const ad::Var<T> d = mlp_.forward(tape, ad::concat({ad::gather_rows(f, sel), x}, 1));  // [M, D]
+  const ad::Var<T> fs = ad::gather_rows(f, sel);
+  const ad::Var<T> d = mlp_.forward(
+      tape,
+      options_.moments
+          ? ad::concat({fs, x, fs * ad::slice(x, 1, 0, 1), fs * ad::slice(x, 1, 1, 2), fs * ad::slice(x, 1, 2, 3)}, 1)
+          : ad::concat({fs, x}, 1));  // [M, D]
   out.tokens = ad::segment_sum(w * d, seg, P) / (W + eps);
   out.centroids = c;
   out.weight_sums = W;

@@ -28,6 +28,7 @@ struct PersonPoolingOptions {
   double eps = 1e-6;               // ε in t_p = Σ w d / (Σ w + ε)
   double position_scale = 1.0;     // p_i − c_p enters pool_mlp multiplied by this
   bool sampled_maps = false;       // train/: the features also carry each token's mean sampled map vector ḡ_i
+  bool moments = false;            // pool_mlp also reads f̃_i ⊗ κ(p_i − c_p) (pooled: feature-weighted offsets)
   template <class V>
   void visit(V& v) {
     v("hidden", hidden, "pool_mlp hidden widths", Positive{});
@@ -38,6 +39,9 @@ struct PersonPoolingOptions {
     v("position_scale", position_scale, "p − c enters pool_mlp multiplied by this", Positive{});
     v("sampled_maps", sampled_maps,
       "pool_mlp also reads each token's sampled map vector averaged over its visible views, [f̃; ḡ; p − c]");
+    v("moments", moments,
+      "pool_mlp also reads the products of every feature with p − c, so that the pooled descriptor holds where "
+      "each feature lies on the body (the person's facing, left and right)");
   }
 };
 
@@ -57,7 +61,8 @@ template <class T>
 class PersonPooling {
  public:
   PersonPooling() = default;
-  // Parameters "<name>.layers.<k>": [F + 3] → hidden → token_dim. Throws std::invalid_argument for bad options.
+  // Parameters "<name>.layers.<k>": [F + 3] (with moments [4F + 3]) → hidden → token_dim. Throws std::invalid_argument
+  // for bad options.
   PersonPooling(ad::ParameterStore<T>& store, const std::string& name, ad::Index feature_dim,
                 const PersonPoolingOptions& options, std::uint64_t seed);
   // features f̃ [N, F], positions p [N, 3], human confidences h [N] or [N, 1] (> 0 when γ < 1, where h^γ has an

@@ -126,9 +126,12 @@ RefPool ref_pool(ad::ParameterStore<double>& store, const std::string& name, int
     std::vector<double> t(std::size_t(o.token_dim), 0.0);
     for (Index i = 0; i < N; ++i)
       if (labels[std::size_t(i)] == person) {
-        std::vector<double> x(std::size_t(F + 3));
+        std::vector<double> x(std::size_t(o.moments ? 4 * F + 3 : F + 3));
         for (Index k = 0; k < F; ++k) x[std::size_t(k)] = f[i * F + k];
         for (int k = 0; k < 3; ++k) x[std::size_t(F + k)] = o.position_scale * (p[i * 3 + k] - c[k]);
+        if (o.moments)
+          for (int a = 0; a < 3; ++a)
+            for (Index k = 0; k < F; ++k) x[std::size_t(F + 3 + a * F + k)] = f[i * F + k] * x[std::size_t(F + a)];
         const std::vector<double> d = ref_mlp(store, name, layers, x);
         for (std::size_t k = 0; k < t.size(); ++k) t[k] += std::pow(h[i], o.gamma) * d[k];
       }
@@ -147,6 +150,7 @@ PersonPoolingOptions small_pooling() {
   o.gamma = 1.5;
   o.s_min = 0.5;
   o.position_scale = 2.5;
+  o.moments = true;
   return o;
 }
 
