@@ -223,6 +223,45 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
 namespace mvhr::train {
 namespace {
 
+// The pooling inputs of configs/stage3_large.yaml: pool_mlp reads [f̃; ḡ; κ r; (f̃; ḡ) ⊗ κ r], the root-relative
+// joint term is logged, inference from the checkpoint gives the run's predictions, and a config without the
+// sampled maps is rejected by name.
+TEST(Stage3, SampledMapsMomentsAndTheRootRelativeTermTrainAndInfer) {
+  const std::string out = tmp("large_options");
+  fs::remove_all(out);
+  Stage3Options o = tiny_options(out, "run");
+  o.refine.train = o.refine.test_time = false;
+  o.pooling.sampled_maps = o.pooling.moments = true;
+  o.pooling.position_scale = 5;
+  o.loss.lambda_j3d_local = 1;
+  run_stage3(o, to_yaml(o), false);
+  const std::string run = out + "/run";
+  EXPECT_THAT(read_file(run + "/log.jsonl"), HasSubstr("\"j3d_local\""));
+  const ad::Checkpoint ck = ad::Checkpoint::load(run + "/checkpoint.ckpt");
+  // fuse_mlp reads [f, g]: F + G columns into its 16 hidden units.
+  const ad::Index fg = ck.get<float>("param/fuse_mlp.layers.0.weight").numel() / 16;
+  EXPECT_EQ(ck.get<float>("param/pool_mlp.layers.0.weight").numel(), 16 * (4 * fg + 3));
+  std::vector<std::string> dirs;
+  for (const std::string& name : read_split(o.data.dir, "test")) dirs.push_back(o.data.dir + "/" + name);
+  run_inference(o, run + "/checkpoint.ckpt", dirs, out + "/pred");
+  for (const std::string& p : eval::find_predictions(run + "/predictions")) {
+    const std::string name = fs::path(p).parent_path().filename().string();
+    const eval::Predictions a = eval::read_predictions(p);
+    const eval::Predictions b = eval::read_predictions(out + "/pred/" + name + "/predictions.json");
+    ASSERT_EQ(a.persons->size(), b.persons->size());
+    for (std::size_t k = 0; k < a.persons->size(); ++k)
+      EXPECT_LT(((*a.persons)[k].joints3d - (*b.persons)[k].joints3d).cwiseAbs().maxCoeff(), 1e-6);
+  }
+  Stage3Options other = o;
+  other.pooling.sampled_maps = false;
+  try {
+    run_inference(other, run + "/checkpoint.ckpt", dirs, out + "/pred2");
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr("pooling.sampled_maps"));
+  }
+}
+
 TEST(Stage3, AblationWithoutTheUnifiedSpaceTrainsOnPerViewTokens) {
   const std::string out = tmp("ablation");
   fs::remove_all(out);

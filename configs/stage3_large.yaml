@@ -1,0 +1,48 @@
+# Stage 3 on the large synthetic set (issue 9): the SMPL regression needs thousands of persons, not the default
+# set's 400. Stages 1 and 2 stay those of the default set (same generator and backbone projection), so:
+#   mvhr synth --config configs/synth/large.yaml --out data/large      (2000 scenes, 2.1 GB, ~3 min)
+#   mvhr train --config configs/stage3_large.yaml                       (~12 GB of memory while loading)
+# after configs/stage1.yaml and configs/stage2.yaml. Keys: mvhr config --schema stage3.
+stage: 3
+name: stage3_large
+init_from: runs/stage2/checkpoint.ckpt
+data:
+  dir: data/large
+fusion:
+  sigma: 0.02
+  min_weight: 0.3
+head:
+  hidden: [64, 64]
+sampling:
+  epsilon: 0.1
+  tau_h: 0.5
+pooling:
+  hidden: [64]
+  token_dim: 64
+  gamma: 1.0
+  s_min: 1.0
+  position_scale: 5.0   # p − c in about metres at the default camera distances
+  sampled_maps: true    # the pose / appearance / geometry samples themselves, not only what stage 2 kept of them
+  moments: true         # feature ⊗ offset: where each feature lies on the body (facing, left and right)
+smpl_head:
+  hidden: [128, 128]
+loss:
+  lambda_j2d: 1.0
+  lambda_j3d: 1.0
+  lambda_j3d_local: 1.0 # the body pose learns apart from the root's errors
+  lambda_seg: 0.1
+  seg_radius: 0.02
+refine:
+  train: false
+  test_time: false
+train:
+  steps: 9000
+  lr: 2.0e-3
+  schedule: cosine
+  warmup_steps: 50
+  seed: 0
+  threads: 2
+  checkpoint_every: 1000
+  log_every: 25
+  out_dir: runs
+eval_split: test
