@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <memory>
 #include <random>
 #include <set>
 #include <sstream>
@@ -175,10 +176,10 @@ Stage3Scene make_training_scene(const Stage2Options& o2, Stage2Scene&& c, const 
 
 // The ablation without the unified 3D feature space: each view of each bundle as a scene of its own (its own
 // lifted tokens, sampling and 3D labels from that view only).
-std::vector<Stage2Scene> load_view_scenes(const Stage3Options& o, const Stage2Options& o2, const std::string& split,
-                                          int max) {
-  std::vector<std::vector<Stage2Scene>> per = load_scenes_parallel<std::vector<Stage2Scene>>(
-      o.data.dir, read_split(o.data.dir, split, max), [&](const std::string& dir) {
+std::vector<Stage2Scene> load_view_scenes(const Stage3Options& o, const Stage2Options& o2,
+                                          const std::vector<std::string>& names) {
+  std::vector<std::vector<Stage2Scene>> per =
+      load_scenes_parallel<std::vector<Stage2Scene>>(o.data.dir, names, [&](const std::string& dir) {
         scene::SceneBundle b = scene::read_bundle(dir);
         std::vector<scene::BundleView> views = std::move(b.views);
         std::vector<Stage2Scene> out;
@@ -833,33 +834,47 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
   const smpl::SmplModelData body_data = smpl::load_smpl_model(o.data.body_model_path());
   const smpl::BodyModel<float> body(body_data);
   MVHR_LOG(INFO) << "stage3: loading " << o.data.dir;
-  std::vector<Stage2Scene> raw = o.unified ? load_stage2_scenes(o2, "train", o.data.max_train_scenes, nullptr)
-                                           : load_view_scenes(o, o2, "train", o.data.max_train_scenes);
-  const Index F = raw[0].s1.f.cols(), G = raw[0].samples.g.cols();
-  Stage3Model m(o, o2, F, G);
-  // The frozen stage-2 networks come from init_from, on resume too: the scenes' cached tokens are computed with
-  // them before the loop restores the run's own checkpoint (which holds the same values).
-  const ad::Checkpoint init = ad::Checkpoint::load(o.init_from);
-  {
-    const ad::InitFromReport r = ad::init_from(init, m.base.store);
-    MVHR_LOG(INFO) << "stage3: init_from " << o.init_from << ": " << r.loaded.size() << " tensors loaded, "
-                   << r.new_in_model.size() << " new";
-    if (r.loaded.empty() || !init.has("param/embed_mlp.layers.0.weight"))
-      throw std::runtime_error(o.init_from + ": not a stage-2 checkpoint (no embed_mlp parameters)");
-  }
+  const std::vector<std::string> train_names = read_split(o.data.dir, "train", o.data.max_train_scenes);
+  if (train_names.empty()) throw std::runtime_error(o.data.dir + "/splits.json: the train split is empty");
+  // The scenes are read and reduced to what stage 3 keeps in chunks, so that the full bundles of only one chunk
+  // are in memory at a time. The frozen stage-2 networks come from init_from, on resume too: the scenes' cached
+  // tokens are computed with them before the loop restores the run's own checkpoint (which holds the same values).
+  std::unique_ptr<Stage3Model> model;
   ad::Tapef tape;
   std::vector<Stage3Scene> scenes;
-  for (Stage2Scene& c : raw) {
-    scenes.push_back(
-        make_training_scene(o2, std::move(c), m.base, tape, o.pooling.sampled_maps, o.instances, no_scl_seed(o)));
-    c = Stage2Scene();
-    if (!o.refine.train) {  // only the photometric term reads the images and the Gaussians: free them
-      Stage3Scene& s = scenes.back();
-      for (ViewData& v : s.views) v.image = v.mask = v.valid = Tensorf(), v.depth = {}, v.geo = v.pose = v.app = {};
-      s.means = s.log_scales = s.quats = s.opacity_logits = s.sh = Tensorf();
+  constexpr std::size_t kChunk = 64;
+  for (std::size_t b = 0; b < train_names.size(); b += kChunk) {
+    const std::vector<std::string> chunk(
+        train_names.begin() + std::ptrdiff_t(b),
+        train_names.begin() + std::ptrdiff_t(std::min(b + kChunk, train_names.size())));
+    std::vector<Stage2Scene> raw =
+        o.unified ? load_scenes_parallel<Stage2Scene>(
+                        o.data.dir, chunk, [&](const std::string& dir) { return make_stage2_scene(o2, dir, nullptr); })
+                  : load_view_scenes(o, o2, chunk);
+    if (!model) {
+      model = std::make_unique<Stage3Model>(o, o2, raw[0].s1.f.cols(), raw[0].samples.g.cols());
+      const ad::Checkpoint init = ad::Checkpoint::load(o.init_from);
+      const ad::InitFromReport r = ad::init_from(init, model->base.store);
+      MVHR_LOG(INFO) << "stage3: init_from " << o.init_from << ": " << r.loaded.size() << " tensors loaded, "
+                     << r.new_in_model.size() << " new";
+      if (r.loaded.empty() || !init.has("param/embed_mlp.layers.0.weight"))
+        throw std::runtime_error(o.init_from + ": not a stage-2 checkpoint (no embed_mlp parameters)");
     }
+    for (Stage2Scene& c : raw) {
+      scenes.push_back(make_training_scene(o2, std::move(c), model->base, tape, o.pooling.sampled_maps, o.instances,
+                                           no_scl_seed(o)));
+      c = Stage2Scene();
+      if (!o.refine.train) {  // only the photometric term reads the images and the Gaussians: free them
+        Stage3Scene& s = scenes.back();
+        for (ViewData& v : s.views) v.image = v.mask = v.valid = Tensorf(), v.depth = {}, v.geo = v.pose = v.app = {};
+        s.means = s.log_scales = s.quats = s.opacity_logits = s.sh = Tensorf();
+      }
+    }
+    if (train_names.size() > kChunk)
+      MVHR_LOG(INFO) << "stage3: " << std::min(b + kChunk, train_names.size()) << "/" << train_names.size()
+                     << " training scenes prepared";
   }
-  raw.clear();
+  Stage3Model& m = *model;
   {  // how many tokens a person is pooled over: the 3D labels (training) vs the human tokens (h > τ_h)
     double labelled = 0, human = 0, persons = 0;
     for (const Stage3Scene& sc : scenes) {
@@ -961,7 +976,7 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
     // Each view's own tokens, persons by that view's 3D labels; joints averaged across views per person.
     std::map<std::string, std::map<int, std::vector<Eigen::MatrixX3d>>> joints;
     std::map<std::string, std::vector<geom::Camera>> cameras;
-    for (Stage2Scene& c : load_view_scenes(o, o2, o.eval_split, max_eval)) {
+    for (Stage2Scene& c : load_view_scenes(o, o2, eval_names)) {
       const std::string name = c.s1.sample.name;
       cameras[name].push_back(c.s1.sample.views[0].camera);
       Stage3Scene s =
