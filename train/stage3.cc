@@ -869,6 +869,7 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
         for (ViewData& v : s.views) v.image = v.mask = v.valid = Tensorf(), v.depth = {}, v.geo = v.pose = v.app = {};
         s.means = s.log_scales = s.quats = s.opacity_logits = s.sh = Tensorf();
       }
+      scenes.back().inst.view_maps = {};  // the predicted instance maps are written for evaluated scenes only
     }
     if (train_names.size() > kChunk)
       MVHR_LOG(INFO) << "stage3: " << std::min(b + kChunk, train_names.size()) << "/" << train_names.size()
