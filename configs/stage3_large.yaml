@@ -36,7 +36,7 @@ refine:
   train: false
   test_time: false
 train:
-  steps: 9000
+  steps: 18000
   lr: 2.0e-3
   schedule: cosine
   warmup_steps: 50

@@ -75,7 +75,7 @@ std::uint64_t no_scl_seed(const Stage3Options& o) { return std::uint64_t(o.train
 struct Stage3Scene {
   std::string name, dir;
   std::vector<ViewData> views;  // estimated cameras, images, instance masks
-  Tensorf ft, p, h;             // [T, F] enhanced features, [T, 3] positions, [T, 1] human confidence
+  Tensorf ft, p, h;             // [T, F] enhanced features (+ [T, G] mean samples: sampled_maps), [T, 3], [T, 1] h
   // The decoded Gaussians (values), for photometric camera refinement.
   Tensorf means, log_scales, quats, opacity_logits, sh;
   std::vector<std::int32_t> labels3d;  // training persons: 3D labels (ground-truth person ids), 0 none
