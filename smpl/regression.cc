@@ -6,6 +6,7 @@
 
 #include "autodiff/op_helpers.h"
 #include "autodiff/ops.h"
+#include "geom/rotation.h"
 
 namespace mvhr::smpl {
 
@@ -202,6 +203,18 @@ ad::Var<T> root_relative_joint_loss(const BodyModel<T>& body, const ad::Var<T>& 
   return ad::mean(ad::sqrt(ad::sum(ad::square(d), 1, true) + T(1e-8)));
 }
 
+template <class T>
+ad::Var<T> root_orientation_loss(const ad::Var<T>& pose6d, const ad::Tensor<T>& target) {
+  const ad::Index Q = target.shape().rank() == 2 ? target.shape()[0] : -1;
+  if (Q < 1 || target.shape()[1] != 9) throw std::invalid_argument("root_orientation_loss: target must be [Q, 9]");
+  if (pose6d.shape() != ad::Shape{Q, 6 * kNumJoints})
+    ad::shape_error("root_orientation_loss", "pose6d", "[" + std::to_string(Q) + ", 144]", pose6d.shape());
+  ad::Tape<T>& tape = *pose6d.tape();
+  const ad::Var<T> R = geom::rot6d_to_matrix(ad::slice(pose6d, 1, 0, 6));  // [Q, 9]
+  const ad::Var<T> d = R - tape.constant_copy(target.ref());
+  return ad::sum(ad::square(d)) * T(1.0 / (8.0 * double(Q)));
+}
+
 template class PersonPooling<float>;
 template class PersonPooling<double>;
 template class SmplHead<float>;
@@ -212,5 +225,8 @@ template ad::Var<float> root_relative_joint_loss(const BodyModel<float>&, const 
 template ad::Var<double> root_relative_joint_loss(const BodyModel<double>&, const ad::Var<double>&,
                                                   const ad::Var<double>&, const ad::Var<double>&,
                                                   const ad::Tensor<double>&, const ad::Tensor<double>&);
+
+template ad::Var<float> root_orientation_loss(const ad::Var<float>&, const ad::Tensor<float>&);
+template ad::Var<double> root_orientation_loss(const ad::Var<double>&, const ad::Tensor<double>&);
 
 }  // namespace mvhr::smpl

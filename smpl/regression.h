@@ -132,6 +132,13 @@ template <class T>
 ad::Var<T> root_relative_joint_loss(const BodyModel<T>& body, const ad::Var<T>& pose6d, const ad::Var<T>& betas,
                                     const ad::Var<T>& scale, const ad::Tensor<T>& root6d, const ad::Tensor<T>& target);
 
+// The root orientation term: the root rotation R_q decoded from the first 6D of pose6d [Q, 144] (Gram–Schmidt)
+// against target [Q, 9] (row-major rotation matrices): mean over q of ‖R_q − R*_q‖²_F / 8 = (1 − cos θ_q) / 2,
+// θ_q the angle between them, so 0 at the truth and 1 for a half turn. Only the root part of pose6d gets gradient.
+// Throws std::invalid_argument naming the input for bad shapes.
+template <class T>
+ad::Var<T> root_orientation_loss(const ad::Var<T>& pose6d, const ad::Tensor<T>& target);
+
 // The 6D representation of the identity rotation, [1 0 0 0 1 0] (first two columns of I).
 inline constexpr double kIdentity6d[6] = {1, 0, 0, 0, 1, 0};
 

@@ -328,6 +328,24 @@ StepLosses stage3_loss(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyMo
         add_term(L, "j3d_local", term, o.loss.lambda_j3d_local);
       }
     }
+    // L_root: the root orientation itself. L_j3d reaches it only through the joints, whose errors under a wrong
+    // facing have flat stretches (a curled body looks alike from every side); this term is a direct signal.
+    if (o.loss.lambda_root > 0) {
+      std::vector<std::int32_t> qs;
+      std::vector<float> target;
+      for (Index q = 0; q < P; ++q) {
+        const auto rt = s.root.find(pr.ids[std::size_t(q)]);
+        if (rt == s.root.end()) continue;
+        qs.push_back(std::int32_t(q));
+        for (int a = 0; a < 3; ++a)
+          for (int b = 0; b < 3; ++b) target.push_back(float(rt->second(a, b)));
+      }
+      if (!qs.empty())
+        add_term(L, "root",
+                 smpl::root_orientation_loss(ad::gather_rows(pr.out.pose6d, qs),
+                                             Tensorf(ad::Shape{Index(qs.size()), 9}, std::span<const float>(target))),
+                 o.loss.lambda_root);
+    }
     // L_j2d: visible ground-truth keypoints in every view, Huber on coordinates / image size.
     if (o.loss.lambda_j2d > 0) {
       Varf j2d;

@@ -23,6 +23,7 @@ struct Stage3LossOptions {
   double lambda_j2d = 1.0;        // projected joints vs 2D keypoints (visible), Huber on image-normalised coordinates
   double lambda_j3d = 1.0;        // joints vs ground truth in the estimated frame (mean distance, estimated units)
   double lambda_j3d_local = 0.0;  // root-relative joints posed with the ground-truth root orientation
+  double lambda_root = 0.0;       // root orientation vs the ground truth in the estimated frame, (1 − cos θ) / 2
   double lambda_seg = 0.1;        // posed vertices splatted as isotropic Gaussians, BCE against the person's mask
   double j2d_delta = 0.01;        // Huber δ of L_j2d (fraction of the image size)
   double seg_radius = 0.02;       // radius of the vertex Gaussians (m)
@@ -35,6 +36,9 @@ struct Stage3LossOptions {
     v("lambda_j3d_local", lambda_j3d_local,
       "weight of the root-relative 3D joint term with the ground-truth root orientation (the body pose learns "
       "apart from the root's errors)",
+      NonNegative{});
+    v("lambda_root", lambda_root,
+      "weight of the root orientation term, (1 - cos θ) / 2 against the ground-truth root in the estimated frame",
       NonNegative{});
     v("lambda_seg", lambda_seg, "weight of the silhouette term", NonNegative{});
     v("j2d_delta", j2d_delta, "Huber threshold of the 2D term (fraction of the image size)", Positive{});

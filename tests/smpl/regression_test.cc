@@ -498,5 +498,51 @@ TEST(RootRelativeJointLoss, GradientsAndNoneIntoTheRoot) {
       ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("target")));
 }
 
+// The root term against the angle it stands for: (1 − cos θ)/2 for a known rotation θ about a random axis.
+TEST(RootOrientationLoss, IsHalfOneMinusCosineOfTheAngleAndTouchesOnlyTheRoot) {
+  const Index Q = 3;
+  const double angles[Q] = {0.0, 0.7, 3.0};
+  Tensord pose = pose6d_of(ad::random_tensor(Shape{Q, 72}, 71, -1.5, 1.5)), target(Shape{Q, 9});
+  std::mt19937_64 rng(72);
+  std::normal_distribution<double> n01;
+  double expected = 0;
+  for (Index q = 0; q < Q; ++q) {
+    geom::Vector6d x;
+    for (int a = 0; a < 6; ++a) x[a] = pose[q * 144 + a];
+    const Eigen::Matrix3d R = geom::rot6d_to_matrix(x);
+    const Eigen::Vector3d axis = Eigen::Vector3d(n01(rng), n01(rng), n01(rng)).normalized();
+    const Eigen::Matrix3d Rt = R * geom::axis_angle_to_matrix(Eigen::Vector3d(angles[q] * axis));
+    for (int a = 0; a < 3; ++a)
+      for (int b = 0; b < 3; ++b) target[q * 9 + a * 3 + b] = Rt(a, b);
+    expected += (1 - std::cos(angles[q])) / 2 / double(Q);
+  }
+  Taped tape;
+  const Vard x = tape.input(pose);
+  const Vard L = root_orientation_loss(x, target);
+  EXPECT_NEAR(L.value()[0], expected, 1e-12);
+  tape.backward(L);
+  double root = 0, body = 0;
+  for (Index q = 0; q < Q; ++q)
+    for (Index k = 0; k < 144; ++k) (k < 6 ? root : body) += std::abs(x.grad()[q * 144 + k]);
+  EXPECT_GT(root, 0.0);
+  EXPECT_EQ(body, 0.0);
+  // Unnormalised 6D inputs (the head's raw outputs) pass the finite-difference check.
+  Tensord raw = pose;
+  const Tensord noise = ad::random_tensor(Shape{Q, 144}, 73, -0.3, 0.3);
+  for (Index k = 0; k < raw.numel(); ++k) raw[k] = 1.3 * raw[k] + noise[k];
+  const ad::GradCheckResult r = ad::check_gradients(
+      [&](Taped&, std::span<const Vard> in) { return root_orientation_loss(in[0], target); }, {raw});
+  EXPECT_TRUE(r.ok) << r.report;
+  Taped t2;
+  EXPECT_THAT(
+      [&] {
+        root_orientation_loss(t2.input(pose), Tensord(Shape{Q, 6}));
+      },
+      ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("target")));
+  const Tensord short_pose(Shape{Q, 6});
+  EXPECT_THAT([&] { root_orientation_loss(t2.input(short_pose), target); },
+              ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("pose6d")));
+}
+
 }  // namespace
 }  // namespace mvhr::smpl

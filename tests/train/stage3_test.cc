@@ -114,6 +114,23 @@ Stage3Options tiny_options(const std::string& out, const std::string& name) {
   return o;
 }
 
+// Inference from the run's checkpoint (written under infer_dir) gives the persons the run itself predicted (its
+// predictions.json files), joint for joint; with `cameras`, the same cameras too.
+void expect_same_persons(const std::vector<std::string>& run_predictions, const std::string& infer_dir, bool cameras) {
+  for (const std::string& p : run_predictions) {
+    const std::string name = fs::path(p).parent_path().filename().string();
+    const eval::Predictions a = eval::read_predictions(p);
+    const eval::Predictions b = eval::read_predictions(infer_dir + "/" + name + "/predictions.json");
+    ASSERT_EQ(a.persons->size(), b.persons->size()) << name;
+    for (std::size_t k = 0; k < a.persons->size(); ++k)
+      EXPECT_LT(((*a.persons)[k].joints3d - (*b.persons)[k].joints3d).cwiseAbs().maxCoeff(), 1e-6) << name;
+    if (!cameras) continue;
+    ASSERT_EQ(a.cameras.size(), b.cameras.size()) << name;
+    for (std::size_t v = 0; v < a.cameras.size(); ++v)
+      EXPECT_LT((a.cameras[v].t - b.cameras[v].t).norm(), 1e-6) << name << ": test-time refinement is deterministic";
+  }
+}
+
 TEST(Stage3, ResumedRunEndsWithTheSameParametersAsAnUnbrokenOne) {
   const std::string out = tmp("resume");
   fs::remove_all(out);
@@ -179,16 +196,7 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
   const InferResult r = run_inference(o, run + "/checkpoint.ckpt", dirs, out + "/pred");
   EXPECT_EQ(r.scenes, int(preds.size()));
   EXPECT_GT(r.mean_feedforward_s, 0);
-  for (const std::string& p : preds) {
-    const std::string name = fs::path(p).parent_path().filename().string();
-    const eval::Predictions a = eval::read_predictions(p);
-    const eval::Predictions b = eval::read_predictions(out + "/pred/" + name + "/predictions.json");
-    ASSERT_EQ(a.persons->size(), b.persons->size());
-    for (std::size_t k = 0; k < a.persons->size(); ++k)
-      EXPECT_LT(((*a.persons)[k].joints3d - (*b.persons)[k].joints3d).cwiseAbs().maxCoeff(), 1e-6);
-    for (std::size_t v = 0; v < a.cameras.size(); ++v)
-      EXPECT_LT((a.cameras[v].t - b.cameras[v].t).norm(), 1e-6) << "test-time refinement is deterministic";
-  }
+  expect_same_persons(preds, out + "/pred", true);
   // Split persons are merged (cluster.merge_radius). Clusters made small on purpose (similarity 0.99, no minimum
   // weight) give several persons per scene; a merge radius wider than the scene makes them one.
   Stage3Options split = o;
@@ -224,9 +232,9 @@ namespace mvhr::train {
 namespace {
 
 // The pooling inputs of configs/stage3_large.yaml: pool_mlp reads [f̃; ḡ; κ r; (f̃; ḡ) ⊗ κ r], the root-relative
-// joint term is logged, inference from the checkpoint gives the run's predictions, and a config without the
-// sampled maps is rejected by name.
-TEST(Stage3, SampledMapsMomentsAndTheRootRelativeTermTrainAndInfer) {
+// joint and root orientation terms are logged, inference from the checkpoint gives the run's predictions, and a config
+// without the sampled maps is rejected by name.
+TEST(Stage3, SampledMapsMomentsAndTheRootTermsTrainAndInfer) {
   const std::string out = tmp("large_options");
   fs::remove_all(out);
   Stage3Options o = tiny_options(out, "run");
@@ -234,9 +242,11 @@ TEST(Stage3, SampledMapsMomentsAndTheRootRelativeTermTrainAndInfer) {
   o.pooling.sampled_maps = o.pooling.moments = true;
   o.pooling.position_scale = 5;
   o.loss.lambda_j3d_local = 1;
+  o.loss.lambda_root = 1;
   run_stage3(o, to_yaml(o), false);
   const std::string run = out + "/run";
   EXPECT_THAT(read_file(run + "/log.jsonl"), HasSubstr("\"j3d_local\""));
+  EXPECT_THAT(read_file(run + "/log.jsonl"), HasSubstr("\"root\""));
   const ad::Checkpoint ck = ad::Checkpoint::load(run + "/checkpoint.ckpt");
   // fuse_mlp reads [f, g]: F + G columns into its 16 hidden units.
   const ad::Index fg = ck.get<float>("param/fuse_mlp.layers.0.weight").numel() / 16;
@@ -244,14 +254,7 @@ TEST(Stage3, SampledMapsMomentsAndTheRootRelativeTermTrainAndInfer) {
   std::vector<std::string> dirs;
   for (const std::string& name : read_split(o.data.dir, "test")) dirs.push_back(o.data.dir + "/" + name);
   run_inference(o, run + "/checkpoint.ckpt", dirs, out + "/pred");
-  for (const std::string& p : eval::find_predictions(run + "/predictions")) {
-    const std::string name = fs::path(p).parent_path().filename().string();
-    const eval::Predictions a = eval::read_predictions(p);
-    const eval::Predictions b = eval::read_predictions(out + "/pred/" + name + "/predictions.json");
-    ASSERT_EQ(a.persons->size(), b.persons->size());
-    for (std::size_t k = 0; k < a.persons->size(); ++k)
-      EXPECT_LT(((*a.persons)[k].joints3d - (*b.persons)[k].joints3d).cwiseAbs().maxCoeff(), 1e-6);
-  }
+  expect_same_persons(eval::find_predictions(run + "/predictions"), out + "/pred", false);
   Stage3Options other = o;
   other.pooling.sampled_maps = false;
   try {
