@@ -740,8 +740,32 @@ SceneBundle generate_scene(const SynthOptions& o, const smpl::SmplModelData& bod
   const geom::Sim3 to_est = frame.inverse();
   // Feature maps.
   constexpr int kGeoIn = 14, kPoseIn = kNumParts + smpl::kNumJoints, kAppIn = 11;
+  constexpr int kBodyPoseIn = 6 * (smpl::kNumJoints - 1);  // romp: the body pose, 6D minus the identity's
+  const bool romp = o.pose_maps == "romp";
   const Eigen::MatrixXf Pgeo = projection(o.feature_seed, 1, o.geo_channels, kGeoIn);
   const Eigen::MatrixXf Ppose = projection(o.feature_seed, 2, std::max(1, o.pose_channels), kPoseIn);
+  // romp: the body-pose code is added through a projection of its own, so the maps are those of pose_maps
+  // heatmaps plus P_body · x on person pixels.
+  const Eigen::MatrixXf Pbody =
+      romp ? projection(o.feature_seed, 4, std::max(1, o.pose_channels), kBodyPoseIn) : Eigen::MatrixXf();
+  // romp: each person's body pose as view v's regressor sees it, [V][person] → kBodyPoseIn values (drawn from a
+  // stream of its own, so the other noise of the scene is that of pose_maps heatmaps).
+  std::vector<std::vector<Eigen::VectorXf>> body_pose_seen(static_cast<std::size_t>(V));
+  if (romp && o.pose_channels > 0) {
+    Rng prng(mix(mix(o.seed, std::uint64_t(index)), 0x9e3779b9ull));
+    for (int v = 0; v < V; ++v)
+      for (const Person& person : persons) {
+        Eigen::VectorXf x(kBodyPoseIn);
+        for (int j = 1; j < smpl::kNumJoints; ++j) {
+          Vector3d aa;
+          for (int a = 0; a < 3; ++a) aa[a] = person.smpl.body_pose[std::size_t(3 * (j - 1) + a)];
+          const Matrix3d R = geom::axis_angle_to_matrix(aa) * geom::so3_exp(prng.normal3() * noise.pose_rad);
+          for (int c = 0; c < 2; ++c)
+            for (int a = 0; a < 3; ++a) x[6 * (j - 1) + 3 * c + a] = float(R(a, c) - (a == c ? 1.0 : 0.0));
+        }
+        body_pose_seen[std::size_t(v)].push_back(std::move(x));
+      }
+  }
   const Eigen::MatrixXf Papp = projection(o.feature_seed, 3, std::max(1, o.app_channels), kAppIn);
   const float ss = float(o.semantic_strength);
   for (int v = 0; v < V; ++v) {
@@ -811,7 +835,8 @@ SceneBundle generate_scene(const SynthOptions& o, const smpl::SmplModelData& bod
               const double d2 = (joints2d[k][std::size_t(jn)] - uv).squaredNorm();
               pd[kNumParts + jn] = std::max(pd[kNumParts + jn], float(std::exp(-d2 / (2 * sigma_hm * sigma_hm))));
             }
-          const Eigen::VectorXf pf = Ppose * pd;
+          Eigen::VectorXf pf = Ppose * pd;
+          if (romp && r.cls[p] == kPersonClass) pf += Pbody * body_pose_seen[std::size_t(v)][std::size_t(r.object[p])];
           for (int c = 0; c < o.pose_channels; ++c)
             pose[std::size_t(c)][q] = pf[c] + float(noise.feature_noise * rng.normal());
         }

@@ -29,6 +29,7 @@ struct BackboneNoiseOptions {
   double depth_mul = 0.01;         // multiplicative depth noise (std)
   double depth_add = 0.005;        // additive depth noise (std, as a fraction of the scene size)
   double feature_noise = 0.1;      // std of the noise added to every feature channel
+  double pose_rad = 0.15;          // pose_maps romp: per-joint body-pose error of the simulated regressor (rad)
   template <class V>
   void visit(V& v) {
     v("preset", preset, "default | hard | custom (custom: the four values below)");
@@ -37,6 +38,10 @@ struct BackboneNoiseOptions {
     v("depth_mul", depth_mul, "multiplicative depth noise std, custom only", InRange{0, 1});
     v("depth_add", depth_add, "additive depth noise std / scene size, custom only", InRange{0, 1});
     v("feature_noise", feature_noise, "std of the noise on every feature channel", InRange{0, 10});
+    v("pose_rad", pose_rad,
+      "pose_maps romp: std (rad) of the per-joint axis-angle error of the simulated body-pose regressor, drawn per "
+      "person and view",
+      InRange{0, 3.2});
   }
   // The values in force after the preset.
   BackboneNoiseOptions resolved() const;
@@ -56,9 +61,13 @@ struct SynthOptions {
   double pose_variation = 1.0;                                  // scales the random joint-angle jitter
   std::vector<double> split = {0.8, 0.1, 0.1};                  // train, val, test fractions
   // Simulated backbone.
-  int stride = 8;                  // feature map = image / stride
-  int geo_channels = 16;           // geo.NNN
-  int pose_channels = 8;           // pose.NNN (0: none written)
+  int stride = 8;         // feature map = image / stride
+  int geo_channels = 16;  // geo.NNN
+  int pose_channels = 8;  // pose.NNN (0: none written)
+  // What the pose maps encode. heatmaps: the pixel's body part and every person's 2D joint heatmaps. romp: also,
+  // on person pixels, that person's body pose (23 joints, 6D minus the identity's) with a per-view error of
+  // noise.pose_rad, as a single-view regressor's parameter maps give it (ROMP predicts SMPL per pixel).
+  std::string pose_maps = "heatmaps";
   int app_channels = 8;            // app.NNN (0: none written)
   double semantic_strength = 0.3;  // weight of the class code (person / ground / occluder) in the geometry features
   std::uint64_t feature_seed = 7;  // the fixed random projections (shared by every scene of a dataset)
@@ -89,6 +98,10 @@ struct SynthOptions {
     v("stride", stride, "image pixels per feature pixel", InRange{1, 64});
     v("geo_channels", geo_channels, "geometry feature channels", InRange{1, 512});
     v("pose_channels", pose_channels, "pose feature channels (0: none)", InRange{0, 512});
+    v("pose_maps", pose_maps,
+      "what the pose maps encode: heatmaps (body part + 2D joint heatmaps) | romp (also the person's body pose, "
+      "per view with noise.pose_rad error, as a ROMP-like regressor's parameter maps)",
+      OneOf{"heatmaps", "romp"});
     v("app_channels", app_channels, "appearance feature channels (0: none)", InRange{0, 512});
     v("semantic_strength", semantic_strength, "class-code weight in the geometry features", InRange{0, 10});
     v("feature_seed", feature_seed, "seed of the fixed feature projections");

@@ -270,6 +270,77 @@ TEST(Synth, BackboneDepthLiesOnTheTrueSurfacesAndTheFrameIsNormalised) {
   EXPECT_GE(near_body, 0.95 * on_person) << near_body << " of " << on_person;
 }
 
+// pose_maps romp: the pose maps are those of pose_maps heatmaps plus, on each person pixel, one code per person and
+// view (P_body · x, x its body pose as that view's simulated regressor sees it); with noise.pose_rad = 0 a person's
+// code is the same in every view and differs between people, with pose_rad > 0 it differs between views. The
+// other channels do not change.
+TEST(Synth, RompPoseMapsAddOneBodyPoseCodePerPersonAndView) {
+  SynthOptions o = small_options();
+  o.width = o.height = 128;
+  o.min_persons = o.max_persons = 3;
+  o.pose_channels = 5;
+  const SceneBundle h = generate_scene(o, body(), 2);
+  o.pose_maps = "romp";
+  o.noise.pose_rad = 0;
+  const SceneBundle exact = generate_scene(o, body(), 2);
+  o.noise.pose_rad = 0.2;
+  const SceneBundle noisy = generate_scene(o, body(), 2);
+  using Code = Eigen::VectorXd;
+  // (view, person id) → the code, checked to be the same at every pixel of that person in that view.
+  auto codes = [&](const SceneBundle& r) {
+    std::map<std::pair<std::size_t, int>, Code> out;
+    for (std::size_t v = 0; v < r.views.size(); ++v) {
+      const FloatImage &a = r.views[v].backbone, &b = h.views[v].backbone;
+      for (const char* c : {"Z", "conf", "geo.000", "geo.003", "app.001"})
+        EXPECT_EQ(a.channels.at(c), b.channels.at(c)) << c;
+      for (int i = 0; i < a.height; ++i)
+        for (int j = 0; j < a.width; ++j) {
+          const std::size_t q = std::size_t(i * a.width + j);
+          Code d(o.pose_channels);
+          for (int c = 0; c < o.pose_channels; ++c) {
+            const std::string name = "pose.00" + std::to_string(c);
+            d[c] = double(a.channels.at(name)[q]) - double(b.channels.at(name)[q]);
+          }
+          const int id = r.views[v].instances(8 * i + 4, 8 * j + 4);
+          if (id == 0) {
+            EXPECT_LT(d.norm(), 1e-5) << "view " << v << " pixel " << i << "," << j;
+            continue;
+          }
+          const auto [it, fresh] = out.emplace(std::make_pair(v, id), d);
+          if (!fresh) {
+            EXPECT_LT((it->second - d).norm(), 1e-5) << "view " << v << " person " << id;
+          }
+        }
+    }
+    return out;
+  };
+  const auto e = codes(exact), n = codes(noisy);
+  ASSERT_GE(e.size(), 6u);
+  int across_views = 0, across_people = 0, noisy_views = 0;
+  for (const auto& [key, c] : e) {
+    EXPECT_GT(c.norm(), 1e-3);
+    for (const auto& [key2, c2] : e) {
+      if (key2 <= key) continue;
+      if (key2.second == key.second) {
+        EXPECT_LT((c - c2).norm(), 1e-5) << "person " << key.second << ", views " << key.first << " and " << key2.first;
+        ++across_views;
+      } else {
+        EXPECT_GT((c - c2).norm(), 1e-3) << "persons " << key.second << " and " << key2.second;
+        ++across_people;
+      }
+    }
+  }
+  for (const auto& [key, c] : n)
+    for (const auto& [key2, c2] : n)
+      if (key2 > key && key2.second == key.second) {
+        EXPECT_GT((c - c2).norm(), 1e-3) << "person " << key.second << ", views " << key.first << ", " << key2.first;
+        ++noisy_views;
+      }
+  EXPECT_GT(across_views, 0);
+  EXPECT_GT(across_people, 0);
+  EXPECT_GT(noisy_views, 0);
+}
+
 TEST(Synth, PosesWithinLimitsPeopleOnTheGroundAndApart) {
   SynthOptions o = small_options();
   o.min_persons = o.max_persons = 4;
