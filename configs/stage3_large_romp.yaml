@@ -1,0 +1,48 @@
+# Stage 3 on the large set with ROMP-like pose maps (docs/training.md, "ROMP-like pose maps"): as
+# configs/stage3_large.yaml, on data/large_romp, from the stage-2 checkpoint of the default set made with
+# configs/synth/romp.yaml, and with 4 scenes per step (6000 steps, lr 3e-3: 24000 scene passes). Keys:
+# mvhr config --schema stage3.
+stage: 3
+name: stage3_large_romp
+init_from: runs/stage2_romp/checkpoint.ckpt
+data:
+  dir: data/large_romp
+fusion:
+  sigma: 0.02
+  min_weight: 0.3
+head:
+  hidden: [64, 64]
+sampling:
+  epsilon: 0.1
+  tau_h: 0.5
+pooling:
+  hidden: [64]
+  token_dim: 64
+  gamma: 1.0
+  s_min: 1.0
+  position_scale: 5.0   # p − c in about metres at the default camera distances
+  sampled_maps: true    # the pose / appearance / geometry samples themselves, not only what stage 2 kept of them
+  moments: true         # feature ⊗ offset: where each feature lies on the body (facing, left and right)
+smpl_head:
+  hidden: [128, 128]
+loss:
+  lambda_j2d: 1.0
+  lambda_j3d: 1.0
+  lambda_j3d_local: 1.0 # the body pose learns apart from the root's errors
+  lambda_seg: 0.1
+  seg_radius: 0.02
+refine:
+  train: false
+  test_time: false
+train:
+  steps: 6000
+  batch_size: 4
+  lr: 3.0e-3
+  schedule: cosine
+  warmup_steps: 50
+  seed: 0
+  threads: 2
+  checkpoint_every: 1000
+  log_every: 25
+  out_dir: runs
+eval_split: test
