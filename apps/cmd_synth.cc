@@ -1,6 +1,8 @@
 // mvhr synth: generate a synthetic multi-view multi-person dataset (scene/synth.h) from a YAML config.
 #include <filesystem>
+#include <fstream>
 #include <iostream>
+#include <nlohmann/json.hpp>
 
 #include "apps/args.h"
 #include "apps/commands.h"
@@ -8,6 +10,8 @@
 #include "smpl/model_io.h"
 #include "smpl/test_body.h"
 #include "train/config.h"
+#include "util/atomic_file.h"
+#include "util/log.h"
 #include "util/progress.h"
 
 namespace mvhr::cli {
@@ -17,6 +21,41 @@ std::string resolve_synth_schema(const ConfigTree& tree, bool with_help) {
   bind(tree, c);
   return to_yaml(c, with_help);
 }
+
+namespace {
+
+// A synth.json written before keys were added to the schema holds a config without them, so its hash differs from
+// today's although the settings are the same. If that config, read with today's defaults, has today's hash, the
+// folder is the same dataset: its synth.json is rewritten with the config in today's form. Anything else is left
+// to generate_dataset, which refuses a folder made from another config.
+void adopt_older_synth_json(const std::string& out, const std::string& yaml, const std::string& hash) {
+  const std::string path = out + "/synth.json";
+  if (!std::filesystem::exists(path)) return;
+  nlohmann::json meta;
+  try {
+    std::ifstream in(path);
+    meta = nlohmann::json::parse(in);
+  } catch (const std::exception&) {
+    return;  // generate_dataset names the file
+  }
+  if (!meta.is_object() || !meta.contains("config_hash") || !meta["config_hash"].is_string() ||
+      meta["config_hash"].get<std::string>() == hash || !meta.contains("config") || !meta["config"].is_string())
+    return;
+  scene::SynthConfigFile old;
+  try {
+    bind(parse_config_string(meta["config"].get<std::string>(), path), old);
+  } catch (const std::exception&) {
+    return;
+  }
+  if (config_hash(old) != hash) return;
+  MVHR_LOG(INFO) << path << ": written by an older mvhr with the same settings (hash "
+                 << meta["config_hash"].get<std::string>() << "); updated to " << hash;
+  meta["config_hash"] = hash;
+  meta["config"] = yaml;
+  write_file_atomic(path, meta.dump(2) + "\n");
+}
+
+}  // namespace
 
 int cmd_synth(std::span<const std::string> args) {
   ArgParser p("mvhr synth",
@@ -51,6 +90,7 @@ int cmd_synth(std::span<const std::string> args) {
   }
   const smpl::SmplModelData body = smpl::load_smpl_model(model_path);
   const std::string yaml = to_yaml(config);
+  adopt_older_synth_json(out, yaml, config_hash(config));
   Progress progress("synth", config.synth.scenes);
   const scene::SynthReport r = scene::generate_dataset(config.synth, body, out, yaml, config_hash(config),
                                                        [&](int done, int) { progress.update(done); });

@@ -35,6 +35,38 @@ TEST_F(CliTest, SynthWritesAValidDatasetAndResumes) {
   EXPECT_THAT(r.err, HasSubstr("synth.json"));
 }
 
+// A synth.json from before a key was added (its config lacks pose_maps and noise.pose_rad, so its hash differs)
+// describes the same dataset when the missing keys are at their defaults: the rerun adopts the folder and
+// rewrites synth.json. The same old file with another setting is still refused.
+TEST_F(CliTest, SynthAdoptsAFolderWrittenBeforeKeysWereAdded) {
+  const std::string out = (dir_ / "data").string();
+  Result r = run({"synth", "--out", out, "synth.scenes=2", "synth.width=64", "synth.height=64"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  const nlohmann::json now = nlohmann::json::parse(read_file(out + "/synth.json"));
+  auto older = [&](const std::string& seed_line) {
+    std::string config = now["config"].get<std::string>();
+    for (const std::string line : {"  pose_maps: heatmaps\n", "    pose_rad: 0.15\n", "  seed: 0\n"}) {
+      const std::size_t at = config.find(line);
+      EXPECT_NE(at, std::string::npos) << line;
+      if (at != std::string::npos) config.erase(at, line.size());
+    }
+    config.insert(config.find("  min_persons:"), seed_line);
+    nlohmann::json meta = now;
+    meta["config"] = config;
+    meta["config_hash"] = "0123456789abcdef";
+    write_file_atomic(out + "/synth.json", meta.dump(2) + "\n");
+  };
+  older("  seed: 0\n");
+  r = run({"synth", "--out", out, "synth.scenes=2", "synth.width=64", "synth.height=64"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("0 scenes generated, 2 already there"));
+  EXPECT_EQ(nlohmann::json::parse(read_file(out + "/synth.json")), now);
+  older("  seed: 3\n");
+  r = run({"synth", "--out", out, "synth.scenes=2", "synth.width=64", "synth.height=64"});
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, HasSubstr("different config (hash 0123456789abcdef"));
+}
+
 TEST_F(CliTest, SynthBadConfigNamesTheKey) {
   Result r = run({"synth", "--out", (dir_ / "d").string(), "synth.scenes=0"});
   EXPECT_EQ(r.status, 2);
