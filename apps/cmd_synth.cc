@@ -89,11 +89,11 @@ int cmd_synth(std::span<const std::string> args) {
     if (!std::filesystem::exists(model_path)) smpl::write_smpl_model(model_path, smpl::make_test_body(), true);
   }
   const smpl::SmplModelData body = smpl::load_smpl_model(model_path);
-  const std::string yaml = to_yaml(config);
-  adopt_older_synth_json(out, yaml, config_hash(config));
+  const std::string yaml = to_yaml(config), hash = config_hash(config);
+  adopt_older_synth_json(out, yaml, hash);
   Progress progress("synth", config.synth.scenes);
-  const scene::SynthReport r = scene::generate_dataset(config.synth, body, out, yaml, config_hash(config),
-                                                       [&](int done, int) { progress.update(done); });
+  const scene::SynthReport r =
+      scene::generate_dataset(config.synth, body, out, yaml, hash, [&](int done, int) { progress.update(done); });
   progress.finish();
   std::cout << "synth: " << r.generated << " scenes generated, " << r.skipped << " already there, " << r.severe
             << " of the new ones severely occluded, " << r.seconds << " s\n"
