@@ -203,16 +203,34 @@ ad::Var<T> root_relative_joint_loss(const BodyModel<T>& body, const ad::Var<T>& 
   return ad::mean(ad::sqrt(ad::sum(ad::square(d), 1, true) + T(1e-8)));
 }
 
+namespace {
+
+// Mean over Q persons and `count` joints from `first` of ‖R − R*‖²_F / 8, R decoded from pose6d's 6D blocks.
+template <class T>
+ad::Var<T> joint_rotation_loss(const char* what, const ad::Var<T>& pose6d, const ad::Tensor<T>& target, int first,
+                               int count) {
+  const ad::Index Q = target.shape().rank() == 2 ? target.shape()[0] : -1;
+  if (Q < 1 || target.shape()[1] != 9 * count)
+    throw std::invalid_argument(std::string(what) + ": target must be [Q, " + std::to_string(9 * count) + "]");
+  if (pose6d.shape() != ad::Shape{Q, 6 * kNumJoints})
+    ad::shape_error(what, "pose6d", "[" + std::to_string(Q) + ", 144]", pose6d.shape());
+  ad::Tape<T>& tape = *pose6d.tape();
+  const ad::Var<T> six = ad::reshape(ad::slice(pose6d, 1, 6 * first, 6 * (first + count)), ad::Shape{Q * count, 6});
+  const ad::Var<T> R = ad::reshape(geom::rot6d_to_matrix(six), ad::Shape{Q, 9 * count});  // [Q, 9·count]
+  const ad::Var<T> d = R - tape.constant_copy(target.ref());
+  return ad::sum(ad::square(d)) * T(1.0 / (8.0 * double(Q) * double(count)));
+}
+
+}  // namespace
+
 template <class T>
 ad::Var<T> root_orientation_loss(const ad::Var<T>& pose6d, const ad::Tensor<T>& target) {
-  const ad::Index Q = target.shape().rank() == 2 ? target.shape()[0] : -1;
-  if (Q < 1 || target.shape()[1] != 9) throw std::invalid_argument("root_orientation_loss: target must be [Q, 9]");
-  if (pose6d.shape() != ad::Shape{Q, 6 * kNumJoints})
-    ad::shape_error("root_orientation_loss", "pose6d", "[" + std::to_string(Q) + ", 144]", pose6d.shape());
-  ad::Tape<T>& tape = *pose6d.tape();
-  const ad::Var<T> R = geom::rot6d_to_matrix(ad::slice(pose6d, 1, 0, 6));  // [Q, 9]
-  const ad::Var<T> d = R - tape.constant_copy(target.ref());
-  return ad::sum(ad::square(d)) * T(1.0 / (8.0 * double(Q)));
+  return joint_rotation_loss("root_orientation_loss", pose6d, target, 0, 1);
+}
+
+template <class T>
+ad::Var<T> body_pose_loss(const ad::Var<T>& pose6d, const ad::Tensor<T>& target) {
+  return joint_rotation_loss("body_pose_loss", pose6d, target, 1, kNumJoints - 1);
 }
 
 template class PersonPooling<float>;
@@ -228,5 +246,7 @@ template ad::Var<double> root_relative_joint_loss(const BodyModel<double>&, cons
 
 template ad::Var<float> root_orientation_loss(const ad::Var<float>&, const ad::Tensor<float>&);
 template ad::Var<double> root_orientation_loss(const ad::Var<double>&, const ad::Tensor<double>&);
+template ad::Var<float> body_pose_loss(const ad::Var<float>&, const ad::Tensor<float>&);
+template ad::Var<double> body_pose_loss(const ad::Var<double>&, const ad::Tensor<double>&);
 
 }  // namespace mvhr::smpl

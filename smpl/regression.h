@@ -139,6 +139,14 @@ ad::Var<T> root_relative_joint_loss(const BodyModel<T>& body, const ad::Var<T>& 
 template <class T>
 ad::Var<T> root_orientation_loss(const ad::Var<T>& pose6d, const ad::Tensor<T>& target);
 
+// The body pose term: as the root term for the 23 body joints, their rotations (6D blocks 1..23 of pose6d [Q, 144])
+// against target [Q, 207] (23 row-major matrices per person, joint order of SMPL's body_pose): mean over the Q·23
+// joints of (1 − cos θ) / 2. A direct signal on the articulation, which the joint terms give only through the
+// positions (a rotation about a bone's own axis moves no joint). The root part of pose6d gets no gradient. Throws
+// std::invalid_argument naming the input for bad shapes.
+template <class T>
+ad::Var<T> body_pose_loss(const ad::Var<T>& pose6d, const ad::Tensor<T>& target);
+
 // The 6D representation of the identity rotation, [1 0 0 0 1 0] (first two columns of I).
 inline constexpr double kIdentity6d[6] = {1, 0, 0, 0, 1, 0};
 

@@ -89,6 +89,11 @@ struct Stage3Scene {
   std::vector<geom::Camera> gt_cameras;
   std::vector<Eigen::Matrix3d> gt_root;  // ground-truth root rotations (true world), persons with SMPL
   std::map<int, Eigen::Matrix3d> root;   // ground-truth person id → root rotation in the estimated frame
+  struct SmplTarget {
+    std::vector<float> body_rot;  // [23 · 9] body joint rotations, row-major (frame-independent)
+    std::vector<float> betas;
+  };
+  std::map<int, SmplTarget> smpl;  // ground-truth person id → SMPL parameters, persons with SMPL
 };
 
 // The frozen stage-2 outputs of a scene (instances included); no ground truth is read.
@@ -157,6 +162,17 @@ void attach_ground_truth(Stage3Scene& s, const std::vector<scene::GtPerson>& per
       s.gt_root.push_back(geom::axis_angle_to_matrix(
           Eigen::Vector3d(q.smpl->global_orient[0], q.smpl->global_orient[1], q.smpl->global_orient[2])));
       s.root[q.id] = s.frame.R.transpose() * s.gt_root.back();
+      if (q.smpl->body_pose.size() == 3 * (smpl::kNumJoints - 1)) {
+        Stage3Scene::SmplTarget& t = s.smpl[q.id];
+        for (int j = 0; j + 1 < smpl::kNumJoints; ++j) {
+          const Eigen::Matrix3d R = geom::axis_angle_to_matrix(
+              Eigen::Vector3d(q.smpl->body_pose[std::size_t(3 * j)], q.smpl->body_pose[std::size_t(3 * j + 1)],
+                              q.smpl->body_pose[std::size_t(3 * j + 2)]));
+          for (int a = 0; a < 3; ++a)
+            for (int b = 0; b < 3; ++b) t.body_rot.push_back(float(R(a, b)));
+        }
+        for (double b : q.smpl->betas) t.betas.push_back(float(b));
+      }
     }
     s.joints[q.id] = inv.apply_rows(q.joints3d);
   }
@@ -301,50 +317,58 @@ StepLosses stage3_loss(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyMo
       const Varf d = ad::gather_rows(joints, rows) - tape.constant_copy(t.ref());
       add_term(L, "j3d", ad::mean(ad::sqrt(ad::sum(ad::square(d), 1, true) + 1e-8f)), o.loss.lambda_j3d);
     }
+    // The persons with ground-truth SMPL parameters, gathered once for the terms below.
+    std::vector<std::int32_t> qs;
+    std::vector<float> root9, root6, local, body_rot, betas;
+    const Index B = pr.out.betas.shape()[1];
+    for (Index q = 0; q < P; ++q) {
+      const int id = pr.ids[std::size_t(q)];
+      const auto jt = s.joints.find(id);
+      const auto rt = s.root.find(id);
+      const auto st = s.smpl.find(id);
+      if (jt == s.joints.end() || rt == s.root.end() || st == s.smpl.end()) continue;
+      qs.push_back(std::int32_t(q));
+      const geom::Vector6d r6 = geom::matrix_to_rot6d(rt->second);
+      for (int a = 0; a < 6; ++a) root6.push_back(float(r6[a]));
+      for (int a = 0; a < 3; ++a)
+        for (int b = 0; b < 3; ++b) root9.push_back(float(rt->second(a, b)));
+      for (Index j = 0; j < J; ++j)
+        for (int a = 0; a < 3; ++a) local.push_back(float(jt->second(j, a) - jt->second(0, a)));
+      body_rot.insert(body_rot.end(), st->second.body_rot.begin(), st->second.body_rot.end());
+      for (Index k = 0; k < B; ++k)  // SMPL: betas past the stored ones are 0
+        betas.push_back(k < Index(st->second.betas.size()) ? st->second.betas[std::size_t(k)] : 0.f);
+    }
+    const Index Q = Index(qs.size());
     // L_j3d_local: the predicted body pose, betas and scale posed with the ground-truth root orientation, joints
     // relative to the pelvis, vs the ground truth relative to its pelvis. Under L_j3d alone an uncertain root
     // pulls the limbs towards the body's centre (the pose that is least wrong whatever the facing); this term
     // gives the body pose its own signal.
-    if (o.loss.lambda_j3d_local > 0) {
-      std::vector<std::int32_t> qs;
-      std::vector<float> root6, target;
-      for (Index q = 0; q < P; ++q) {
-        const int id = pr.ids[std::size_t(q)];
-        const auto jt = s.joints.find(id);
-        const auto rt = s.root.find(id);
-        if (jt == s.joints.end() || rt == s.root.end()) continue;
-        qs.push_back(std::int32_t(q));
-        const geom::Vector6d r6 = geom::matrix_to_rot6d(rt->second);
-        for (int a = 0; a < 6; ++a) root6.push_back(float(r6[a]));
-        for (Index j = 0; j < J; ++j)
-          for (int a = 0; a < 3; ++a) target.push_back(float(jt->second(j, a) - jt->second(0, a)));
-      }
-      if (!qs.empty()) {
-        const Index Q = Index(qs.size());
-        const Varf term = smpl::root_relative_joint_loss(
-            body, ad::gather_rows(pr.out.pose6d, qs), ad::gather_rows(pr.out.betas, qs),
-            ad::gather_rows(pr.out.scale, qs), Tensorf(ad::Shape{Q, 6}, std::span<const float>(root6)),
-            Tensorf(ad::Shape{Q * J, 3}, std::span<const float>(target)));
-        add_term(L, "j3d_local", term, o.loss.lambda_j3d_local);
-      }
-    }
+    if (o.loss.lambda_j3d_local > 0 && Q > 0)
+      add_term(L, "j3d_local",
+               smpl::root_relative_joint_loss(body, ad::gather_rows(pr.out.pose6d, qs),
+                                              ad::gather_rows(pr.out.betas, qs), ad::gather_rows(pr.out.scale, qs),
+                                              Tensorf(ad::Shape{Q, 6}, std::span<const float>(root6)),
+                                              Tensorf(ad::Shape{Q * J, 3}, std::span<const float>(local))),
+               o.loss.lambda_j3d_local);
     // L_root: the root orientation itself. L_j3d reaches it only through the joints, whose errors under a wrong
     // facing have flat stretches (a curled body looks alike from every side); this term is a direct signal.
-    if (o.loss.lambda_root > 0) {
-      std::vector<std::int32_t> qs;
-      std::vector<float> target;
-      for (Index q = 0; q < P; ++q) {
-        const auto rt = s.root.find(pr.ids[std::size_t(q)]);
-        if (rt == s.root.end()) continue;
-        qs.push_back(std::int32_t(q));
-        for (int a = 0; a < 3; ++a)
-          for (int b = 0; b < 3; ++b) target.push_back(float(rt->second(a, b)));
-      }
-      if (!qs.empty())
-        add_term(L, "root",
-                 smpl::root_orientation_loss(ad::gather_rows(pr.out.pose6d, qs),
-                                             Tensorf(ad::Shape{Index(qs.size()), 9}, std::span<const float>(target))),
-                 o.loss.lambda_root);
+    if (o.loss.lambda_root > 0 && Q > 0)
+      add_term(L, "root",
+               smpl::root_orientation_loss(ad::gather_rows(pr.out.pose6d, qs),
+                                           Tensorf(ad::Shape{Q, 9}, std::span<const float>(root9))),
+               o.loss.lambda_root);
+    // L_pose and L_shape: the body pose rotations and the betas against the ground-truth parameters, as
+    // single-image regressors are trained (HMR, ROMP) where those exist: the articulation gets a signal per joint,
+    // including what the joint positions do not show.
+    if (o.loss.lambda_pose > 0 && Q > 0)
+      add_term(L, "pose",
+               smpl::body_pose_loss(ad::gather_rows(pr.out.pose6d, qs),
+                                    Tensorf(ad::Shape{Q, 9 * (J - 1)}, std::span<const float>(body_rot))),
+               o.loss.lambda_pose);
+    if (o.loss.lambda_shape > 0 && Q > 0 && B > 0) {
+      const Varf d = ad::gather_rows(pr.out.betas, qs) -
+                     tape.constant_copy(Tensorf(ad::Shape{Q, B}, std::span<const float>(betas)).ref());
+      add_term(L, "shape", ad::mean(ad::square(d)), o.loss.lambda_shape);
     }
     // L_j2d: visible ground-truth keypoints in every view, Huber on coordinates / image size.
     if (o.loss.lambda_j2d > 0) {

@@ -24,6 +24,8 @@ struct Stage3LossOptions {
   double lambda_j3d = 1.0;        // joints vs ground truth in the estimated frame (mean distance, estimated units)
   double lambda_j3d_local = 0.0;  // root-relative joints posed with the ground-truth root orientation
   double lambda_root = 0.0;       // root orientation vs the ground truth in the estimated frame, (1 − cos θ) / 2
+  double lambda_pose = 0.0;       // body joint rotations vs the ground-truth body_pose, (1 − cos θ) / 2 per joint
+  double lambda_shape = 0.0;      // betas vs the ground-truth betas, mean squared difference
   double lambda_seg = 0.1;        // posed vertices splatted as isotropic Gaussians, BCE against the person's mask
   double j2d_delta = 0.01;        // Huber δ of L_j2d (fraction of the image size)
   double seg_radius = 0.02;       // radius of the vertex Gaussians (m)
@@ -39,6 +41,10 @@ struct Stage3LossOptions {
       NonNegative{});
     v("lambda_root", lambda_root,
       "weight of the root orientation term, (1 - cos θ) / 2 against the ground-truth root in the estimated frame",
+      NonNegative{});
+    v("lambda_pose", lambda_pose,
+      "weight of the body pose term, (1 - cos θ) / 2 per body joint against the ground-truth body_pose", NonNegative{});
+    v("lambda_shape", lambda_shape, "weight of the shape term, mean squared difference to the ground-truth betas",
       NonNegative{});
     v("lambda_seg", lambda_seg, "weight of the silhouette term", NonNegative{});
     v("j2d_delta", j2d_delta, "Huber threshold of the 2D term (fraction of the image size)", Positive{});

@@ -544,5 +544,62 @@ TEST(RootOrientationLoss, IsHalfOneMinusCosineOfTheAngleAndTouchesOnlyTheRoot) {
               ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("pose6d")));
 }
 
+// The body pose term: (1 − cos θ_j)/2 averaged over the 23 body joints of each person, for known rotations θ_j
+// between each joint's decoded rotation and its target; nothing reaches the root.
+TEST(BodyPoseLoss, IsTheMeanHalfOneMinusCosineOverTheBodyJointsAndSparesTheRoot) {
+  const Index Q = 2, B = kNumJoints - 1;
+  Tensord pose = pose6d_of(ad::random_tensor(Shape{Q, 72}, 81, -1.5, 1.5)), target(Shape{Q, 9 * B});
+  std::mt19937_64 rng(82);
+  std::normal_distribution<double> n01;
+  std::uniform_real_distribution<double> angle(0.0, 3.1);
+  double expected = 0;
+  for (Index q = 0; q < Q; ++q)
+    for (Index j = 0; j < B; ++j) {
+      geom::Vector6d x;
+      for (int a = 0; a < 6; ++a) x[a] = pose[q * 144 + 6 * (j + 1) + a];
+      const double th = angle(rng);
+      const Eigen::Vector3d axis = Eigen::Vector3d(n01(rng), n01(rng), n01(rng)).normalized();
+      const Eigen::Matrix3d Rt = geom::axis_angle_to_matrix(Eigen::Vector3d(th * axis)) * geom::rot6d_to_matrix(x);
+      for (int a = 0; a < 3; ++a)
+        for (int b = 0; b < 3; ++b) target[q * 9 * B + 9 * j + a * 3 + b] = Rt(a, b);
+      expected += (1 - std::cos(th)) / 2 / double(Q * B);
+    }
+  Taped tape;
+  const Vard x = tape.input(pose);
+  const Vard L = body_pose_loss(x, target);
+  EXPECT_NEAR(L.value()[0], expected, 1e-12);
+  tape.backward(L);
+  double root = 0, body = 0;
+  for (Index q = 0; q < Q; ++q)
+    for (Index k = 0; k < 144; ++k) (k < 6 ? root : body) += std::abs(x.grad()[q * 144 + k]);
+  EXPECT_EQ(root, 0.0);
+  EXPECT_GT(body, 0.0);
+  // At the truth the term and its gradient vanish.
+  Taped t0;
+  Tensord truth(Shape{Q, 9 * B});
+  for (Index q = 0; q < Q; ++q)
+    for (Index j = 0; j < B; ++j) {
+      geom::Vector6d x6;
+      for (int a = 0; a < 6; ++a) x6[a] = pose[q * 144 + 6 * (j + 1) + a];
+      const Eigen::Matrix3d R = geom::rot6d_to_matrix(x6);
+      for (int a = 0; a < 3; ++a)
+        for (int b = 0; b < 3; ++b) truth[q * 9 * B + 9 * j + a * 3 + b] = R(a, b);
+    }
+  EXPECT_NEAR(body_pose_loss(t0.input(pose), truth).value()[0], 0.0, 1e-14);
+  // Unnormalised 6D inputs (the head's raw outputs) pass the finite-difference check.
+  Tensord raw = pose;
+  const Tensord noise = ad::random_tensor(Shape{Q, 144}, 83, -0.3, 0.3);
+  for (Index k = 0; k < raw.numel(); ++k) raw[k] = 1.3 * raw[k] + noise[k];
+  const ad::GradCheckResult r = ad::check_gradients(
+      [&](Taped&, std::span<const Vard> in) { return body_pose_loss(in[0], target); }, {raw});
+  EXPECT_TRUE(r.ok) << r.report;
+  Taped t2;
+  EXPECT_THAT([&] { body_pose_loss(t2.input(pose), Tensord(Shape{Q, 9})); },
+              ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("[Q, 207]")));
+  const Tensord short_pose(Shape{Q, 6});
+  EXPECT_THAT([&] { body_pose_loss(t2.input(short_pose), target); },
+              ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("pose6d")));
+}
+
 }  // namespace
 }  // namespace mvhr::smpl

@@ -232,9 +232,9 @@ namespace mvhr::train {
 namespace {
 
 // The pooling inputs of configs/stage3_large.yaml: pool_mlp reads [f̃; ḡ; κ r; (f̃; ḡ) ⊗ κ r], the root-relative
-// joint and root orientation terms are logged, inference from the checkpoint gives the run's predictions, and a config
+// joint, root orientation, body pose and shape terms are logged, inference from the checkpoint gives the run's predictions, and a config
 // without the sampled maps is rejected by name.
-TEST(Stage3, SampledMapsMomentsAndTheRootTermsTrainAndInfer) {
+TEST(Stage3, SampledMapsMomentsAndTheGroundTruthTermsTrainAndInfer) {
   const std::string out = tmp("large_options");
   fs::remove_all(out);
   Stage3Options o = tiny_options(out, "run");
@@ -243,10 +243,12 @@ TEST(Stage3, SampledMapsMomentsAndTheRootTermsTrainAndInfer) {
   o.pooling.position_scale = 5;
   o.loss.lambda_j3d_local = 1;
   o.loss.lambda_root = 1;
+  o.loss.lambda_pose = o.loss.lambda_shape = 1;
   run_stage3(o, to_yaml(o), false);
   const std::string run = out + "/run";
   EXPECT_THAT(read_file(run + "/log.jsonl"), HasSubstr("\"j3d_local\""));
-  EXPECT_THAT(read_file(run + "/log.jsonl"), HasSubstr("\"root\""));
+  for (const char* term : {"\"root\"", "\"pose\"", "\"shape\""})
+    EXPECT_THAT(read_file(run + "/log.jsonl"), HasSubstr(term));
   const ad::Checkpoint ck = ad::Checkpoint::load(run + "/checkpoint.ckpt");
   // fuse_mlp reads [f, g]: F + G columns into its 16 hidden units.
   const ad::Index fg = ck.get<float>("param/fuse_mlp.layers.0.weight").numel() / 16;
