@@ -590,12 +590,15 @@ TEST(BodyPoseLoss, IsTheMeanHalfOneMinusCosineOverTheBodyJointsAndSparesTheRoot)
   Tensord raw = pose;
   const Tensord noise = ad::random_tensor(Shape{Q, 144}, 83, -0.3, 0.3);
   for (Index k = 0; k < raw.numel(); ++k) raw[k] = 1.3 * raw[k] + noise[k];
-  const ad::GradCheckResult r = ad::check_gradients(
-      [&](Taped&, std::span<const Vard> in) { return body_pose_loss(in[0], target); }, {raw});
+  const ad::GradCheckResult r =
+      ad::check_gradients([&](Taped&, std::span<const Vard> in) { return body_pose_loss(in[0], target); }, {raw});
   EXPECT_TRUE(r.ok) << r.report;
   Taped t2;
-  EXPECT_THAT([&] { body_pose_loss(t2.input(pose), Tensord(Shape{Q, 9})); },
-              ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("[Q, 207]")));
+  EXPECT_THAT(
+      [&] {
+        body_pose_loss(t2.input(pose), Tensord(Shape{Q, 9}));
+      },
+      ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("[Q, 207]")));
   const Tensord short_pose(Shape{Q, 6});
   EXPECT_THAT([&] { body_pose_loss(t2.input(short_pose), target); },
               ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("pose6d")));

@@ -232,8 +232,8 @@ namespace mvhr::train {
 namespace {
 
 // The pooling inputs of configs/stage3_large.yaml: pool_mlp reads [f̃; ḡ; κ r; (f̃; ḡ) ⊗ κ r], the root-relative
-// joint, root orientation, body pose and shape terms are logged, inference from the checkpoint gives the run's predictions, and a config
-// without the sampled maps is rejected by name.
+// joint, root orientation, body pose and shape terms are logged, inference from the checkpoint gives the run's
+// predictions, and a config without the sampled maps is rejected by name.
 TEST(Stage3, SampledMapsMomentsAndTheGroundTruthTermsTrainAndInfer) {
   const std::string out = tmp("large_options");
   fs::remove_all(out);
