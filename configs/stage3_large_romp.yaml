@@ -1,6 +1,6 @@
 # Stage 3 on the large set with ROMP-like pose maps (docs/training.md, "ROMP-like pose maps"): as
 # configs/stage3_large.yaml, on data/large_romp, from the stage-2 checkpoint of the default set made with
-# configs/synth/romp.yaml, with 4 scenes per step (6000 steps, lr 3e-3: 24000 scene passes) and the body pose
+# configs/synth/romp.yaml, with 4 scenes per step (12000 steps, lr 3e-3: 48000 scene passes) and the body pose
 # term (docs/training.md, "Supervising the body pose itself"). Keys: mvhr config --schema stage3.
 stage: 3
 name: stage3_large_romp
@@ -29,14 +29,14 @@ loss:
   lambda_j2d: 1.0
   lambda_j3d: 1.0
   lambda_j3d_local: 1.0 # the body pose learns apart from the root's errors
-  lambda_pose: 3.0      # body joint rotations vs the ground-truth body_pose: PA 73 -> 60 mm, facing 36 -> 50 deg
+  lambda_pose: 3.0      # body joint rotations vs the ground-truth body_pose: PA 73 -> 60 mm at 6000 steps
   lambda_seg: 0.1
   seg_radius: 0.02
 refine:
   train: false
   test_time: false
 train:
-  steps: 6000
+  steps: 12000         # 6000: PA 60 mm, CA 229 mm; 12000: 57 / 216 (docs/training.md)
   batch_size: 4
   lr: 3.0e-3
   schedule: cosine
