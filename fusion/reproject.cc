@@ -5,6 +5,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "geom/rotation.h"
+
 namespace mvhr::fusion {
 
 Samples sample_views(const Eigen::MatrixX3f& p, std::span<const std::int32_t> tokens, std::span<const SampleView> views,
@@ -96,6 +98,39 @@ RowMatrixXf mean_samples(const Samples& s, Eigen::Index tokens, double delta) {
     n[std::size_t(t)] += 1.f;
   }
   for (Eigen::Index t = 0; t < tokens; ++t) out.row(t) /= n[std::size_t(t)] + float(delta);
+  return out;
+}
+
+RowMatrixXf mean_sampled_rotations(const Samples& s, std::span<const RotationView> views, Eigen::Index tokens) {
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    const RowMatrixXf* m = views[v].map;
+    if (!m || m->rows() != Eigen::Index(views[v].width) * views[v].height || m->cols() != 6)
+      throw std::invalid_argument("mean_sampled_rotations: view " + std::to_string(v) + ": the map must be [" +
+                                  std::to_string(views[v].width * views[v].height) + ", 6]");
+  }
+  RowMatrixXf out = RowMatrixXf::Zero(tokens, 9);
+  std::vector<int> n(std::size_t(tokens), 0);
+  for (std::size_t k = 0; k < s.size(); ++k) {
+    const std::int32_t t = s.token[k], v = s.view[k];
+    if (t < 0 || t >= tokens || v < 0 || std::size_t(v) >= views.size())
+      throw std::invalid_argument("mean_sampled_rotations: sample " + std::to_string(k) + " has token " +
+                                  std::to_string(t) + " and view " + std::to_string(v) + ", outside 0.." +
+                                  std::to_string(tokens - 1) + " and 0.." + std::to_string(views.size()) + " - 1");
+    const RotationView& V = views[std::size_t(v)];
+    const double fu = double(s.uv[k].x()) * V.width / V.camera.width;
+    const double fw = double(s.uv[k].y()) * V.height / V.camera.height;
+    float x[6];
+    sample_bilinear(std::span<const float>(V.map->data(), std::size_t(V.map->size())), V.width, V.height, 6, fu, fw, x);
+    geom::Vector6d six;
+    for (int a = 0; a < 6; ++a) six[a] = double(x[a]);
+    if (six.head<3>().norm() < 0.5 || six.tail<3>().norm() < 0.5) continue;
+    const Eigen::Matrix3d R = V.camera.R.transpose() * geom::rot6d_to_matrix(six);
+    for (int a = 0; a < 3; ++a)
+      for (int b = 0; b < 3; ++b) out(t, 3 * a + b) += float(R(a, b));
+    ++n[std::size_t(t)];
+  }
+  for (Eigen::Index t = 0; t < tokens; ++t)
+    if (n[std::size_t(t)] > 0) out.row(t) /= float(n[std::size_t(t)]);
   return out;
 }
 

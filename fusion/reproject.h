@@ -40,4 +40,20 @@ Samples sample_views(const Eigen::MatrixX3f& positions, std::span<const std::int
 // std::invalid_argument for a sample whose token is outside 0..tokens − 1.
 RowMatrixXf mean_samples(const Samples& samples, Eigen::Index tokens, double delta);
 
+// Per-view maps of camera-frame rotations (a single-view regressor's global orientation, e.g. ROMP's), taken into
+// the shared frame. map: [h·w, 6] at feature resolution, 6D = the first two columns [R00 R10 R20 R01 R11 R21].
+struct RotationView {
+  geom::Camera camera;  // image resolution; x_cam = R x + t
+  int width = 0, height = 0;
+  const RowMatrixXf* map = nullptr;
+};
+
+// Each token's rotation as its visible views see it, in the shared frame: per sample, the view's map sampled
+// bilinearly at the sample's image point, decoded by Gram–Schmidt and rotated with the view's camera,
+// R = R_vᵀ R_cam; per token the mean of R over its samples, row-major [tokens, 9] (not re-orthonormalised; zero
+// rows for tokens without samples). A sample whose two 6D columns are shorter than 1/2 (its point lies mostly off
+// the regressor's support, where the maps are 0) is left out. Throws std::invalid_argument for a sample whose
+// view or token is out of range or a map that is not [h·w, 6].
+RowMatrixXf mean_sampled_rotations(const Samples& samples, std::span<const RotationView> views, Eigen::Index tokens);
+
 }  // namespace mvhr::fusion

@@ -1,6 +1,7 @@
 #include "geom/rotation.h"
 
 #include <Eigen/Geometry>
+#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <string>
@@ -111,6 +112,14 @@ double rotation_angle(const Eigen::Matrix3d& R) {
 
 double rotation_angle_between(const Eigen::Matrix3d& A, const Eigen::Matrix3d& B) {
   return rotation_angle(A.transpose() * B);
+}
+
+Eigen::Matrix3d nearest_rotation(const Eigen::Matrix3d& M) {
+  if (M.isZero(0)) return Eigen::Matrix3d::Identity();
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(M, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
+  D(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0 ? -1 : 1;
+  return svd.matrixU() * D * svd.matrixV().transpose();
 }
 
 // ---- autodiff ops ---------------------------------------------------------------------------------------------

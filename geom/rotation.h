@@ -34,6 +34,9 @@ Vector6d matrix_to_rot6d(const Eigen::Matrix3d& R);
 Eigen::Matrix3d rot6d_to_matrix(const Vector6d& x);
 // Geodesic angle in [0, π] of the rotation AᵀB (robust atan2 form, accurate near 0 and π).
 double rotation_angle_between(const Eigen::Matrix3d& A, const Eigen::Matrix3d& B);
+// The rotation nearest to M in the Frobenius norm (M = U S Vᵀ → U diag(1, 1, det(U Vᵀ)) Vᵀ): the chordal mean of
+// rotations R_k when M = Σ w_k R_k. The identity for M = 0.
+Eigen::Matrix3d nearest_rotation(const Eigen::Matrix3d& M);
 // Angle in [0, π] of one rotation.
 double rotation_angle(const Eigen::Matrix3d& R);
 // [v]×, the matrix with [v]× w = v × w.

@@ -766,6 +766,20 @@ SceneBundle generate_scene(const SynthOptions& o, const smpl::SmplModelData& bod
         body_pose_seen[std::size_t(v)].push_back(std::move(x));
       }
   }
+  // orient_maps: each person's root orientation as view v's regressor sees it, in that camera's frame, [V][person]
+  // → 6D (from a stream of its own as well).
+  std::vector<std::vector<Eigen::Matrix<float, 6, 1>>> root_seen(static_cast<std::size_t>(V));
+  if (o.orient_maps) {
+    Rng orng(mix(mix(o.seed, std::uint64_t(index)), 0x85ebca6bull));
+    for (int v = 0; v < V; ++v)
+      for (const Person& person : persons) {
+        Vector3d aa;
+        for (int a = 0; a < 3; ++a) aa[a] = person.smpl.global_orient[std::size_t(a)];
+        const Matrix3d R =
+            gt_cams[std::size_t(v)].R * geom::axis_angle_to_matrix(aa) * geom::so3_exp(orng.normal3() * noise.pose_rad);
+        root_seen[std::size_t(v)].push_back(geom::matrix_to_rot6d(R).cast<float>());
+      }
+  }
   const Eigen::MatrixXf Papp = projection(o.feature_seed, 3, std::max(1, o.app_channels), kAppIn);
   const float ss = float(o.semantic_strength);
   for (int v = 0; v < V; ++v) {
@@ -778,6 +792,7 @@ SceneBundle generate_scene(const SynthOptions& o, const smpl::SmplModelData& bod
     std::vector<std::vector<float>> geo(std::size_t(o.geo_channels), std::vector<float>(nf));
     std::vector<std::vector<float>> pose(std::size_t(o.pose_channels), std::vector<float>(nf));
     std::vector<std::vector<float>> app(std::size_t(o.app_channels), std::vector<float>(nf));
+    std::vector<std::vector<float>> orient(o.orient_maps ? 6u : 0u, std::vector<float>(nf, 0.f));
     // Projected joints of everyone (heatmaps), in image coordinates.
     std::vector<std::vector<Eigen::Vector2d>> joints2d(persons.size());
     for (std::size_t k = 0; k < persons.size(); ++k)
@@ -840,6 +855,9 @@ SceneBundle generate_scene(const SynthOptions& o, const smpl::SmplModelData& bod
           for (int c = 0; c < o.pose_channels; ++c)
             pose[std::size_t(c)][q] = pf[c] + float(noise.feature_noise * rng.normal());
         }
+        if (o.orient_maps && r.cls[p] == kPersonClass)
+          for (int c = 0; c < 6; ++c)
+            orient[std::size_t(c)][q] = root_seen[std::size_t(v)][std::size_t(r.object[p])][c];
         if (o.app_channels > 0) {
           Eigen::Matrix<float, kAppIn, 1> ad_ = Eigen::Matrix<float, kAppIn, 1>::Zero();
           if (r.cls[p] == kPersonClass) ad_.head<8>() = persons[std::size_t(r.object[p])].code;
@@ -854,6 +872,7 @@ SceneBundle generate_scene(const SynthOptions& o, const smpl::SmplModelData& bod
     for (int c = 0; c < o.geo_channels; ++c) bb.channels[channel_name("geo", c)] = std::move(geo[std::size_t(c)]);
     for (int c = 0; c < o.pose_channels; ++c) bb.channels[channel_name("pose", c)] = std::move(pose[std::size_t(c)]);
     for (int c = 0; c < o.app_channels; ++c) bb.channels[channel_name("app", c)] = std::move(app[std::size_t(c)]);
+    for (std::size_t c = 0; c < orient.size(); ++c) bb.channels[channel_name("orient", int(c))] = std::move(orient[c]);
   }
   return b;
 }

@@ -29,7 +29,7 @@ struct BackboneNoiseOptions {
   double depth_mul = 0.01;         // multiplicative depth noise (std)
   double depth_add = 0.005;        // additive depth noise (std, as a fraction of the scene size)
   double feature_noise = 0.1;      // std of the noise added to every feature channel
-  double pose_rad = 0.15;          // pose_maps romp: per-joint body-pose error of the simulated regressor (rad)
+  double pose_rad = 0.15;          // pose_maps romp, orient_maps: per-joint error of the simulated regressor (rad)
   template <class V>
   void visit(V& v) {
     v("preset", preset, "default | hard | custom (custom: the four values below)");
@@ -39,8 +39,8 @@ struct BackboneNoiseOptions {
     v("depth_add", depth_add, "additive depth noise std / scene size, custom only", InRange{0, 1});
     v("feature_noise", feature_noise, "std of the noise on every feature channel", InRange{0, 10});
     v("pose_rad", pose_rad,
-      "pose_maps romp: std (rad) of the per-joint axis-angle error of the simulated body-pose regressor, drawn per "
-      "person and view",
+      "pose_maps romp and orient_maps: std (rad) of the per-joint axis-angle error of the simulated body-pose "
+      "regressor (the root included), drawn per person and view",
       InRange{0, 3.2});
   }
   // The values in force after the preset.
@@ -68,6 +68,11 @@ struct SynthOptions {
   // on person pixels, that person's body pose (23 joints, 6D minus the identity's) with a per-view error of
   // noise.pose_rad, as a single-view regressor's parameter maps give it (ROMP predicts SMPL per pixel).
   std::string pose_maps = "heatmaps";
+  // orient.000..005: on person pixels, that person's root orientation in the view's camera frame (6D: the first
+  // two columns of the rotation, [R00 R10 R20 R01 R11 R21]) with a per-view error of noise.pose_rad, 0 elsewhere:
+  // the global orientation a single-view regressor (ROMP) predicts, which only that view's camera relates to the
+  // other views. Drawn from a stream of its own: every other channel is the same with or without them.
+  bool orient_maps = false;
   int app_channels = 8;            // app.NNN (0: none written)
   double semantic_strength = 0.3;  // weight of the class code (person / ground / occluder) in the geometry features
   std::uint64_t feature_seed = 7;  // the fixed random projections (shared by every scene of a dataset)
@@ -102,6 +107,9 @@ struct SynthOptions {
       "what the pose maps encode: heatmaps (body part + 2D joint heatmaps) | romp (also the person's body pose, "
       "per view with noise.pose_rad error, as a ROMP-like regressor's parameter maps)",
       OneOf{"heatmaps", "romp"});
+    v("orient_maps", orient_maps,
+      "also write orient.000..005: each person's root orientation in the view's camera frame (6D), with a per-view "
+      "error of noise.pose_rad, as a single-view regressor's global orientation");
     v("app_channels", app_channels, "appearance feature channels (0: none)", InRange{0, 512});
     v("semantic_strength", semantic_strength, "class-code weight in the geometry features", InRange{0, 10});
     v("feature_seed", feature_seed, "seed of the fixed feature projections");

@@ -159,7 +159,8 @@ SmplHead<T>::SmplHead(ad::ParameterStore<T>& store, const std::string& name, ad:
 }
 
 template <class T>
-SmplHeadOutputs<T> SmplHead<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& t, const ad::Var<T>& c) const {
+SmplHeadOutputs<T> SmplHead<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& t, const ad::Var<T>& c,
+                                        const ad::Tensor<T>* root_frames) const {
   ad::same_tape("SmplHead", t, c);
   if (t.shape().rank() != 2 || t.shape()[1] != in_dim_)
     ad::shape_error("SmplHead", "tokens", "[P, " + std::to_string(in_dim_) + "]", t.shape());
@@ -169,6 +170,25 @@ SmplHeadOutputs<T> SmplHead<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& t, 
   const ad::Var<T> z = has_mlp_ ? mlp_.forward(tape, t) : t;
   SmplHeadOutputs<T> out;
   out.pose6d = pose_.forward(tape, z);
+  if (root_frames) {
+    if (root_frames->shape() != ad::Shape{P, 9})
+      ad::shape_error("SmplHead", "root_frames", "[" + std::to_string(P) + ", 9]", root_frames->shape());
+    // Column c of the root's 6D, x_c [P, 3], becomes R̄ x_c: entry k is the dot product of row k of R̄ with x_c.
+    std::vector<ad::Var<T>> rows;
+    for (int k = 0; k < 3; ++k) {
+      ad::Tensor<T> Rk(ad::Shape{P, 3});
+      for (ad::Index q = 0; q < P; ++q)
+        for (int l = 0; l < 3; ++l) Rk[q * 3 + l] = (*root_frames)[q * 9 + 3 * k + l];
+      rows.push_back(tape.constant_copy(Rk.ref()));
+    }
+    std::vector<ad::Var<T>> cols;
+    for (int col = 0; col < 2; ++col) {
+      const ad::Var<T> x = ad::slice(out.pose6d, 1, 3 * col, 3 * col + 3);
+      for (int k = 0; k < 3; ++k) cols.push_back(ad::sum(x * rows[std::size_t(k)], 1, true));
+    }
+    cols.push_back(ad::slice(out.pose6d, 1, 6, 6 * kNumJoints));
+    out.pose6d = ad::concat(std::span<const ad::Var<T>>(cols), 1);
+  }
   out.betas = betas_.forward(tape, z);
   out.transl = c + transl_.forward(tape, z);
   out.scale = ad::softplus(scale_.forward(tape, z)) + T(options_.scale_eps);

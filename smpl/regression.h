@@ -5,6 +5,7 @@
 //   position_scale); t_p = Σ_{ℓ_i=p} w_i d_i / (Σ_{ℓ_i=p} w_i + ε);  s_p = Σ_{ℓ_i=p} w_i, person p valid when it has
 //   tokens and s_p ≥ max(s_min, ε) (below ε its centroid is undefined). z_p = smpl_mlp(t_p);  θ_p = W_θ z_p + b_θ (24 ×
 //   6D);  β_p = W_β z_p + b_β;  transl_p = c_p + W_t z_p + b_t; scale_p = softplus(W_s z_p + b_s) + scale_eps.
+// With root frames R̄_p (measured orientations, e.g. from a single-view regressor's maps), the root is R̄_p R(θ_p,root).
 // At initialisation the heads' weights are zero and their biases give identity rotations, zero betas, zero offset
 // and scale 1 (so the first step's gradient reaches only the heads, not z_p or the pooling).
 #pragma once
@@ -84,11 +85,17 @@ struct SmplHeadOptions {
   std::vector<int> hidden = {128, 128};  // smpl_mlp widths (relu, also after the last): z_p has hidden.back()
   double scale_eps = 1e-3;               // ε in scale = softplus(·) + ε
   int num_betas = 10;                    // shape coefficients predicted (≤ the body model's)
+  // train/: the root rotation is predicted relative to each person's measured orientation (the orient.* maps of
+  // its tokens' visible views, taken into the shared frame and averaged), R_root = R̄_p R(θ̂_root).
+  bool root_from_maps = false;
   template <class V>
   void visit(V& v) {
     v("hidden", hidden, "smpl_mlp hidden widths", Positive{});
     v("scale_eps", scale_eps, "ε in scale = softplus(W z + b) + ε", InRange{0, 1, false, false});
     v("num_betas", num_betas, "number of SMPL shape coefficients predicted", InRange{1, 300});
+    v("root_from_maps", root_from_maps,
+      "predict the root rotation relative to each person's orientation read from the orient.NNN maps (a single-view "
+      "regressor's global orientation per view, taken into the shared frame by each view's camera and averaged)");
   }
 };
 
@@ -110,8 +117,12 @@ class SmplHead {
   // "<name>.transl", "<name>.scale" (each ".weight" zero, ".bias" the identity / zero / zero / softplus⁻¹(1 − ε)).
   SmplHead(ad::ParameterStore<T>& store, const std::string& name, ad::Index in_dim, const SmplHeadOptions& options,
            std::uint64_t seed);
-  // tokens t [P, in_dim], centroids c [P, 3] (PooledPersons, possibly gathered to the valid rows).
-  SmplHeadOutputs<T> forward(ad::Tape<T>& tape, const ad::Var<T>& tokens, const ad::Var<T>& centroids) const;
+  // tokens t [P, in_dim], centroids c [P, 3] (PooledPersons, possibly gathered to the valid rows). With
+  // root_frames [P, 9] (row-major rotations R̄_p), the root's 6D is R̄_p applied to both predicted columns, so that
+  // the decoded root is R̄_p R(θ̂_root) (Gram–Schmidt commutes with a rotation) and starts at R̄_p. Throws
+  // std::invalid_argument naming the input for bad shapes.
+  SmplHeadOutputs<T> forward(ad::Tape<T>& tape, const ad::Var<T>& tokens, const ad::Var<T>& centroids,
+                             const ad::Tensor<T>* root_frames = nullptr) const;
   const SmplHeadOptions& options() const { return options_; }
   ad::Index in_dim() const { return in_dim_; }
 

@@ -123,6 +123,16 @@ ViewData view_data(const scene::BundleView& bv, const geom::Camera& cam, const s
     }
     (group[0] == 'p' ? vd.pose : vd.app) = std::move(m);
   }
+  if (const std::vector<std::string> names = bv.backbone.group("orient."); !names.empty()) {
+    if (names.size() != 6)
+      throw std::runtime_error(where + ": " + std::to_string(names.size()) +
+                               " orient.NNN channels; expected 6 (a 6D rotation, orient.000..005)");
+    vd.orient.resize(Eigen::Index(n), 6);
+    for (std::size_t c = 0; c < 6; ++c) {
+      const std::vector<float>& ch = bv.backbone.channel(names[c], where);
+      for (std::size_t q = 0; q < n; ++q) vd.orient(Eigen::Index(q), Eigen::Index(c)) = ch[q];
+    }
+  }
   return vd;
 }
 

@@ -46,6 +46,7 @@ struct ViewData {
   int feature_width = 0, feature_height = 0;
   std::vector<float> depth;            // [h·w] backbone Z (estimated units)
   fusion::RowMatrixXf geo, pose, app;  // [h·w, C] feature groups (pose / app empty when the bundle has none)
+  fusion::RowMatrixXf orient;          // [h·w, 6] "orient.000..005", camera-frame root rotations (empty: none)
 };
 
 struct SceneSample {

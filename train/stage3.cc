@@ -4,7 +4,6 @@
 
 #include <Eigen/Core>
 #include <Eigen/LU>
-#include <Eigen/SVD>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -76,6 +75,7 @@ struct Stage3Scene {
   std::string name, dir;
   std::vector<ViewData> views;  // estimated cameras, images, instance masks
   Tensorf ft, p, h;             // [T, F] enhanced features (+ [T, G] mean samples: sampled_maps), [T, 3], [T, 1] h
+  Tensorf orient;               // [T, 9] root_from_maps: each token's mean measured orientation (shared frame)
   // The decoded Gaussians (values), for photometric camera refinement.
   Tensorf means, log_scales, quats, opacity_logits, sh;
   std::vector<std::int32_t> labels3d;  // training persons: 3D labels (ground-truth person ids), 0 none
@@ -98,21 +98,21 @@ struct Stage3Scene {
 
 // The frozen stage-2 outputs of a scene (instances included); no ground truth is read.
 // instances "no_scl": the persons come from the shuffled-and-linked 2D masks instead of the clusters.
-Stage3Scene make_stage3_scene(const Stage2Options& o2, Stage2Scene&& c, const Stage2Model& m, ad::Tapef& tape,
-                              bool sampled_maps, const std::string& instances = "clusters", std::uint64_t seed = 0) {
+Stage3Scene make_stage3_scene(const Stage3Options& o, const Stage2Options& o2, Stage2Scene&& c, const Stage2Model& m,
+                              ad::Tapef& tape) {
   Stage3Scene s;
   s.name = c.s1.sample.name;
   s.dir = c.s1.sample.dir;
   Stage2Forward F;
-  if (instances == "no_scl") {
-    const std::vector<std::int32_t> given = no_scl_token_labels(c, seed);
+  if (o.instances == "no_scl") {
+    const std::vector<std::int32_t> given = no_scl_token_labels(c, no_scl_seed(o));
     s.inst = scene_instances(tape, m, c, o2, &F, &given);
   } else {
     s.inst = scene_instances(tape, m, c, o2, &F);
   }
   for (std::int32_t l : s.inst.labels) s.num_clusters = std::max(s.num_clusters, int(l));
   s.ft = copy_of(F.ft.value());
-  if (sampled_maps) {  // [f̃ | ḡ]: the sampled maps averaged over each token's visible views
+  if (o.pooling.sampled_maps) {  // [f̃ | ḡ]: the sampled maps averaged over each token's visible views
     const Index T = s.ft.shape()[0], Fd = s.ft.shape()[1];
     const fusion::RowMatrixXf gm = fusion::mean_samples(c.samples, T, o2.cross_modal.delta);
     const Index G = gm.cols();
@@ -122,6 +122,18 @@ Stage3Scene make_stage3_scene(const Stage2Options& o2, Stage2Scene&& c, const St
       std::copy_n(gm.row(t).data(), G, w.data() + t * (Fd + G) + Fd);
     }
     s.ft = std::move(w);
+  }
+  if (o.smpl_head.root_from_maps) {  // each token's orientation from the orient.* maps of its visible views
+    std::vector<fusion::RotationView> views;
+    for (const ViewData& v : c.s1.sample.views) {
+      if (v.orient.rows() == 0)
+        throw std::runtime_error(s.dir + "/views/" + v.camera.name +
+                                 "/backbone.exr: smpl_head.root_from_maps needs the channels orient.000..005 "
+                                 "(a single-view regressor's root orientation; mvhr synth: orient_maps)");
+      views.push_back({v.camera, v.feature_width, v.feature_height, &v.orient});
+    }
+    const fusion::RowMatrixXf r = fusion::mean_sampled_rotations(c.samples, views, s.ft.shape()[0]);
+    s.orient = Tensorf(ad::Shape{r.rows(), 9}, std::span<const float>(r.data(), std::size_t(r.size())));
   }
   s.p = c.s1.p;
   s.h = Tensorf(ad::Shape{F.g.human.shape()[0], 1});
@@ -158,34 +170,32 @@ void attach_ground_truth(Stage3Scene& s, const std::vector<scene::GtPerson>& per
       throw std::runtime_error(s.dir + "/gt/persons.json: person " + std::to_string(q.id) + " has " +
                                std::to_string(q.joints3d.rows()) + " joints; stage 3 trains on smpl24");
     s.joints_w[q.id] = q.joints3d;
-    if (q.smpl && q.smpl->global_orient.size() == 3) {
+    if (q.smpl) {  // global_orient [3] and body_pose [69]: checked when gt/persons.json was read
       s.gt_root.push_back(geom::axis_angle_to_matrix(
           Eigen::Vector3d(q.smpl->global_orient[0], q.smpl->global_orient[1], q.smpl->global_orient[2])));
       s.root[q.id] = s.frame.R.transpose() * s.gt_root.back();
-      if (q.smpl->body_pose.size() == 3 * (smpl::kNumJoints - 1)) {
-        Stage3Scene::SmplTarget& t = s.smpl[q.id];
-        for (int j = 0; j + 1 < smpl::kNumJoints; ++j) {
-          const Eigen::Matrix3d R = geom::axis_angle_to_matrix(
-              Eigen::Vector3d(q.smpl->body_pose[std::size_t(3 * j)], q.smpl->body_pose[std::size_t(3 * j + 1)],
-                              q.smpl->body_pose[std::size_t(3 * j + 2)]));
-          for (int a = 0; a < 3; ++a)
-            for (int b = 0; b < 3; ++b) t.body_rot.push_back(float(R(a, b)));
-        }
-        for (double b : q.smpl->betas) t.betas.push_back(float(b));
+      Stage3Scene::SmplTarget& t = s.smpl[q.id];
+      for (int j = 0; j + 1 < smpl::kNumJoints; ++j) {
+        const Eigen::Matrix3d R = geom::axis_angle_to_matrix(
+            Eigen::Vector3d(q.smpl->body_pose[std::size_t(3 * j)], q.smpl->body_pose[std::size_t(3 * j + 1)],
+                            q.smpl->body_pose[std::size_t(3 * j + 2)]));
+        for (int a = 0; a < 3; ++a)
+          for (int b = 0; b < 3; ++b) t.body_rot.push_back(float(R(a, b)));
       }
+      for (double b : q.smpl->betas) t.betas.push_back(float(b));
     }
     s.joints[q.id] = inv.apply_rows(q.joints3d);
   }
 }
 
-Stage3Scene make_training_scene(const Stage2Options& o2, Stage2Scene&& c, const Stage2Model& m, ad::Tapef& tape,
-                                bool sampled_maps, const std::string& instances, std::uint64_t seed) {
+Stage3Scene make_training_scene(const Stage3Options& o, const Stage2Options& o2, Stage2Scene&& c, const Stage2Model& m,
+                                ad::Tapef& tape) {
   const SceneSample& x = c.s1.sample;
   const auto persons = x.persons;
   const auto keypoints = x.keypoints2d;
   const auto gt_cameras = x.gt_cameras;
   const auto frame = x.frame;
-  Stage3Scene s = make_stage3_scene(o2, std::move(c), m, tape, sampled_maps, instances, seed);
+  Stage3Scene s = make_stage3_scene(o, o2, std::move(c), m, tape);
   attach_ground_truth(s, persons, keypoints, gt_cameras, frame);
   return s;
 }
@@ -245,6 +255,32 @@ struct Persons {
   bool empty() const { return ids.empty(); }
 };
 
+// root_from_maps: each listed person's measured orientation, the chordal mean of its tokens' orientations
+// weighted as the pooling weights them (w = h^γ), [rows, 9] row-major; the identity for a person none of whose
+// tokens has a measurement.
+Tensorf measured_roots(const Stage3Scene& s, const std::vector<std::int32_t>& labels,
+                       const std::vector<std::int32_t>& rows, double gamma) {
+  if (s.orient.shape() != ad::Shape{Index(labels.size()), 9})
+    throw std::logic_error("measured_roots: " + s.name + " has no token orientations for its " +
+                           std::to_string(labels.size()) + " tokens");
+  std::map<std::int32_t, Eigen::Matrix3d> sum;
+  for (std::size_t t = 0; t < labels.size(); ++t) {
+    if (labels[t] <= 0) continue;
+    const double w = std::pow(double(s.h[Index(t)]), gamma);
+    Eigen::Matrix3d& M = sum.try_emplace(labels[t], Eigen::Matrix3d::Zero()).first->second;
+    for (int a = 0; a < 3; ++a)
+      for (int b = 0; b < 3; ++b) M(a, b) += w * double(s.orient[Index(t) * 9 + 3 * a + b]);
+  }
+  Tensorf out(ad::Shape{Index(rows.size()), 9});
+  for (std::size_t k = 0; k < rows.size(); ++k) {
+    const auto it = sum.find(rows[k] + 1);
+    const Eigen::Matrix3d R = geom::nearest_rotation(it == sum.end() ? Eigen::Matrix3d::Zero() : it->second);
+    for (int a = 0; a < 3; ++a)
+      for (int b = 0; b < 3; ++b) out[Index(k) * 9 + 3 * a + b] = float(R(a, b));
+  }
+  return out;
+}
+
 Persons predict_persons(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyModel<float>& body, const Stage3Scene& s,
                         const std::vector<std::int32_t>& labels, int P) {
   Persons r;
@@ -254,7 +290,10 @@ Persons predict_persons(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyM
   const std::vector<std::int32_t> rows = pooled.valid_rows();
   if (rows.empty()) return r;
   for (std::int32_t q : rows) r.ids.push_back(q + 1);
-  r.out = m.head.forward(tape, ad::gather_rows(pooled.tokens, rows), ad::gather_rows(pooled.centroids, rows));
+  std::optional<Tensorf> frames;
+  if (m.head.options().root_from_maps) frames = measured_roots(s, labels, rows, m.pool.options().gamma);
+  r.out = m.head.forward(tape, ad::gather_rows(pooled.tokens, rows), ad::gather_rows(pooled.centroids, rows),
+                         frames ? &*frames : nullptr);
   r.body = smpl::body_forward(body, r.out.body_inputs());
   return r;
 }
@@ -632,7 +671,7 @@ InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& bo
   const double registration_s = c.s1.sample.registration.seconds;
   reconstruction_s -= registration_s;
   const auto t1 = clock::now();
-  r.scene = make_stage3_scene(o2, std::move(c), m.base, tape, o.pooling.sampled_maps, o.instances, no_scl_seed(o));
+  r.scene = make_stage3_scene(o, o2, std::move(c), m.base, tape);
   const auto t2 = clock::now();
   {
     tape.reset();
@@ -903,12 +942,12 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
         throw std::runtime_error(o.init_from + ": not a stage-2 checkpoint (no embed_mlp parameters)");
     }
     for (Stage2Scene& c : raw) {
-      scenes.push_back(make_training_scene(o2, std::move(c), model->base, tape, o.pooling.sampled_maps, o.instances,
-                                           no_scl_seed(o)));
+      scenes.push_back(make_training_scene(o, o2, std::move(c), model->base, tape));
       c = Stage2Scene();
       if (!o.refine.train) {  // only the photometric term reads the images and the Gaussians: free them
         Stage3Scene& s = scenes.back();
-        for (ViewData& v : s.views) v.image = v.mask = v.valid = Tensorf(), v.depth = {}, v.geo = v.pose = v.app = {};
+        for (ViewData& v : s.views)
+          v.image = v.mask = v.valid = Tensorf(), v.depth = {}, v.geo = v.pose = v.app = v.orient = {};
         s.means = s.log_scales = s.quats = s.opacity_logits = s.sh = Tensorf();
       }
       scenes.back().inst.view_maps = {};  // the predicted instance maps are written for evaluated scenes only
@@ -932,27 +971,34 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
       MVHR_LOG(INFO) << "stage3: " << labelled / persons << " labelled tokens per training person; " << human / persons
                      << " human tokens (h > tau_h) per person";
   }
+  {  // the terms against ground-truth SMPL parameters need some training person that has them
+    std::vector<std::string> need;
+    for (const auto& [name, w] : {std::pair<const char*, double>{"loss.lambda_j3d_local", o.loss.lambda_j3d_local},
+                                  {"loss.lambda_root", o.loss.lambda_root},
+                                  {"loss.lambda_pose", o.loss.lambda_pose},
+                                  {"loss.lambda_shape", o.loss.lambda_shape}})
+      if (w > 0) need.push_back(name);
+    const bool any = std::any_of(scenes.begin(), scenes.end(), [](const Stage3Scene& sc) { return !sc.smpl.empty(); });
+    if (!need.empty() && !any) {
+      std::string keys;
+      for (const std::string& k : need) keys += (keys.empty() ? "" : ", ") + k;
+      throw std::runtime_error(o.data.dir + ": " + keys +
+                               " > 0 needs ground-truth SMPL parameters (\"smpl\" in gt/persons.json), which no "
+                               "training person has; set the weight to 0 or use data with SMPL fits");
+    }
+  }
   // The frame's metric scale: 1 m is 1/s estimated units; the scale head starts there.
   double inv_s = 0;
   for (const Stage3Scene& s : scenes) inv_s += 1.0 / s.frame.s;
   inv_s /= double(scenes.size());
-  if (!resume) {
-    m.set_initial_scale(inv_s, o.smpl_head.scale_eps);
+  if (!resume) m.set_initial_scale(inv_s, o.smpl_head.scale_eps);
+  if (!resume && !o.smpl_head.root_from_maps) {  // root_from_maps: the root starts at each person's measurement
     // The root starts at the training bodies' mean orientation in the estimated frame (its up direction: the
     // backbone frame is the first camera's, y down), projected onto SO(3).
     Eigen::Matrix3d sum = Eigen::Matrix3d::Zero();
     for (const Stage3Scene& sc : scenes)
       for (const auto& q : sc.gt_root) sum += sc.frame.R.transpose() * q;
-    if (sum.norm() > 0) {
-      const Eigen::JacobiSVD<Eigen::Matrix3d> svd(sum, Eigen::ComputeFullU | Eigen::ComputeFullV);
-      Eigen::Matrix3d R = svd.matrixU() * svd.matrixV().transpose();
-      if (R.determinant() < 0) {
-        Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
-        D(2, 2) = -1;
-        R = svd.matrixU() * D * svd.matrixV().transpose();
-      }
-      m.set_initial_root(R);
-    }
+    if (sum.norm() > 0) m.set_initial_root(geom::nearest_rotation(sum));
   }
   // Per-scene camera corrections (created before the loop so checkpoints and resume hold them).
   std::vector<ad::Parameter<float>*> corr(scenes.size(), nullptr);
@@ -1022,8 +1068,7 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
     for (Stage2Scene& c : load_view_scenes(o, o2, eval_names)) {
       const std::string name = c.s1.sample.name;
       cameras[name].push_back(c.s1.sample.views[0].camera);
-      Stage3Scene s =
-          make_training_scene(o2, std::move(c), m.base, tape, o.pooling.sampled_maps, o.instances, no_scl_seed(o));
+      Stage3Scene s = make_training_scene(o, o2, std::move(c), m.base, tape);
       tape.reset();
       auto guard = tape.no_grad();
       const Persons pr = predict_persons(tape, m, body, s, s.labels3d, s.num_gt_labels);

@@ -7,6 +7,7 @@
 #include "autodiff/gradcheck.h"
 #include "fusion/cross_modal.h"
 #include "fusion/reproject.h"
+#include "geom/rotation.h"
 
 namespace mvhr::fusion {
 namespace {
@@ -106,6 +107,49 @@ TEST(MeanSamples, ViewAverageWithTheFusionWeightsAndZeroRowsForTokensWithoutSamp
   s.token[1] = 4;
   EXPECT_THAT([&] { mean_samples(s, 4, delta); },
               ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("sample 1 has token 4")));
+}
+
+// Three views whose cameras differ by large rotations, each with a map holding the camera-frame 6D of R_v R★ (a
+// regressor that sees the same body orientation R★ from every view; view 2's 6D unnormalised): every token's mean
+// in the shared frame is R★. Zeros of the map (off the regressor's support) and bilinear samples with less than
+// half support weight are left out; bad views, tokens and maps are named.
+TEST(MeanSampledRotations, CameraFrameRotationsMeetInTheSharedFrame) {
+  const Eigen::Matrix3d truth = geom::axis_angle_to_matrix(Eigen::Vector3d(0.4, 2.2, -0.3));
+  const int w = 4, h = 4;
+  std::vector<RowMatrixXf> maps(3, RowMatrixXf::Zero(w * h, 6));
+  std::vector<RotationView> views;
+  const Eigen::Vector3d axes[3] = {{0, 0, 0}, {0, 1.5, 0}, {-0.7, 0.3, 2.9}};
+  for (int v = 0; v < 3; ++v) {
+    geom::Camera c = cam(std::string(1, char('a' + v)), 0);
+    c.R = geom::axis_angle_to_matrix(axes[v]);
+    const geom::Vector6d six = geom::matrix_to_rot6d(c.R * truth) * (v == 2 ? 3.0 : 1.0);
+    for (int q = 0; q < w * h; ++q)
+      if (q % w < 2)  // the left half of each map is on the person
+        for (int a = 0; a < 6; ++a) maps[std::size_t(v)](q, a) = float(six[a]);
+    views.push_back({c, w, h, &maps[std::size_t(v)]});
+  }
+  Samples s;
+  // Feature point = image point / 8 (32 px over 4 feature pixels), pixel centres at +½. Token 0 in all views at
+  // the centre of feature pixel (column 0, row 1); token 1 on the zero half (column 3); token 2 at feature x 2.25,
+  // between the centres of columns 1 (support, weight 1/4) and 2 (zero); token 3 at the centre of (1, 2) in view
+  // 2; token 4 has no samples.
+  s.token = {0, 0, 0, 1, 2, 3};
+  s.view = {0, 1, 2, 1, 0, 2};
+  s.uv = {{4, 12}, {4, 12}, {4, 12}, {28, 12}, {18, 12}, {12, 20}};
+  const RowMatrixXf m = mean_sampled_rotations(s, views, 5);
+  ASSERT_EQ(m.rows(), 5);
+  ASSERT_EQ(m.cols(), 9);
+  for (int t : {0, 3})
+    for (int a = 0; a < 9; ++a) EXPECT_NEAR(m(t, a), truth(a / 3, a % 3), 1e-5) << "token " << t << " entry " << a;
+  for (int t : {1, 2, 4}) EXPECT_EQ(m.row(t).squaredNorm(), 0.f) << "token " << t;
+  s.view[5] = 3;
+  EXPECT_THAT([&] { mean_sampled_rotations(s, views, 5); },
+              ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("sample 5 has token 3 and view 3")));
+  s.view[5] = 2;
+  const RowMatrixXf narrow(w * h, 5);
+  views[1].map = &narrow;
+  EXPECT_THAT([&] { mean_sampled_rotations(s, views, 5); },
+              ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("view 1: the map must be [16, 6]")));
 }
 
 TEST(CrossModalFusion, ResidualPerTokenWithViewWeights) {

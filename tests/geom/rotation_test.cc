@@ -161,6 +161,33 @@ TEST(Rotation, GeodesicAngle) {
   }
 }
 
+// nearest_rotation: a rotation is its own nearest; the chordal mean of R exp(±δ k) is R; a scaled, perturbed
+// rotation comes back to a rotation no farther from every other rotation's distance minimum (checked against a
+// brute-force search over small perturbations); a reflection's nearest rotation has det +1; 0 gives I.
+TEST(Rotation, NearestRotationIsTheChordalProjection) {
+  std::mt19937_64 rng(9);
+  for (int k = 0; k < 5; ++k) {
+    const Eigen::Matrix3d R = testing::random_rotation(rng);
+    EXPECT_LT(max_abs(nearest_rotation(R), R), 1e-12);
+    EXPECT_LT(max_abs(nearest_rotation(2.5 * R), R), 1e-12);
+    const Eigen::Vector3d d = 0.4 * Eigen::Vector3d(0.3, -0.8, 0.5).normalized();
+    EXPECT_LT(max_abs(nearest_rotation(R * axis_angle_to_matrix(d) + R * axis_angle_to_matrix(-d)), R), 1e-12);
+    Eigen::Matrix3d M = R;
+    std::normal_distribution<double> n(0, 0.2);
+    for (int a = 0; a < 9; ++a) M(a / 3, a % 3) += n(rng);
+    const Eigen::Matrix3d P = nearest_rotation(M);
+    EXPECT_LT(max_abs(P.transpose() * P, Eigen::Matrix3d::Identity()), 1e-12);
+    EXPECT_NEAR(P.determinant(), 1.0, 1e-12);
+    for (int trial = 0; trial < 200; ++trial) {
+      const Eigen::Vector3d e(n(rng), n(rng), n(rng));
+      EXPECT_LE((M - P).norm(), (M - P * axis_angle_to_matrix(0.1 * e)).norm() + 1e-12);
+    }
+  }
+  const Eigen::Matrix3d flip = Eigen::Vector3d(1, 1, -1).asDiagonal();
+  EXPECT_NEAR(nearest_rotation(flip).determinant(), 1.0, 1e-12);
+  EXPECT_EQ(nearest_rotation(Eigen::Matrix3d::Zero()), Eigen::Matrix3d::Identity());
+}
+
 // ---- autodiff ops -----------------------------------------------------------------------------------------------
 
 // Every op's forward matches the double reference on each row, in float and double.

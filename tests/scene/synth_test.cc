@@ -13,6 +13,7 @@
 #include <numbers>
 #include <set>
 
+#include "geom/rotation.h"
 #include "scene/mesh_raster.h"
 #include "smpl/lbs.h"
 #include "smpl/test_body.h"
@@ -339,6 +340,70 @@ TEST(Synth, RompPoseMapsAddOneBodyPoseCodePerPersonAndView) {
   EXPECT_GT(across_views, 0);
   EXPECT_GT(across_people, 0);
   EXPECT_GT(noisy_views, 0);
+}
+
+// orient_maps: on each person pixel, orient.000..005 hold that person's root orientation in the view's (true)
+// camera frame, R_v R_root, exactly with noise.pose_rad = 0 and about pose_rad · √3 off with it (per person and
+// view, the same at every pixel); 0 off the persons; every other channel is what it is without them.
+TEST(Synth, OrientMapsHoldTheRootOrientationInEachCameraFrame) {
+  SynthOptions o = small_options();
+  o.width = o.height = 128;
+  o.min_persons = o.max_persons = 3;
+  o.pose_channels = 5;
+  o.pose_maps = "romp";
+  const SceneBundle plain = generate_scene(o, body(), 3);
+  o.orient_maps = true;
+  const SceneBundle noisy = generate_scene(o, body(), 3);
+  o.noise.pose_rad = 0;
+  const SceneBundle exact = generate_scene(o, body(), 3);
+  for (std::size_t v = 0; v < plain.views.size(); ++v) {
+    const FloatImage& a = noisy.views[v].backbone;
+    EXPECT_EQ(a.channels.size(), plain.views[v].backbone.channels.size() + 6);
+    for (const auto& [name, values] : plain.views[v].backbone.channels) EXPECT_EQ(a.channels.at(name), values) << name;
+  }
+  std::vector<double> angles;
+  int on_person = 0;
+  for (const SceneBundle* r : {&exact, &noisy}) {
+    std::map<std::pair<std::size_t, int>, Eigen::Matrix3d> seen;
+    for (std::size_t v = 0; v < r->views.size(); ++v) {
+      const FloatImage& a = r->views[v].backbone;
+      for (int i = 0; i < a.height; ++i)
+        for (int j = 0; j < a.width; ++j) {
+          const std::size_t q = std::size_t(i * a.width + j);
+          geom::Vector6d six;
+          for (int c = 0; c < 6; ++c) six[c] = a.channels.at("orient.00" + std::to_string(c))[q];
+          const int id = r->views[v].instances(8 * i + 4, 8 * j + 4);
+          if (id == 0) {
+            EXPECT_EQ(six.norm(), 0.0) << "view " << v << " pixel " << i << "," << j;
+            continue;
+          }
+          const auto person =
+              std::find_if(r->persons.begin(), r->persons.end(), [&](const scene::GtPerson& p) { return p.id == id; });
+          ASSERT_NE(person, r->persons.end());
+          const Eigen::Matrix3d root = geom::axis_angle_to_matrix(Eigen::Vector3d(
+              person->smpl->global_orient[0], person->smpl->global_orient[1], person->smpl->global_orient[2]));
+          const Eigen::Matrix3d want = r->gt_cameras[v].R * root, got = geom::rot6d_to_matrix(six);
+          EXPECT_NEAR(six.head<3>().norm(), 1.0, 1e-5);
+          const auto [it, fresh] = seen.emplace(std::make_pair(v, id), got);
+          if (!fresh) {
+            EXPECT_LT((it->second - got).norm(), 1e-5) << "view " << v << " person " << id;
+          }
+          if (r == &exact) {
+            EXPECT_LT(geom::rotation_angle_between(want, got), 1e-5) << "view " << v << " person " << id;
+            ++on_person;
+          } else if (fresh) {
+            angles.push_back(geom::rotation_angle_between(want, got));
+          }
+        }
+    }
+  }
+  EXPECT_GT(on_person, 50);
+  ASSERT_GE(angles.size(), 6u);
+  double ms = 0;
+  for (double x : angles) ms += x * x / double(angles.size());
+  // The angle of exp(ε), ε ~ N(0, σ² I₃), has E θ² = 3σ²: within a factor 2 on a dozen draws.
+  EXPECT_GT(std::sqrt(ms), 0.5 * std::sqrt(3.0) * 0.15);
+  EXPECT_LT(std::sqrt(ms), 2.0 * std::sqrt(3.0) * 0.15);
 }
 
 TEST(Synth, PosesWithinLimitsPeopleOnTheGroundAndApart) {

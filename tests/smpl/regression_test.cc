@@ -369,6 +369,56 @@ TEST(SmplHead, GradientsOfEveryInputAndParameter) {
   EXPECT_EQ(rp.checked, int(store.num_scalars()));
 }
 
+// root_frames R̄ [P, 9]: the decoded root is R̄_p R(θ̂_root) — R̄_p itself at initialisation, and R̄_p times the
+// rotation the head would predict without frames once the head is trained (randomised) — the body joints do not
+// change; the gradient checker passes through the composition; a bad shape is named.
+TEST(SmplHead, RootFramesRotateThePredictedRootAndNothingElse) {
+  SmplHeadOptions o;
+  o.hidden = {7};
+  ad::ParameterStore<double> store;
+  const SmplHead<double> head(store, "smpl_head", 5, o, 41);
+  const Tensord t = ad::random_tensor(Shape{2, 5}, 42), c = ad::random_tensor(Shape{2, 3}, 43);
+  Tensord frames(Shape{2, 9});
+  std::vector<Eigen::Matrix3d> Rbar = {geom::axis_angle_to_matrix(Eigen::Vector3d(0.3, -2.0, 0.5)),
+                                       geom::axis_angle_to_matrix(Eigen::Vector3d(-1.0, 0.2, 2.5))};
+  for (Index q = 0; q < 2; ++q)
+    for (int a = 0; a < 3; ++a)
+      for (int b = 0; b < 3; ++b) frames[q * 9 + 3 * a + b] = Rbar[std::size_t(q)](a, b);
+  auto root_of = [](const SmplHeadOutputs<double>& out, Index q) {
+    geom::Vector6d x;
+    for (int a = 0; a < 6; ++a) x[a] = out.pose6d.value()[q * 144 + a];
+    return geom::rot6d_to_matrix(x);
+  };
+  {
+    Taped tape;
+    const SmplHeadOutputs<double> out = head.forward(tape, tape.constant(t), tape.constant(c), &frames);
+    for (Index q = 0; q < 2; ++q) EXPECT_LT((root_of(out, q) - Rbar[std::size_t(q)]).norm(), 1e-12);
+  }
+  randomise(store, 44);
+  Taped tape;
+  const SmplHeadOutputs<double> plain = head.forward(tape, tape.constant(t), tape.constant(c));
+  const SmplHeadOutputs<double> framed = head.forward(tape, tape.constant(t), tape.constant(c), &frames);
+  for (Index q = 0; q < 2; ++q) {
+    EXPECT_LT((root_of(framed, q) - Rbar[std::size_t(q)] * root_of(plain, q)).norm(), 1e-12);
+    EXPECT_GT(geom::rotation_angle(root_of(plain, q)), 0.05);
+    for (Index i = 6; i < 144; ++i) EXPECT_EQ(framed.pose6d.value()[q * 144 + i], plain.pose6d.value()[q * 144 + i]);
+  }
+  const ad::GradCheckResult r = ad::check_gradients(
+      [&](Taped& tp, std::span<const Vard> in) { return head.forward(tp, in[0], in[1], &frames).pose6d; },
+      {ad::random_tensor(Shape{2, 5}, 45), ad::random_tensor(Shape{2, 3}, 46)});
+  EXPECT_TRUE(r.ok) << r.report;
+  const ad::GradCheckResult rp = check_parameter_gradients(
+      [&](Taped& tp) { return head.forward(tp, tp.constant(t), tp.constant(c), &frames).pose6d; }, store, {});
+  EXPECT_TRUE(rp.ok) << rp.report;
+  const Tensord bad(Shape{2, 6});
+  try {
+    head.forward(tape, tape.constant(t), tape.constant(c), &bad);
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), ::testing::HasSubstr("root_frames"));
+  }
+}
+
 // ---- end to end -----------------------------------------------------------------------------------------------------
 
 // Tokens → pooling → head → body_forward on the generated test body: at initialisation every person is the rest

@@ -13,6 +13,8 @@
 
 #include "autodiff/checkpoint.h"
 #include "eval/evaluate.h"
+#include "geom/rotation.h"
+#include "scene/exr.h"
 #include "scene/synth.h"
 #include "smpl/test_body.h"
 #include "train/stage2_model.h"
@@ -47,6 +49,7 @@ const Fixture& fixture() {
     o.pose_channels = o.app_channels = 4;
     o.split = {0.5, 0.25, 0.25};
     o.stride = 4;
+    o.orient_maps = true;  // read only by smpl_head.root_from_maps; every other channel is the same without them
     const smpl::SmplModelData body = smpl::make_test_body();
     smpl::write_smpl_model(x.data + "/test_body.npz", body, false);
     scene::generate_dataset(o, body, x.data, "test", "h");
@@ -265,6 +268,108 @@ TEST(Stage3, SampledMapsMomentsAndTheGroundTruthTermsTrainAndInfer) {
   } catch (const std::runtime_error& e) {
     EXPECT_THAT(e.what(), HasSubstr("pooling.sampled_maps"));
   }
+}
+
+// Median angle (deg) between the predicted and the true root orientation of the persons pooled over the 3D labels
+// (baselines/gt_labels: person id = ground-truth id) of a run's evaluated scenes.
+double median_root_error_deg(const std::string& run, const std::string& data) {
+  std::vector<double> angles;
+  for (const std::string& p : eval::find_predictions(run + "/baselines/gt_labels")) {
+    const std::string name = fs::path(p).parent_path().filename().string();
+    const nlohmann::json pred = nlohmann::json::parse(read_file(p));
+    const nlohmann::json gt = nlohmann::json::parse(read_file(data + "/" + name + "/gt/persons.json"));
+    const nlohmann::json frame = nlohmann::json::parse(read_file(data + "/" + name + "/gt/frame.json"));
+    Eigen::Matrix3d F;
+    for (int a = 0; a < 9; ++a) F(a / 3, a % 3) = frame["R"][a].get<double>();
+    auto rot = [](const nlohmann::json& aa) {
+      return geom::axis_angle_to_matrix(Eigen::Vector3d(aa[0].get<double>(), aa[1].get<double>(), aa[2].get<double>()));
+    };
+    for (const nlohmann::json& q : pred["persons"])
+      for (const nlohmann::json& g : gt["persons"])
+        if (g["id"] == q["id"])
+          angles.push_back(
+              geom::rotation_angle_between(F * rot(q["smpl"]["global_orient"]), rot(g["smpl"]["global_orient"])) * 180 /
+              M_PI);
+  }
+  if (angles.empty()) return 180;
+  std::nth_element(angles.begin(), angles.begin() + std::ptrdiff_t(angles.size() / 2), angles.end());
+  return angles[angles.size() / 2];
+}
+
+// smpl_head.root_from_maps: before any training (lr ≈ 0) each person's root is its measurement from the orient
+// maps (0.15 rad per axis and view, averaged over the visible views) — far closer to the truth than the training
+// bodies' mean orientation the root otherwise starts at; inference from the checkpoint gives the run's
+// predictions; a bundle without the orient channels is an error naming its file and the channels.
+TEST(Stage3, RootFromMapsStartsAtTheMeasuredOrientation) {
+  const std::string out = tmp("root_maps");
+  fs::remove_all(out);
+  Stage3Options o = tiny_options(out, "maps");
+  o.refine.train = o.refine.test_time = false;
+  o.train.steps = 1;
+  o.train.lr = 1e-12;
+  o.smpl_head.root_from_maps = true;
+  run_stage3(o, to_yaml(o), false);
+  Stage3Options plain = o;
+  plain.name = "plain";
+  plain.smpl_head.root_from_maps = false;
+  run_stage3(plain, to_yaml(plain), false);
+  const double with_maps = median_root_error_deg(out + "/maps", o.data.dir);
+  const double without = median_root_error_deg(out + "/plain", o.data.dir);
+  EXPECT_LT(with_maps, 20.0);
+  EXPECT_GT(without, 2 * with_maps);
+  std::vector<std::string> dirs;
+  for (const std::string& name : read_split(o.data.dir, "test")) dirs.push_back(o.data.dir + "/" + name);
+  run_inference(o, out + "/maps/checkpoint.ckpt", dirs, out + "/pred");
+  expect_same_persons(eval::find_predictions(out + "/maps/predictions"), out + "/pred", false);
+  // The first test scene without its orient channels in view 0.
+  const std::string bare = out + "/bare";
+  fs::copy(dirs[0], bare, fs::copy_options::recursive);
+  const std::string view0 = bare + "/views/" + scene::read_bundle(bare).views[0].name + "/backbone.exr";
+  scene::FloatImage bb = scene::read_exr(view0);
+  std::erase_if(bb.channels, [](const auto& kv) { return kv.first.starts_with("orient."); });
+  scene::write_exr(view0, bb);
+  try {
+    run_inference(o, out + "/maps/checkpoint.ckpt", {bare}, out + "/pred_bare");
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr(view0));
+    EXPECT_THAT(e.what(), HasSubstr("orient.000..005"));
+  }
+}
+
+// A dataset whose persons have joints but no SMPL fits: the terms against SMPL parameters are an error naming the
+// weights that ask for them (not silently skipped); the joint terms alone train.
+TEST(Stage3, SmplTermsOnDataWithoutSmplFitsAreAnErrorNamingTheWeights) {
+  const std::string out = tmp("no_smpl");
+  fs::remove_all(out);
+  const std::string data = out + "/data";
+  fs::create_directories(out);
+  fs::copy(fixture().data, data, fs::copy_options::recursive);
+  int stripped = 0;
+  for (const auto& e : fs::recursive_directory_iterator(data))
+    if (e.path().filename() == "persons.json") {
+      nlohmann::json j = nlohmann::json::parse(read_file(e.path().string()));
+      for (nlohmann::json& p : j["persons"]) stripped += int(p.erase("smpl"));
+      write_file_atomic(e.path().string(), j.dump());
+    }
+  ASSERT_GT(stripped, 0);
+  Stage3Options o = tiny_options(out, "run");
+  o.data.dir = data;
+  o.data.body_model = fixture().data + "/test_body.npz";
+  o.refine.train = o.refine.test_time = false;
+  o.train.steps = 2;
+  o.loss.lambda_pose = 1;
+  o.loss.lambda_root = 0.5;
+  try {
+    run_stage3(o, to_yaml(o), false);
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr("loss.lambda_root, loss.lambda_pose > 0"));
+    EXPECT_THAT(e.what(), HasSubstr("gt/persons.json"));
+  }
+  o.loss.lambda_pose = o.loss.lambda_root = 0;
+  o.name = "joints_only";
+  EXPECT_EQ(run_stage3(o, to_yaml(o), false).steps_done, 2);
 }
 
 TEST(Stage3, AblationWithoutTheUnifiedSpaceTrainsOnPerViewTokens) {
