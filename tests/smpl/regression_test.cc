@@ -549,6 +549,28 @@ TEST(RootRelativeJointLoss, GradientsAndNoneIntoTheRoot) {
 }
 
 // The root term against the angle it stands for: (1 − cos θ)/2 for a known rotation θ about a random axis.
+// A rotation term on pose6d [Q, 144] with fixed targets: the gradient of its value at `pose` reaches the root's
+// 6D (the first 6 of each row) exactly when `root_has_gradient` and the body joints' exactly when not, and on
+// unnormalised 6D input (the head's raw outputs: 1.3·pose + noise) it passes the finite-difference check.
+void expect_rotation_term_gradients(const std::function<Vard(const Vard&)>& term, const Tensord& pose,
+                                    bool root_has_gradient, std::uint64_t seed) {
+  const Index Q = pose.shape()[0];
+  Taped tape;
+  const Vard x = tape.input(pose);
+  tape.backward(term(x));
+  double root = 0, body = 0;
+  for (Index q = 0; q < Q; ++q)
+    for (Index k = 0; k < 144; ++k) (k < 6 ? root : body) += std::abs(x.grad()[q * 144 + k]);
+  EXPECT_EQ(root > 0, root_has_gradient) << "root gradient " << root;
+  EXPECT_EQ(body > 0, !root_has_gradient) << "body gradient " << body;
+  Tensord raw = pose;
+  const Tensord noise = ad::random_tensor(Shape{Q, 144}, seed, -0.3, 0.3);
+  for (Index k = 0; k < raw.numel(); ++k) raw[k] = 1.3 * raw[k] + noise[k];
+  const ad::GradCheckResult r =
+      ad::check_gradients([&](Taped&, std::span<const Vard> in) { return term(in[0]); }, {raw});
+  EXPECT_TRUE(r.ok) << r.report;
+}
+
 TEST(RootOrientationLoss, IsHalfOneMinusCosineOfTheAngleAndTouchesOnlyTheRoot) {
   const Index Q = 3;
   const double angles[Q] = {0.0, 0.7, 3.0};
@@ -567,22 +589,8 @@ TEST(RootOrientationLoss, IsHalfOneMinusCosineOfTheAngleAndTouchesOnlyTheRoot) {
     expected += (1 - std::cos(angles[q])) / 2 / double(Q);
   }
   Taped tape;
-  const Vard x = tape.input(pose);
-  const Vard L = root_orientation_loss(x, target);
-  EXPECT_NEAR(L.value()[0], expected, 1e-12);
-  tape.backward(L);
-  double root = 0, body = 0;
-  for (Index q = 0; q < Q; ++q)
-    for (Index k = 0; k < 144; ++k) (k < 6 ? root : body) += std::abs(x.grad()[q * 144 + k]);
-  EXPECT_GT(root, 0.0);
-  EXPECT_EQ(body, 0.0);
-  // Unnormalised 6D inputs (the head's raw outputs) pass the finite-difference check.
-  Tensord raw = pose;
-  const Tensord noise = ad::random_tensor(Shape{Q, 144}, 73, -0.3, 0.3);
-  for (Index k = 0; k < raw.numel(); ++k) raw[k] = 1.3 * raw[k] + noise[k];
-  const ad::GradCheckResult r = ad::check_gradients(
-      [&](Taped&, std::span<const Vard> in) { return root_orientation_loss(in[0], target); }, {raw});
-  EXPECT_TRUE(r.ok) << r.report;
+  EXPECT_NEAR(root_orientation_loss(tape.input(pose), target).value()[0], expected, 1e-12);
+  expect_rotation_term_gradients([&](const Vard& x) { return root_orientation_loss(x, target); }, pose, true, 73);
   Taped t2;
   EXPECT_THAT(
       [&] {
@@ -615,15 +623,8 @@ TEST(BodyPoseLoss, IsTheMeanHalfOneMinusCosineOverTheBodyJointsAndSparesTheRoot)
       expected += (1 - std::cos(th)) / 2 / double(Q * B);
     }
   Taped tape;
-  const Vard x = tape.input(pose);
-  const Vard L = body_pose_loss(x, target);
-  EXPECT_NEAR(L.value()[0], expected, 1e-12);
-  tape.backward(L);
-  double root = 0, body = 0;
-  for (Index q = 0; q < Q; ++q)
-    for (Index k = 0; k < 144; ++k) (k < 6 ? root : body) += std::abs(x.grad()[q * 144 + k]);
-  EXPECT_EQ(root, 0.0);
-  EXPECT_GT(body, 0.0);
+  EXPECT_NEAR(body_pose_loss(tape.input(pose), target).value()[0], expected, 1e-12);
+  expect_rotation_term_gradients([&](const Vard& x) { return body_pose_loss(x, target); }, pose, false, 83);
   // At the truth the term and its gradient vanish.
   Taped t0;
   Tensord truth(Shape{Q, 9 * B});
@@ -636,13 +637,6 @@ TEST(BodyPoseLoss, IsTheMeanHalfOneMinusCosineOverTheBodyJointsAndSparesTheRoot)
         for (int b = 0; b < 3; ++b) truth[q * 9 * B + 9 * j + a * 3 + b] = R(a, b);
     }
   EXPECT_NEAR(body_pose_loss(t0.input(pose), truth).value()[0], 0.0, 1e-14);
-  // Unnormalised 6D inputs (the head's raw outputs) pass the finite-difference check.
-  Tensord raw = pose;
-  const Tensord noise = ad::random_tensor(Shape{Q, 144}, 83, -0.3, 0.3);
-  for (Index k = 0; k < raw.numel(); ++k) raw[k] = 1.3 * raw[k] + noise[k];
-  const ad::GradCheckResult r =
-      ad::check_gradients([&](Taped&, std::span<const Vard> in) { return body_pose_loss(in[0], target); }, {raw});
-  EXPECT_TRUE(r.ok) << r.report;
   Taped t2;
   EXPECT_THAT(
       [&] {
