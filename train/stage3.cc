@@ -9,6 +9,7 @@
 #include <cmath>
 #include <filesystem>
 #include <memory>
+#include <numeric>
 #include <random>
 #include <set>
 #include <sstream>
@@ -285,15 +286,27 @@ Persons predict_persons(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyM
                         const std::vector<std::int32_t>& labels, int P) {
   Persons r;
   if (P == 0) return r;
-  const smpl::PooledPersons<float> pooled =
-      m.pool.forward(tape, tape.constant(s.ft), tape.constant(s.p), tape.constant(s.h), labels, P);
+  // root_from_maps: every person's measured orientation (the root's frame; with body_frame also the offsets').
+  std::optional<Tensorf> frames;
+  if (m.head.options().root_from_maps) {
+    std::vector<std::int32_t> every(static_cast<std::size_t>(P));
+    std::iota(every.begin(), every.end(), 0);
+    frames = measured_roots(s, labels, every, m.pool.options().gamma);
+  }
+  const bool body_frame = frames && m.pool.options().body_frame;
+  const smpl::PooledPersons<float> pooled = m.pool.forward(
+      tape, tape.constant(s.ft), tape.constant(s.p), tape.constant(s.h), labels, P, body_frame ? &*frames : nullptr);
   const std::vector<std::int32_t> rows = pooled.valid_rows();
   if (rows.empty()) return r;
   for (std::int32_t q : rows) r.ids.push_back(q + 1);
-  std::optional<Tensorf> frames;
-  if (m.head.options().root_from_maps) frames = measured_roots(s, labels, rows, m.pool.options().gamma);
+  std::optional<Tensorf> valid_frames;
+  if (frames) {
+    valid_frames = Tensorf(ad::Shape{Index(rows.size()), 9});
+    for (std::size_t k = 0; k < rows.size(); ++k)
+      std::copy_n(frames->data() + Index(rows[k]) * 9, 9, valid_frames->data() + Index(k) * 9);
+  }
   r.out = m.head.forward(tape, ad::gather_rows(pooled.tokens, rows), ad::gather_rows(pooled.centroids, rows),
-                         frames ? &*frames : nullptr);
+                         valid_frames ? &*valid_frames : nullptr, body_frame ? &*valid_frames : nullptr);
   r.body = smpl::body_forward(body, r.out.body_inputs());
   return r;
 }
