@@ -31,25 +31,6 @@ std::string check_head_options(const SmplHeadOptions& o) {
   return "";
 }
 
-// Row n of x [N, 3] multiplied by the rotation in row `row(n)` of frames [·, 9] (row-major), or by its transpose:
-// out_nk = Σ_l R_kl x_nl (R_lk with transpose), on the tape (frames constant).
-template <class T>
-ad::Var<T> rotate_rows(const ad::Var<T>& x, const ad::Tensor<T>& frames, std::span<const std::int32_t> rows,
-                       bool transpose) {
-  ad::Tape<T>& tape = *x.tape();
-  const ad::Index N = x.shape()[0];
-  std::vector<ad::Var<T>> out;
-  for (int k = 0; k < 3; ++k) {
-    ad::Tensor<T> Rk(ad::Shape{N, 3});
-    for (ad::Index n = 0; n < N; ++n) {
-      const ad::Index r = rows.empty() ? n : ad::Index(rows[std::size_t(n)]);
-      for (int l = 0; l < 3; ++l) Rk[n * 3 + l] = frames[r * 9 + (transpose ? 3 * l + k : 3 * k + l)];
-    }
-    out.push_back(ad::sum(x * tape.constant_copy(Rk.ref()), 1, true));
-  }
-  return ad::concat(std::span<const ad::Var<T>>(out), 1);
-}
-
 }  // namespace
 
 template <class T>
@@ -80,8 +61,8 @@ PersonPooling<T>::PersonPooling(ad::ParameterStore<T>& store, const std::string&
 
 template <class T>
 PooledPersons<T> PersonPooling<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& f, const ad::Var<T>& p,
-                                           const ad::Var<T>& h, std::span<const std::int32_t> labels, int num_persons,
-                                           const ad::Tensor<T>* frames) const {
+                                           const ad::Var<T>& h, std::span<const std::int32_t> labels,
+                                           int num_persons) const {
   ad::same_tape("PersonPooling", f, p, h);
   if (f.shape().rank() != 2 || f.shape()[1] != F_)
     ad::shape_error("PersonPooling", "features", "[N, " + std::to_string(F_) + "]", f.shape());
@@ -96,8 +77,6 @@ PooledPersons<T> PersonPooling<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& 
                                 " entries, features has " + std::to_string(N) + " rows");
   if (num_persons < 0)
     throw std::invalid_argument("PersonPooling: num_persons must be >= 0, got " + std::to_string(num_persons));
-  if (frames && frames->shape() != ad::Shape{num_persons, 9})
-    ad::shape_error("PersonPooling", "frames", "[" + std::to_string(num_persons) + ", 9]", frames->shape());
   std::vector<std::int32_t> sel, seg;  // person tokens and their rows ℓ − 1
   for (std::size_t i = 0; i < labels.size(); ++i) {
     if (labels[i] < 0 || labels[i] > num_persons)
@@ -126,9 +105,7 @@ PooledPersons<T> PersonPooling<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& 
   const ad::Var<T> W = ad::segment_sum(w, seg, P);   // [P, 1] s_p
   // c_p = Σ w p / Σ w; the denominator is clamped at ε so that a person without weight gets 0, not NaN.
   const ad::Var<T> c = ad::segment_sum(w * p_sel, seg, P) / ad::clamp(W, eps, std::numeric_limits<T>::max());
-  // [M, 3]; with frames R_p, in the person's frame: R_pᵀ (p_i − c_p).
-  const ad::Var<T> rel =
-      frames ? rotate_rows(p_sel - ad::gather_rows(c, seg), *frames, seg, true) : p_sel - ad::gather_rows(c, seg);
+  const ad::Var<T> rel = p_sel - ad::gather_rows(c, seg);  // [M, 3]
   const ad::Var<T> x = options_.position_scale == 1.0 ? rel : rel * T(options_.position_scale);
   const ad::Var<T> fs = ad::gather_rows(f, sel);
   const ad::Var<T> d = mlp_.forward(
@@ -183,7 +160,7 @@ SmplHead<T>::SmplHead(ad::ParameterStore<T>& store, const std::string& name, ad:
 
 template <class T>
 SmplHeadOutputs<T> SmplHead<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& t, const ad::Var<T>& c,
-                                        const ad::Tensor<T>* root_frames, const ad::Tensor<T>* offset_frames) const {
+                                        const ad::Tensor<T>* root_frames) const {
   ad::same_tape("SmplHead", t, c);
   if (t.shape().rank() != 2 || t.shape()[1] != in_dim_)
     ad::shape_error("SmplHead", "tokens", "[P, " + std::to_string(in_dim_) + "]", t.shape());
@@ -196,17 +173,24 @@ SmplHeadOutputs<T> SmplHead<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& t, 
   if (root_frames) {
     if (root_frames->shape() != ad::Shape{P, 9})
       ad::shape_error("SmplHead", "root_frames", "[" + std::to_string(P) + ", 9]", root_frames->shape());
-    // Both 6D columns of the root become R̄ x_c.
-    out.pose6d = ad::concat({rotate_rows(ad::slice(out.pose6d, 1, 0, 3), *root_frames, {}, false),
-                             rotate_rows(ad::slice(out.pose6d, 1, 3, 6), *root_frames, {}, false),
-                             ad::slice(out.pose6d, 1, 6, 6 * kNumJoints)},
-                            1);
+    // Column c of the root's 6D, x_c [P, 3], becomes R̄ x_c: entry k is the dot product of row k of R̄ with x_c.
+    std::vector<ad::Var<T>> rows;
+    for (int k = 0; k < 3; ++k) {
+      ad::Tensor<T> Rk(ad::Shape{P, 3});
+      for (ad::Index q = 0; q < P; ++q)
+        for (int l = 0; l < 3; ++l) Rk[q * 3 + l] = (*root_frames)[q * 9 + 3 * k + l];
+      rows.push_back(tape.constant_copy(Rk.ref()));
+    }
+    std::vector<ad::Var<T>> cols;
+    for (int col = 0; col < 2; ++col) {
+      const ad::Var<T> x = ad::slice(out.pose6d, 1, 3 * col, 3 * col + 3);
+      for (int k = 0; k < 3; ++k) cols.push_back(ad::sum(x * rows[std::size_t(k)], 1, true));
+    }
+    cols.push_back(ad::slice(out.pose6d, 1, 6, 6 * kNumJoints));
+    out.pose6d = ad::concat(std::span<const ad::Var<T>>(cols), 1);
   }
   out.betas = betas_.forward(tape, z);
-  if (offset_frames && offset_frames->shape() != ad::Shape{P, 9})
-    ad::shape_error("SmplHead", "offset_frames", "[" + std::to_string(P) + ", 9]", offset_frames->shape());
-  const ad::Var<T> offset = transl_.forward(tape, z);
-  out.transl = c + (offset_frames ? rotate_rows(offset, *offset_frames, {}, false) : offset);
+  out.transl = c + transl_.forward(tape, z);
   out.scale = ad::softplus(scale_.forward(tape, z)) + T(options_.scale_eps);
   return out;
 }

@@ -30,7 +30,6 @@ struct PersonPoolingOptions {
   double position_scale = 1.0;     // p_i − c_p enters pool_mlp multiplied by this
   bool sampled_maps = false;       // train/: the features also carry each token's mean sampled map vector ḡ_i
   bool moments = false;            // pool_mlp also reads f̃_i ⊗ κ(p_i − c_p) (pooled: feature-weighted offsets)
-  bool body_frame = false;         // train/: p − c and the translation offset in each person's measured orientation
   template <class V>
   void visit(V& v) {
     v("hidden", hidden, "pool_mlp hidden widths", Positive{});
@@ -41,9 +40,6 @@ struct PersonPoolingOptions {
     v("position_scale", position_scale, "p − c enters pool_mlp multiplied by this", Positive{});
     v("sampled_maps", sampled_maps,
       "pool_mlp also reads each token's sampled map vector averaged over its visible views, [f̃; ḡ; p − c]");
-    v("body_frame", body_frame,
-      "p - c enters pool_mlp, and the head predicts the translation offset, in each person's measured body frame "
-      "(needs smpl_head.root_from_maps): the descriptor no longer depends on the heading");
     v("moments", moments,
       "pool_mlp also reads the products of every feature with p − c, so that the pooled descriptor holds where "
       "each feature lies on the body (the person's facing, left and right)");
@@ -74,12 +70,8 @@ class PersonPooling {
   // unbounded derivative at 0), labels ℓ [N] in 0..num_persons (0 = not a person). Every Var may require a
   // gradient. Persons without tokens get t_p = 0, c_p = 0, s_p = 0 (invalid). num_persons = 0 gives empty Vars
   // and empty vectors. Throws std::invalid_argument naming the input for bad shapes or labels.
-  // With frames [num_persons, 9] (row-major rotations R_p, e.g. measured body orientations), the offsets enter
-  // pool_mlp in their person's frame, κ R_pᵀ (p_i − c_p), so that the descriptor does not depend on the person's
-  // heading.
   PooledPersons<T> forward(ad::Tape<T>& tape, const ad::Var<T>& features, const ad::Var<T>& positions,
-                           const ad::Var<T>& human, std::span<const std::int32_t> labels, int num_persons,
-                           const ad::Tensor<T>* frames = nullptr) const;
+                           const ad::Var<T>& human, std::span<const std::int32_t> labels, int num_persons) const;
   const PersonPoolingOptions& options() const { return options_; }
   ad::Index feature_dim() const { return F_; }
 
@@ -128,11 +120,9 @@ class SmplHead {
   // tokens t [P, in_dim], centroids c [P, 3] (PooledPersons, possibly gathered to the valid rows). With
   // root_frames [P, 9] (row-major rotations R̄_p), the root's 6D is R̄_p applied to both predicted columns, so that
   // the decoded root is R̄_p R(θ̂_root) (Gram–Schmidt commutes with a rotation) and starts at R̄_p. Throws
-  // std::invalid_argument naming the input for bad shapes. With offset_frames [P, 9] the translation offset is
-  // predicted in those frames: transl = c_p + R_p (W_t z_p + b_t).
+  // std::invalid_argument naming the input for bad shapes.
   SmplHeadOutputs<T> forward(ad::Tape<T>& tape, const ad::Var<T>& tokens, const ad::Var<T>& centroids,
-                             const ad::Tensor<T>* root_frames = nullptr,
-                             const ad::Tensor<T>* offset_frames = nullptr) const;
+                             const ad::Tensor<T>* root_frames = nullptr) const;
   const SmplHeadOptions& options() const { return options_; }
   ad::Index in_dim() const { return in_dim_; }
 

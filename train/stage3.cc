@@ -9,7 +9,6 @@
 #include <cmath>
 #include <filesystem>
 #include <memory>
-#include <numeric>
 #include <random>
 #include <set>
 #include <sstream>
@@ -286,27 +285,15 @@ Persons predict_persons(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyM
                         const std::vector<std::int32_t>& labels, int P) {
   Persons r;
   if (P == 0) return r;
-  // root_from_maps: every person's measured orientation (the root's frame; with body_frame also the offsets').
-  std::optional<Tensorf> frames;
-  if (m.head.options().root_from_maps) {
-    std::vector<std::int32_t> every(static_cast<std::size_t>(P));
-    std::iota(every.begin(), every.end(), 0);
-    frames = measured_roots(s, labels, every, m.pool.options().gamma);
-  }
-  const bool body_frame = frames && m.pool.options().body_frame;
-  const smpl::PooledPersons<float> pooled = m.pool.forward(
-      tape, tape.constant(s.ft), tape.constant(s.p), tape.constant(s.h), labels, P, body_frame ? &*frames : nullptr);
+  const smpl::PooledPersons<float> pooled =
+      m.pool.forward(tape, tape.constant(s.ft), tape.constant(s.p), tape.constant(s.h), labels, P);
   const std::vector<std::int32_t> rows = pooled.valid_rows();
   if (rows.empty()) return r;
   for (std::int32_t q : rows) r.ids.push_back(q + 1);
-  std::optional<Tensorf> valid_frames;
-  if (frames) {
-    valid_frames = Tensorf(ad::Shape{Index(rows.size()), 9});
-    for (std::size_t k = 0; k < rows.size(); ++k)
-      std::copy_n(frames->data() + Index(rows[k]) * 9, 9, valid_frames->data() + Index(k) * 9);
-  }
+  std::optional<Tensorf> frames;
+  if (m.head.options().root_from_maps) frames = measured_roots(s, labels, rows, m.pool.options().gamma);
   r.out = m.head.forward(tape, ad::gather_rows(pooled.tokens, rows), ad::gather_rows(pooled.centroids, rows),
-                         valid_frames ? &*valid_frames : nullptr, body_frame ? &*valid_frames : nullptr);
+                         frames ? &*frames : nullptr);
   r.body = smpl::body_forward(body, r.out.body_inputs());
   return r;
 }

@@ -130,11 +130,6 @@ struct Stage3Options {
     v("clip_grad_norm", clip_grad_norm, "global gradient-norm clip, 0 = off", NonNegative{});
     v("keypoint_noise_px", keypoint_noise_px, "triangulation baseline: 2D detection noise (px)", NonNegative{});
   }
-  std::string validate() const {
-    return pooling.body_frame && !smpl_head.root_from_maps
-               ? "pooling.body_frame needs smpl_head.root_from_maps (the body frames are the measured orientations)"
-               : "";
-  }
   // The stage-2 options these sections describe.
   Stage2Options stage2() const;
 };

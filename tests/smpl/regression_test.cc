@@ -262,73 +262,6 @@ TEST(PersonPooling, PermutingTokensLeavesPersonsUnchanged) {
 
 // Relu MLPs have kinks; with these seeds no pre-activation lies within the step (1e-6) of 0, so central
 // differences in double agree to ~1e-9 relative (truncation O(eps²), cancellation O(1e-16/eps)); rtol 1e-6.
-// With body frames R_p, turning person p's tokens about its centroid by Q_p and its frame to Q_p R_p leaves its
-// descriptor unchanged (the offsets enter in the body frame; the features are the same), while without frames it
-// changes; a person left alone is unchanged either way. The gradient checker passes with frames; bad frames are
-// named.
-TEST(PersonPooling, BodyFramesMakeTheDescriptorIndependentOfTheHeading) {
-  const PersonPoolingOptions o = small_pooling();
-  ad::ParameterStore<double> store;
-  const PersonPooling<double> pool(store, "pool", 5, o, 51);
-  const Index N = Index(kLabels.size());
-  const Tensord f = ad::random_tensor(Shape{N, 5}, 52), p = ad::random_tensor(Shape{N, 3}, 53, -2, 2),
-                h = ad::random_tensor(Shape{N}, 54, 0.2, 1.0);
-  std::vector<Eigen::Matrix3d> R = {geom::axis_angle_to_matrix(Eigen::Vector3d(0.2, 1.0, -0.4)),
-                                    geom::axis_angle_to_matrix(Eigen::Vector3d(-0.5, 0.1, 2.0)),
-                                    geom::axis_angle_to_matrix(Eigen::Vector3d(1.2, -0.3, 0.6))};
-  auto frames_of = [](const std::vector<Eigen::Matrix3d>& Rs) {
-    Tensord t(Shape{Index(Rs.size()), 9});
-    for (std::size_t q = 0; q < Rs.size(); ++q)
-      for (int a = 0; a < 9; ++a) t[Index(q) * 9 + a] = Rs[q](a / 3, a % 3);
-    return t;
-  };
-  Taped tape;
-  const Tensord F = frames_of(R);
-  const PooledPersons<double> a =
-      pool.forward(tape, tape.constant(f), tape.constant(p), tape.constant(h), kLabels, 3, &F);
-  // Person 2 turned by Q about its centroid (the weighted mean, which the turn keeps).
-  const Eigen::Matrix3d Q = geom::axis_angle_to_matrix(Eigen::Vector3d(0.1, 2.5, 0.3));
-  Eigen::Vector3d c = Eigen::Vector3d::Zero();
-  for (int k = 0; k < 3; ++k) c[k] = a.centroids.value()[1 * 3 + k];
-  Tensord p2 = p;
-  for (Index i = 0; i < N; ++i)
-    if (kLabels[std::size_t(i)] == 2) {
-      const Eigen::Vector3d x(p[i * 3], p[i * 3 + 1], p[i * 3 + 2]), y = c + Q * (x - c);
-      for (int k = 0; k < 3; ++k) p2[i * 3 + k] = y[k];
-    }
-  std::vector<Eigen::Matrix3d> R2 = R;
-  R2[1] = Q * R[1];
-  const Tensord F2 = frames_of(R2);
-  const PooledPersons<double> b =
-      pool.forward(tape, tape.constant(f), tape.constant(p2), tape.constant(h), kLabels, 3, &F2);
-  const PooledPersons<double> plain_a =
-      pool.forward(tape, tape.constant(f), tape.constant(p), tape.constant(h), kLabels, 3);
-  const PooledPersons<double> plain_b =
-      pool.forward(tape, tape.constant(f), tape.constant(p2), tape.constant(h), kLabels, 3);
-  const Index D = o.token_dim;
-  double moved = 0;
-  for (Index q = 0; q < 3; ++q)
-    for (Index k = 0; k < D; ++k) {
-      EXPECT_NEAR(a.tokens.value()[q * D + k], b.tokens.value()[q * D + k], 1e-12) << "person " << q + 1;
-      const double da = plain_a.tokens.value()[q * D + k], db = plain_b.tokens.value()[q * D + k];
-      if (q == 1) {
-        moved += std::abs(da - db);
-      } else {
-        EXPECT_NEAR(da, db, 1e-12) << "person " << q + 1 << " did not move";
-      }
-    }
-  EXPECT_GT(moved, 1e-3) << "without frames the turn changes the descriptor";
-  auto both = [&](const PooledPersons<double>& r) { return ad::concat({r.tokens, r.centroids, r.weight_sums}, 1); };
-  const ad::GradCheckResult g = ad::check_gradients(
-      [&](Taped& t, std::span<const Vard> in) { return both(pool.forward(t, in[0], in[1], in[2], kLabels, 3, &F)); },
-      {ad::random_tensor(Shape{N, 5}, 55), ad::random_tensor(Shape{N, 3}, 56),
-       ad::random_tensor(Shape{N}, 57, 0.3, 1)});
-  EXPECT_TRUE(g.ok) << g.report;
-  const Tensord bad(Shape{2, 9});
-  EXPECT_THAT([&] { pool.forward(tape, tape.constant(f), tape.constant(p), tape.constant(h), kLabels, 3, &bad); },
-              ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("frames")));
-}
-
 TEST(PersonPooling, GradientsOfEveryInputAndParameter) {
   const PersonPoolingOptions o = small_pooling();  // γ = 1.5: the pow path
   ad::ParameterStore<double> store;
@@ -438,8 +371,7 @@ TEST(SmplHead, GradientsOfEveryInputAndParameter) {
 
 // root_frames R̄ [P, 9]: the decoded root is R̄_p R(θ̂_root) — R̄_p itself at initialisation, and R̄_p times the
 // rotation the head would predict without frames once the head is trained (randomised) — the body joints do not
-// change; offset_frames turn the translation offset alone; the gradient checker passes through both; a bad shape
-// is named.
+// change; the gradient checker passes through the composition; a bad shape is named.
 TEST(SmplHead, RootFramesRotateThePredictedRootAndNothingElse) {
   SmplHeadOptions o;
   o.hidden = {7};
@@ -466,28 +398,13 @@ TEST(SmplHead, RootFramesRotateThePredictedRootAndNothingElse) {
   Taped tape;
   const SmplHeadOutputs<double> plain = head.forward(tape, tape.constant(t), tape.constant(c));
   const SmplHeadOutputs<double> framed = head.forward(tape, tape.constant(t), tape.constant(c), &frames);
-  // offset_frames: the translation offset is turned by the frames, transl − c = R̄ (plain transl − c).
-  const SmplHeadOutputs<double> offset = head.forward(tape, tape.constant(t), tape.constant(c), nullptr, &frames);
-  for (Index q = 0; q < 2; ++q) {
-    Eigen::Vector3d d0, d1;
-    for (int k = 0; k < 3; ++k) {
-      d0[k] = plain.transl.value()[q * 3 + k] - c[q * 3 + k];
-      d1[k] = offset.transl.value()[q * 3 + k] - c[q * 3 + k];
-    }
-    EXPECT_LT((d1 - Rbar[std::size_t(q)] * d0).norm(), 1e-12);
-    EXPECT_GT(d0.norm(), 1e-3);
-    for (Index i = 0; i < 144; ++i) EXPECT_EQ(offset.pose6d.value()[q * 144 + i], plain.pose6d.value()[q * 144 + i]);
-  }
   for (Index q = 0; q < 2; ++q) {
     EXPECT_LT((root_of(framed, q) - Rbar[std::size_t(q)] * root_of(plain, q)).norm(), 1e-12);
     EXPECT_GT(geom::rotation_angle(root_of(plain, q)), 0.05);
     for (Index i = 6; i < 144; ++i) EXPECT_EQ(framed.pose6d.value()[q * 144 + i], plain.pose6d.value()[q * 144 + i]);
   }
   const ad::GradCheckResult r = ad::check_gradients(
-      [&](Taped& tp, std::span<const Vard> in) {
-        const SmplHeadOutputs<double> o2 = head.forward(tp, in[0], in[1], &frames, &frames);
-        return ad::concat({o2.pose6d, o2.transl}, 1);
-      },
+      [&](Taped& tp, std::span<const Vard> in) { return head.forward(tp, in[0], in[1], &frames).pose6d; },
       {ad::random_tensor(Shape{2, 5}, 45), ad::random_tensor(Shape{2, 3}, 46)});
   EXPECT_TRUE(r.ok) << r.report;
   const ad::GradCheckResult rp = check_parameter_gradients(

@@ -299,8 +299,7 @@ double median_root_error_deg(const std::string& run, const std::string& data) {
 // smpl_head.root_from_maps: before any training (lr ≈ 0) each person's root is its measurement from the orient
 // maps (0.15 rad per axis and view, averaged over the visible views) — far closer to the truth than the training
 // bodies' mean orientation the root otherwise starts at; inference from the checkpoint gives the run's
-// predictions, with pooling.body_frame too; a bundle without the orient channels is an error naming its file and
-// the channels.
+// predictions; a bundle without the orient channels is an error naming its file and the channels.
 TEST(Stage3, RootFromMapsStartsAtTheMeasuredOrientation) {
   const std::string out = tmp("root_maps");
   fs::remove_all(out);
@@ -322,16 +321,6 @@ TEST(Stage3, RootFromMapsStartsAtTheMeasuredOrientation) {
   for (const std::string& name : read_split(o.data.dir, "test")) dirs.push_back(o.data.dir + "/" + name);
   run_inference(o, out + "/maps/checkpoint.ckpt", dirs, out + "/pred");
   expect_same_persons(eval::find_predictions(out + "/maps/predictions"), out + "/pred", false);
-  // pooling.body_frame (offsets and the translation offset in the measured frames) trains, and inference from its
-  // checkpoint gives its predictions.
-  Stage3Options framed = o;
-  framed.name = "framed";
-  framed.pooling.body_frame = true;
-  framed.train.steps = 4;
-  framed.train.lr = 1e-3;
-  run_stage3(framed, to_yaml(framed), false);
-  run_inference(framed, out + "/framed/checkpoint.ckpt", dirs, out + "/pred_framed");
-  expect_same_persons(eval::find_predictions(out + "/framed/predictions"), out + "/pred_framed", false);
   // The first test scene without its orient channels in view 0.
   const std::string bare = out + "/bare";
   fs::copy(dirs[0], bare, fs::copy_options::recursive);
