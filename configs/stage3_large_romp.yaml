@@ -1,7 +1,8 @@
 # Stage 3 on the large set with ROMP-like pose maps (docs/training.md, "ROMP-like pose maps"): as
 # configs/stage3_large.yaml, on data/large_romp, from the stage-2 checkpoint of the default set made with
-# configs/synth/romp.yaml, with 4 scenes per step (12000 steps, lr 3e-3: 48000 scene passes) and the body pose
-# term (docs/training.md, "Supervising the body pose itself"). Keys: mvhr config --schema stage3.
+# configs/synth/romp.yaml, with 4 scenes per step (6000 steps, lr 3e-3), the body pose term (docs/training.md,
+# "Supervising the body pose itself") and the root read from the regressor's orientation maps ("The root from the
+# regressor's orientation maps"). Keys: mvhr config --schema stage3.
 stage: 3
 name: stage3_large_romp
 init_from: runs/stage2_romp/checkpoint.ckpt
@@ -15,6 +16,9 @@ head:
 sampling:
   epsilon: 0.1
   tau_h: 0.5
+cluster:                # chosen on the val split (docs/training.md): fewer split persons
+  link_radius: 0.12
+  merge_radius: 0.1
 pooling:
   hidden: [64]
   token_dim: 64
@@ -25,18 +29,20 @@ pooling:
   moments: true         # feature ⊗ offset: where each feature lies on the body (facing, left and right)
 smpl_head:
   hidden: [128, 128]
+  root_from_maps: true  # the root relative to the orient.* maps' measurement (facing 37 -> 4 degrees)
 loss:
   lambda_j2d: 1.0
   lambda_j3d: 1.0
   lambda_j3d_local: 1.0 # the body pose learns apart from the root's errors
   lambda_pose: 3.0      # body joint rotations vs the ground-truth body_pose: PA 73 -> 60 mm at 6000 steps
+  lambda_root: 1.0
   lambda_seg: 0.1
   seg_radius: 0.02
 refine:
   train: false
   test_time: false
 train:
-  steps: 12000         # 6000: PA 60 mm, CA 229 mm; 12000: 57 / 216 (docs/training.md)
+  steps: 6000          # with root_from_maps, 12000 steps give the same (docs/training.md)
   batch_size: 4
   lr: 3.0e-3
   schedule: cosine
