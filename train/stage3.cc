@@ -806,8 +806,16 @@ Stage3Model load_for_inference(const Stage3Options& o, const Stage2Options& o2, 
     else if (it->second != have)
       diffs.push_back(k + " (checkpoint " + have + ", config " + it->second + ")");
   }
+  // A key the checkpoint predates is fine while the config leaves it at its default (the model it describes is
+  // the one the checkpoint was trained as).
+  const std::map<std::string, std::string> defaults = model_config(Stage3Options{});
   for (const auto& [k, v] : want)
-    if (!ck.meta["model"].contains(k)) diffs.push_back(k + " (config " + v + ", not in the checkpoint)");
+    if (!ck.meta["model"].contains(k)) {
+      const auto d = defaults.find(k);
+      if (d == defaults.end() || d->second != v)
+        diffs.push_back(k + " (config " + v + ", not in the checkpoint" +
+                        (d == defaults.end() ? "" : ", which predates it: its default is " + d->second) + ")");
+    }
   if (!diffs.empty()) {
     std::string msg = checkpoint + ": the config's model does not match the checkpoint's:";
     for (const std::string& d : diffs) msg += "\n  " + d;

@@ -224,6 +224,22 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
   } catch (const std::runtime_error& e) {
     EXPECT_THAT(e.what(), HasSubstr("pooling.token_dim"));
   }
+  // A checkpoint that predates a model key (written before the option existed) is read while the config leaves the
+  // key at its default, and rejected, naming the key, when the config sets it.
+  ad::Checkpoint older = ad::Checkpoint::load(run + "/checkpoint.ckpt");
+  ASSERT_TRUE(older.meta["model"].contains("smpl_head.root_from_maps"));
+  older.meta["model"].erase("smpl_head.root_from_maps");
+  older.save(out + "/older.ckpt");
+  run_inference(o, out + "/older.ckpt", dirs, out + "/pred_older");
+  expect_same_persons(preds, out + "/pred_older", false);
+  Stage3Options newer = o;
+  newer.smpl_head.root_from_maps = true;
+  try {
+    run_inference(newer, out + "/older.ckpt", dirs, out + "/pred_newer");
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr("smpl_head.root_from_maps (config true, not in the checkpoint, which predates it"));
+  }
   // A stage-2 checkpoint is not a stage-3 one.
   EXPECT_THROW(run_inference(o, fixture().stage2_ckpt, dirs, out + "/pred3"), std::runtime_error);
 }
