@@ -27,6 +27,36 @@ struct SamplingOptions {
   }
 };
 
+// How the per-view instance maps are made from the splatted one-hot of the token labels (inference and evaluation
+// only: not a model key).
+struct InstanceMapOptions {
+  // rendered: a person where the rendered human mask exceeds `threshold`, the label its arg-max | masks: each
+  // region of the view's 2D instance mask (views/<v>/instances.png, as a per-image segmenter gives it; only the
+  // regions within one view are used, never their ids across views) takes the cluster whose rendered weight
+  // overlaps it best (soft IoU), one region per cluster and view, when that overlap is at least `min_iou`.
+  std::string source = "masks";
+  double threshold = 0.5;        // rendered: a person where the rendered human mask exceeds this
+  double min_iou = 0.0;          // masks: least soft IoU of a cluster's rendered weight with a region (and > 0)
+  double depth_tolerance = 0.1;  // masks: the overlap × exp(−½ (Δz / (tol·z))²), region vs cluster depth; 0 = off
+  template <class V>
+  void visit(V& v) {
+    v("source", source,
+      "rendered: the person pixels are where the rendered human mask passes the threshold | masks: the regions of "
+      "each view's 2D instance mask (views/<v>/instances.png, within the view only) take the cluster rendered over "
+      "them",
+      OneOf{"rendered", "masks"});
+    v("threshold", threshold, "rendered: a pixel is a person where the rendered human mask exceeds this",
+      InRange{0, 1});
+    v("min_iou", min_iou,
+      "masks: least soft IoU of a cluster's rendered weight with a region to label it (it must also be > 0)",
+      InRange{0, 1});
+    v("depth_tolerance", depth_tolerance,
+      "masks: relative depth tolerance between a region (median backbone depth over it) and a cluster (median camera "
+      "depth of its tokens); the overlap is multiplied by exp(-(dz / (tol z))^2 / 2); 0 = off",
+      NonNegative{});
+  }
+};
+
 struct EmbedOptions {
   int dim = 16;
   std::vector<int> hidden = {64};
@@ -69,6 +99,7 @@ struct Stage2Options {
   EmbedOptions embed, projection;
   Stage2LossOptions loss;
   contrastive::ClusterOptions cluster;
+  InstanceMapOptions instance_maps;
   TrainOptions train;
   HumanEvalOptions eval;
   int val_every = 0;
@@ -92,6 +123,7 @@ struct Stage2Options {
     v.section("projection", projection, "projection head of the semantic contrastive term");
     v.section("loss", loss, "stage-2 loss weights");
     v.section("cluster", cluster, "instances from embeddings");
+    v.section("instance_maps", instance_maps, "per-view instance maps from the clusters");
     v.section("train", train, "optimisation");
     v.section("eval", eval, "3D labels (distance) for purity");
     v("val_every", val_every, "steps between validations, 0 = only at the end", NonNegative{});
@@ -106,7 +138,7 @@ struct AssociationResult {
 };
 
 struct Stage2Result : RunOutcome {
-  AssociationResult ours, pose_reid, no_scl, oracle;  // oracle: the 3D labels rendered as ours (a bound)
+  AssociationResult ours, pose_reid, no_scl, oracle;  // oracle: the 3D labels in place of the clusters (a bound)
 };
 
 // Trains from init_from and evaluates association on eval_split: writes association.json / association.md,

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -67,9 +68,27 @@ SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stag
                                Stage2Forward* forward_out = nullptr, const std::vector<std::int32_t>* given = nullptr);
 
 // Renders the one-hot of token labels (0 = none) with the colour pass's weights; per pixel the arg-max where the
-// rendered human mask > 0.5. `prune` renders only the tiles where that can happen (same maps, less work).
+// rendered human mask exceeds io.threshold (io.source "rendered"), or each region of the view's 2D instance mask
+// labelled by label_mask_regions (io.source "masks"). `prune` renders only the tiles where a person pixel can be
+// (same maps, less work; "rendered" with a threshold ≥ 0.5 only).
 std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParams<float>& g,
                                                      const std::vector<std::int32_t>& labels,
-                                                     const std::vector<ViewData>& views, bool prune = true);
+                                                     const std::vector<ViewData>& views,
+                                                     const InstanceMapOptions& io = {}, bool prune = true);
+
+// Optional depth check of label_mask_regions: a region's depth (e.g. the median backbone depth over it) against
+// each label's (e.g. the median camera depth of its Gaussians) multiplies the overlap by exp(−½ (Δz / (tol·z))²).
+struct MaskDepths {
+  std::map<int, double> region;  // region id → depth (missing or NaN: no check for that region)
+  std::vector<double> label;     // [P] label k + 1's depth (NaN: no check)
+  double tolerance = 0;          // relative; 0 = no check
+};
+// instance_maps.source "masks" for one view: each region (id > 0) of `regions` takes the label k (1..P) whose
+// weight map weights[k − 1] (same size) overlaps it best by the soft IoU Σ_region w / (area + Σ_all w − Σ_region w)
+// (times the depth factor), one region per label (Hungarian), when that overlap is > 0 and ≥ min_iou; other
+// pixels are 0. Region ids are arbitrary: only which pixels share one is used.
+scene::InstanceMap label_mask_regions(const scene::InstanceMap& regions,
+                                      const std::vector<fusion::RowMatrixXf>& weights, double min_iou,
+                                      const MaskDepths& depths = {});
 
 }  // namespace mvhr::train

@@ -56,6 +56,7 @@ Stage2Options Stage3Options::stage2() const {
   o.embed = embed;
   o.projection = projection;
   o.cluster = cluster;
+  o.instance_maps = instance_maps;
   o.train = train;
   o.eval = eval;
   return o;
@@ -868,13 +869,20 @@ Pipeline::~Pipeline() = default;
 
 scene::SceneBundle Pipeline::read(const std::string& dir) {
   scene::ValidateOptions vo;
-  vo.require_instances = false;
+  vo.require_instances = false;  // checked by run() when instance_maps.source is "masks"
   vo.require_ground_truth = false;
   return scene::read_bundle(dir, vo);
 }
 
 PipelineOutput Pipeline::run(const scene::SceneBundle& bundle, const std::string& dir, const std::string& out_dir) {
   Impl& x = *impl_;
+  if (x.o.instance_maps.source == "masks")
+    for (const scene::BundleView& v : bundle.views)
+      if (!std::filesystem::exists(dir + "/views/" + v.name + "/instances.png"))
+        throw std::runtime_error(dir + "/views/" + v.name +
+                                 "/instances.png: missing, but instance_maps.source is masks (the view's 2D instance "
+                                 "masks, which the clusters label); give the masks (mvhr masks) or set "
+                                 "instance_maps.source: rendered");
   auto [c, reconstruction_s] = reconstruct(x.o, x.o2, bundle, dir);
   if (!x.m) {  // the feature widths come from the first scene
     if (x.checkpoint.empty())

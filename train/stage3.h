@@ -84,6 +84,7 @@ struct Stage3Options {
   fusion::CrossModalOptions cross_modal;
   EmbedOptions embed, projection;
   contrastive::ClusterOptions cluster;
+  InstanceMapOptions instance_maps;
   // Stage 3.
   bool unified = true;                 // false: the ablation "w/o unified 3D feature space"
   std::string instances = "clusters";  // or "no_scl": the ablation "w/o SCL" at inference
@@ -113,6 +114,7 @@ struct Stage3Options {
     v.section("embed", embed, "embed_mlp (as in stage 2; frozen)");
     v.section("projection", projection, "projection head (as in stage 2; unused here)");
     v.section("cluster", cluster, "instances from embeddings (evaluation)");
+    v.section("instance_maps", instance_maps, "per-view instance maps from the clusters (evaluation)");
     v("instances", instances,
       "persons at inference: clusters (of the instance embeddings) | no_scl (the ablation w/o SCL: each view's "
       "2D instance masks, ids shuffled per view, linked across views by the tokens they share)",

@@ -1,9 +1,12 @@
-// Stage 2's "w/o SCL" baseline linking: per-view shuffled ids are linked only through tokens two views share.
+// Stage 2's "w/o SCL" baseline linking (per-view shuffled ids are linked only through tokens two views share) and
+// the per-view instance maps (rendered, or the 2D masks' regions labelled by the clusters).
 #include "train/stage2.h"
 
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <algorithm>
+#include <numeric>
 #include <random>
 
 #include "train/stage2_model.h"
@@ -72,13 +75,190 @@ TEST(InstanceMaps, PruningTilesKeepsTheMaps) {
     c.cy = 40;
     c.R = Eigen::AngleAxisd(0.1 * double(v), Eigen::Vector3d::UnitY()).toRotationMatrix();
   }
-  const std::vector<scene::InstanceMap> full = render_instance_maps(g, labels, views, false);
-  const std::vector<scene::InstanceMap> pruned = render_instance_maps(g, labels, views, true);
+  InstanceMapOptions rendered;
+  rendered.source = "rendered";
+  const std::vector<scene::InstanceMap> full = render_instance_maps(g, labels, views, rendered, false);
+  const std::vector<scene::InstanceMap> pruned = render_instance_maps(g, labels, views, rendered, true);
   ASSERT_EQ(full.size(), pruned.size());
   for (std::size_t v = 0; v < full.size(); ++v) {
     EXPECT_GT((full[v].array() > 0).count(), 0) << "some person pixels in view " << v;
     EXPECT_TRUE(full[v] == pruned[v]) << "view " << v;
   }
+}
+
+// label_mask_regions against a slow reference: soft IoUs by explicit loops, every injective assignment of
+// min(R, P) region–label pairs enumerated, the one with the largest total IoU kept, then pairs with IoU ≤ 0 or
+// below min_iou dropped.
+TEST(InstanceMaps, MaskRegionsTakeTheLabelsABruteForceAssignmentGives) {
+  std::mt19937_64 rng(11);
+  std::uniform_real_distribution<float> U(0, 1);
+  const int H = 9, W = 11;
+  int checked = 0, labelled = 0;
+  for (int trial = 0; trial < 200; ++trial) {
+    const int R = 1 + int(rng() % 3), P = 1 + int(rng() % 3);
+    const double min_iou = trial % 2 ? 0.15 : 0.0;
+    const int ids[3] = {7, 3, 12};  // arbitrary region ids
+    scene::InstanceMap regions = scene::InstanceMap::Zero(H, W);
+    for (int i = 0; i < H; ++i)
+      for (int j = 0; j < W; ++j) {
+        // Regions of very different sizes (a large person beside small ones); 0 = background.
+        const float x = U(rng);
+        const int r = x < 0.3f ? 0 : x < 0.8f ? 1 : x < 0.92f ? 2 : 3;
+        regions(i, j) = std::uint16_t(r == 0 || r > R ? 0 : ids[r - 1]);
+      }
+    std::vector<fusion::RowMatrixXf> w(std::size_t(P), fusion::RowMatrixXf::Zero(H, W));
+    for (int k = 0; k < P; ++k) {
+      const int favourite = int(rng() % 3);  // each label leans towards one region
+      for (int i = 0; i < H; ++i)
+        for (int j = 0; j < W; ++j)
+          if (U(rng) < 0.7f) w[std::size_t(k)](i, j) = U(rng) * (regions(i, j) == ids[favourite] ? 1.f : 0.3f);
+    }
+    if (trial % 5 == 0) w[0].setZero();  // a label with no weight at all labels nothing
+    // Reference.
+    std::vector<int> present;
+    for (int r = 0; r < R; ++r)
+      if ((regions.array() == ids[r]).any()) present.push_back(r);
+    auto iou = [&](int r, int k) {
+      double in = 0, area = 0, tot = 0;
+      for (int i = 0; i < H; ++i)
+        for (int j = 0; j < W; ++j) {
+          tot += w[std::size_t(k)](i, j);
+          if (regions(i, j) == ids[r]) area += 1, in += w[std::size_t(k)](i, j);
+        }
+      return in / (area + tot - in);
+    };
+    std::vector<int> labels(static_cast<std::size_t>(P));
+    std::iota(labels.begin(), labels.end(), 0);
+    std::vector<int> best_of(present.size(), -1);
+    double best = -1;
+    const std::size_t n = std::min(present.size(), labels.size());
+    std::sort(labels.begin(), labels.end());
+    std::vector<int> perm(present.size());
+    std::iota(perm.begin(), perm.end(), 0);
+    // Every injective pairing: permute the regions against the sorted labels, and the labels too.
+    do {
+      std::vector<int> lp = labels;
+      do {
+        double total = 0;
+        for (std::size_t a = 0; a < n; ++a) total += iou(present[std::size_t(perm[a])], lp[a]);
+        if (total > best + 1e-12) {
+          best = total;
+          std::fill(best_of.begin(), best_of.end(), -1);
+          for (std::size_t a = 0; a < n; ++a) best_of[std::size_t(perm[a])] = lp[a];
+        }
+      } while (std::next_permutation(lp.begin(), lp.end()));
+    } while (std::next_permutation(perm.begin(), perm.end()));
+    scene::InstanceMap expected = scene::InstanceMap::Zero(H, W);
+    for (std::size_t a = 0; a < present.size(); ++a) {
+      const int k = best_of[a];
+      if (k < 0) continue;
+      const double o = iou(present[a], k);
+      if (o <= 0 || o < min_iou) continue;
+      ++labelled;
+      for (int i = 0; i < H; ++i)
+        for (int j = 0; j < W; ++j)
+          if (regions(i, j) == ids[present[a]]) expected(i, j) = std::uint16_t(k + 1);
+    }
+    const scene::InstanceMap got = label_mask_regions(regions, w, min_iou);
+    EXPECT_TRUE(got == expected) << "trial " << trial << " (R " << R << ", P " << P << ")";
+    ++checked;
+  }
+  EXPECT_EQ(checked, 200);
+  EXPECT_GT(labelled, 150) << "the trials must label regions";
+
+  // Region ids carry nothing: renumbering them gives the same labels.
+  scene::InstanceMap a = scene::InstanceMap::Zero(4, 6), b = a;
+  a.block(0, 0, 4, 3).setConstant(2);
+  a.block(0, 3, 4, 3).setConstant(9);
+  b.block(0, 0, 4, 3).setConstant(40);
+  b.block(0, 3, 4, 3).setConstant(1);
+  std::vector<fusion::RowMatrixXf> w2(2, fusion::RowMatrixXf::Zero(4, 6));
+  w2[0].block(0, 3, 4, 3).setConstant(0.8f);  // label 1 over the right half
+  w2[1].block(0, 0, 4, 2).setConstant(0.5f);  // label 2 over part of the left half
+  const scene::InstanceMap la = label_mask_regions(a, w2, 0), lb = label_mask_regions(b, w2, 0);
+  EXPECT_TRUE(la == lb);
+  EXPECT_EQ(la(0, 0), 2);
+  EXPECT_EQ(la(0, 5), 1);
+  EXPECT_THROW(label_mask_regions(a, {fusion::RowMatrixXf::Zero(3, 6)}, 0), std::invalid_argument);
+}
+
+// A view whose image holds a "person" on grey and Gaussians that render it blurred and 2 px off: the rendered map
+// spills over the region's edges; instance_maps.source "masks" labels exactly the 2D region.
+TEST(InstanceMaps, MasksLabelTheRegionsTheBlurredRenderSpillsOver) {
+  const int S = 64, r0 = 12, r1 = 52, c0 = 24, c1 = 40;  // person: rows [r0, r1), columns [c0, c1)
+  ViewData v;
+  geom::Camera& cam = v.camera;
+  cam.name = "cam";
+  cam.width = cam.height = S;
+  cam.fx = cam.fy = S;
+  cam.cx = cam.cy = S / 2.0;
+  v.image = ad::Tensorf(ad::Shape{S * S, 3});
+  scene::InstanceMap truth = scene::InstanceMap::Zero(S, S);
+  for (int i = 0; i < S; ++i)
+    for (int j = 0; j < S; ++j) {
+      const bool person = i >= r0 && i < r1 && j >= c0 && j < c1;
+      truth(i, j) = person ? 5 : 0;
+      for (int c = 0; c < 3; ++c) v.image[(i * S + j) * 3 + c] = person ? (c == 0 ? 0.9f : 0.1f) : 0.5f;
+    }
+  v.instances = truth;
+  v.instances.block(2, 2, 4, 6).setConstant(9);  // a region no labelled Gaussian renders over
+  std::vector<float> means, ls, q, op, sh, h;
+  std::vector<std::int32_t> labels;
+  auto add = [&](double u, double w, double z, double sigma_px, bool person) {
+    means.insert(means.end(), {float((u - cam.cx) * z / cam.fx), float((w - cam.cy) * z / cam.fy), float(z)});
+    const float s = std::log(float(sigma_px * z / cam.fx));
+    ls.insert(ls.end(), {s, s, s});
+    q.insert(q.end(), {1, 0, 0, 0});
+    op.push_back(4);
+    sh.insert(sh.end(), {0.5f, 0.5f, 0.5f});
+    h.push_back(person ? 1.f : 0.f);
+    labels.push_back(person ? 1 : 0);
+  };
+  for (int i = 2; i < S; i += 4)
+    for (int j = 2; j < S; j += 4) add(j, i, 4.0, 2.0, false);  // background wall
+  for (int i = r0 + 2; i < r1; i += 4)
+    for (int j = c0 + 2; j < c1; j += 4) add(j + 2.0, i, 3.0, 3.5, true);  // the person, blurred and shifted
+  const ad::Index N = ad::Index(h.size());
+  ad::Tapef tape;
+  auto guard = tape.no_grad();
+  fusion::GaussianParams<float> g;
+  const ad::Tensorf tm(ad::Shape{N, 3}, means), tl(ad::Shape{N, 3}, ls), tq(ad::Shape{N, 4}, q),
+      to(ad::Shape{N, 1}, op), ts(ad::Shape{N, 1, 3}, sh), th(ad::Shape{N, 1}, h);
+  g.means = tape.constant(tm);
+  g.log_scales = tape.constant(tl);
+  g.quats = tape.constant(tq);
+  g.opacity_logits = tape.constant(to);
+  g.sh = tape.constant(ts);
+  g.human = tape.constant(th);
+  auto iou = [&](const scene::InstanceMap& m) {
+    double in = 0, un = 0;
+    for (int i = 0; i < S; ++i)
+      for (int j = 0; j < S; ++j) {
+        in += m(i, j) == 1 && truth(i, j) > 0;
+        un += m(i, j) > 0 || truth(i, j) > 0;
+      }
+    return in / un;
+  };
+  InstanceMapOptions plain, low, masks;
+  plain.source = low.source = "rendered";
+  low.threshold = 0.2;
+  const scene::InstanceMap rendered = render_instance_maps(g, labels, {v}, plain)[0];
+  const double iou_plain = iou(rendered), iou_low = iou(render_instance_maps(g, labels, {v}, low)[0]);
+  EXPECT_GT(iou_plain, 0.4);
+  EXPECT_LT(iou_plain, 0.8) << "the blurred render spills over the region";
+  EXPECT_LT(iou_low, iou_plain) << "a lower threshold widens the spill";
+  EXPECT_TRUE(rendered == render_instance_maps(g, labels, {v}, plain, false)[0]) << "pruning keeps the map";
+  EXPECT_TRUE(render_instance_maps(g, labels, {v}, low)[0] == render_instance_maps(g, labels, {v}, low, false)[0])
+      << "pruning keeps the map at a threshold below 0.5 too";
+  const scene::InstanceMap m = render_instance_maps(g, labels, {v}, masks)[0];
+  EXPECT_TRUE(m == (truth.array() > 0).cast<std::uint16_t>().matrix())
+      << "the person's region takes label 1 exactly, the other region nothing";
+  // Without any labelled token the region stays unlabelled.
+  std::vector<std::int32_t> none(labels.size(), 0);
+  EXPECT_EQ((render_instance_maps(g, none, {v}, masks)[0].array() > 0).count(), 0);
+  InstanceMapOptions bad;
+  bad.source = "segmenter";
+  EXPECT_THROW(render_instance_maps(g, labels, {v}, bad), std::invalid_argument);
 }
 
 }  // namespace

@@ -242,6 +242,37 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
   }
   // A stage-2 checkpoint is not a stage-3 one.
   EXPECT_THROW(run_inference(o, fixture().stage2_ckpt, dirs, out + "/pred3"), std::runtime_error);
+  // instance_maps.source "masks" (the default): every predicted instance pixel lies on a person of the view's input
+  // mask. A bundle without a view's masks is an error naming the file; source "rendered" runs without them.
+  ASSERT_EQ(o.instance_maps.source, "masks");
+  int labelled = 0;
+  for (const std::string& p : preds) {
+    const eval::Predictions pr = eval::read_predictions(p);
+    const std::string name = fs::path(p).parent_path().filename().string();
+    for (const auto& [view, rel] : pr.view_instances) {
+      const scene::InstanceMap pred = scene::read_instance_map(rel);  // read_predictions resolves the paths
+      const scene::InstanceMap in =
+          scene::read_instance_map(o.data.dir + "/" + name + "/views/" + view + "/instances.png");
+      ASSERT_EQ(pred.size(), in.size());
+      EXPECT_EQ(((pred.array() > 0) && (in.array() == 0)).count(), 0) << name << " " << view;
+      labelled += int((pred.array() > 0).count());
+    }
+  }
+  EXPECT_GT(labelled, 0);
+  const std::string no_masks = out + "/no_masks";
+  fs::copy(dirs[0], no_masks, fs::copy_options::recursive);
+  const std::string masks0 = no_masks + "/views/" + eval::read_predictions(preds[0]).cameras[0].name + "/instances.png";
+  fs::remove(masks0);
+  try {
+    run_inference(o, run + "/checkpoint.ckpt", {no_masks}, out + "/pred_no_masks");
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr(masks0));
+    EXPECT_THAT(e.what(), HasSubstr("instance_maps.source"));
+  }
+  Stage3Options rendered = o;
+  rendered.instance_maps.source = "rendered";
+  EXPECT_EQ(run_inference(rendered, run + "/checkpoint.ckpt", {no_masks}, out + "/pred_rendered").scenes, 1);
 }
 
 }  // namespace
