@@ -26,9 +26,12 @@ loss:
   ramp_steps: 100
 cluster:
   similarity: 0.6
-  link_radius: 0.06
-  min_weight: 3.0
-  merge_radius: 0.05
+  link_radius: 0.12     # chosen on the val split with instance_maps.source: masks (docs/training.md)
+  min_weight: 0.5
+  merge_radius: 0.1
+instance_maps:
+  source: masks         # each view's 2D instance-mask regions take the cluster rendered over them
+  depth_tolerance: 0.1
 train:
   steps: 1500
   lr: 2.0e-3
