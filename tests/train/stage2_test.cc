@@ -14,6 +14,21 @@
 namespace mvhr::train {
 namespace {
 
+// Gaussians held as constants of `tape` (the tensors must outlive it).
+fusion::GaussianParams<float> constant_gaussians(ad::Tapef& tape, const ad::Tensorf& means,
+                                                 const ad::Tensorf& log_scales, const ad::Tensorf& quats,
+                                                 const ad::Tensorf& opacity_logits, const ad::Tensorf& sh,
+                                                 const ad::Tensorf& human) {
+  fusion::GaussianParams<float> g;
+  g.means = tape.constant(means);
+  g.log_scales = tape.constant(log_scales);
+  g.quats = tape.constant(quats);
+  g.opacity_logits = tape.constant(opacity_logits);
+  g.sh = tape.constant(sh);
+  g.human = tape.constant(human);
+  return g;
+}
+
 TEST(NoSclBaseline, LinksViewsOnlyThroughSharedTokens) {
   // 3 views; person A is id 5 in view 0, 9 in view 1, 2 in view 2; person B is 6, 8, 3.
   std::vector<std::vector<int>> tv;
@@ -58,13 +73,7 @@ TEST(InstanceMaps, PruningTilesKeepsTheMaps) {
   }
   ad::Tapef tape;
   auto guard = tape.no_grad();
-  fusion::GaussianParams<float> g;
-  g.means = tape.constant(means);
-  g.log_scales = tape.constant(ls);
-  g.quats = tape.constant(q);
-  g.opacity_logits = tape.constant(op);
-  g.sh = tape.constant(sh);
-  g.human = tape.constant(h);
+  const fusion::GaussianParams<float> g = constant_gaussians(tape, means, ls, q, op, sh, h);
   std::vector<ViewData> views(2);
   for (std::size_t v = 0; v < views.size(); ++v) {
     geom::Camera& c = views[v].camera;
@@ -219,17 +228,11 @@ TEST(InstanceMaps, MasksLabelTheRegionsTheBlurredRenderSpillsOver) {
   for (int i = r0 + 2; i < r1; i += 4)
     for (int j = c0 + 2; j < c1; j += 4) add(j + 2.0, i, 3.0, 3.5, true);  // the person, blurred and shifted
   const ad::Index N = ad::Index(h.size());
-  ad::Tapef tape;
-  auto guard = tape.no_grad();
-  fusion::GaussianParams<float> g;
   const ad::Tensorf tm(ad::Shape{N, 3}, means), tl(ad::Shape{N, 3}, ls), tq(ad::Shape{N, 4}, q),
       to(ad::Shape{N, 1}, op), ts(ad::Shape{N, 1, 3}, sh), th(ad::Shape{N, 1}, h);
-  g.means = tape.constant(tm);
-  g.log_scales = tape.constant(tl);
-  g.quats = tape.constant(tq);
-  g.opacity_logits = tape.constant(to);
-  g.sh = tape.constant(ts);
-  g.human = tape.constant(th);
+  ad::Tapef tape;
+  auto guard = tape.no_grad();
+  const fusion::GaussianParams<float> g = constant_gaussians(tape, tm, tl, tq, to, ts, th);
   auto iou = [&](const scene::InstanceMap& m) {
     double in = 0, un = 0;
     for (int i = 0; i < S; ++i)
