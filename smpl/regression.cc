@@ -192,6 +192,11 @@ SmplHeadOutputs<T> SmplHead<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& t, 
   out.betas = betas_.forward(tape, z);
   out.transl = c + transl_.forward(tape, z);
   out.scale = ad::softplus(scale_.forward(tape, z)) + T(options_.scale_eps);
+  if (options_.shared_scale && P > 1) {  // [P, 1] ⊙ [1, 1]: the geometric mean broadcast to every person
+    ad::Tensor<T> ones(ad::Shape{P, 1});
+    for (ad::Index q = 0; q < P; ++q) ones[q] = T(1);
+    out.scale = tape.constant_copy(ones.ref()) * ad::exp(ad::mean(ad::log(out.scale), 0, true));
+  }
   return out;
 }
 

@@ -88,6 +88,9 @@ struct SmplHeadOptions {
   // train/: the root rotation is predicted relative to each person's measured orientation (the orient.* maps of
   // its tokens' visible views, taken into the shared frame and averaged), R_root = R̄_p R(θ̂_root).
   bool root_from_maps = false;
+  // One scale for all the persons of a forward call (one scene): exp of the mean of their log scales. The
+  // estimated frame has one metric scale per scene; the persons' own sizes are left to the betas.
+  bool shared_scale = false;
   template <class V>
   void visit(V& v) {
     v("hidden", hidden, "smpl_mlp hidden widths", Positive{});
@@ -96,6 +99,9 @@ struct SmplHeadOptions {
     v("root_from_maps", root_from_maps,
       "predict the root rotation relative to each person's orientation read from the orient.NNN maps (a single-view "
       "regressor's global orientation per view, taken into the shared frame by each view's camera and averaged)");
+    v("shared_scale", shared_scale,
+      "one scale for all persons of a scene: exp(mean of their predicted log scales); the frame's metric scale is "
+      "one per scene, the persons' sizes are left to the betas");
   }
 };
 

@@ -419,6 +419,43 @@ TEST(SmplHead, RootFramesRotateThePredictedRootAndNothingElse) {
   }
 }
 
+// shared_scale: every person of the call gets the geometric mean of the scales the head would give them one by one;
+// everything else is unchanged; gradients pass the log-mean-exp; one person keeps its own scale.
+TEST(SmplHead, SharedScaleIsTheGeometricMeanOfThePersonsScales) {
+  SmplHeadOptions o;
+  o.hidden = {7};
+  ad::ParameterStore<double> plain_store, store;  // the same parameters in both
+  const SmplHead<double> plain_head(plain_store, "smpl_head", 5, o, 51);
+  o.shared_scale = true;
+  const SmplHead<double> shared_head(store, "smpl_head", 5, o, 51);
+  randomise(plain_store, 52);
+  randomise(store, 52);
+  const Tensord t = ad::random_tensor(Shape{3, 5}, 53), c = ad::random_tensor(Shape{3, 3}, 54);
+  Taped tape;
+  const SmplHeadOutputs<double> plain = plain_head.forward(tape, tape.constant(t), tape.constant(c));
+  const SmplHeadOutputs<double> shared = shared_head.forward(tape, tape.constant(t), tape.constant(c));
+  double log_mean = 0;
+  for (Index q = 0; q < 3; ++q) log_mean += std::log(plain.scale.value()[q]) / 3;
+  double spread = 0;
+  for (Index q = 0; q < 3; ++q) {
+    EXPECT_NEAR(shared.scale.value()[q], std::exp(log_mean), 1e-12);
+    spread = std::max(spread, std::abs(plain.scale.value()[q] - std::exp(log_mean)));
+  }
+  EXPECT_GT(spread, 1e-3) << "the persons' own scales differ";
+  for (Index i = 0; i < plain.pose6d.value().numel(); ++i) EXPECT_EQ(shared.pose6d.value()[i], plain.pose6d.value()[i]);
+  for (Index i = 0; i < plain.transl.value().numel(); ++i) EXPECT_EQ(shared.transl.value()[i], plain.transl.value()[i]);
+  const ad::GradCheckResult r = ad::check_gradients(
+      [&](Taped& tp, std::span<const Vard> in) { return shared_head.forward(tp, in[0], in[1]).scale; },
+      {ad::random_tensor(Shape{3, 5}, 55), ad::random_tensor(Shape{3, 3}, 56)});
+  EXPECT_TRUE(r.ok) << r.report;
+  const ad::GradCheckResult rp = check_parameter_gradients(
+      [&](Taped& tp) { return shared_head.forward(tp, tp.constant(t), tp.constant(c)).scale; }, store, {});
+  EXPECT_TRUE(rp.ok) << rp.report;
+  const Tensord t1 = ad::random_tensor(Shape{1, 5}, 57), c1 = ad::random_tensor(Shape{1, 3}, 58);
+  EXPECT_EQ(shared_head.forward(tape, tape.constant(t1), tape.constant(c1)).scale.value()[0],
+            plain_head.forward(tape, tape.constant(t1), tape.constant(c1)).scale.value()[0]);
+}
+
 // ---- end to end -----------------------------------------------------------------------------------------------------
 
 // Tokens → pooling → head → body_forward on the generated test body: at initialisation every person is the rest
