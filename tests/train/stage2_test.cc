@@ -6,6 +6,7 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <limits>
 #include <numeric>
 #include <random>
 
@@ -189,6 +190,35 @@ TEST(InstanceMaps, MaskRegionsTakeTheLabelsABruteForceAssignmentGives) {
   EXPECT_EQ(la(0, 0), 2);
   EXPECT_EQ(la(0, 5), 1);
   EXPECT_THROW(label_mask_regions(a, {fusion::RowMatrixXf::Zero(3, 6)}, 0), std::invalid_argument);
+}
+
+// The depth check: the overlaps alone give the large near region the far person's cluster (its blur spreads over
+// both regions); with the regions' and the clusters' depths each region takes the cluster at its depth. A region
+// without a depth is not checked.
+TEST(InstanceMaps, TheDepthCheckKeepsRegionsWithTheClusterAtTheirDepth) {
+  scene::InstanceMap regions = scene::InstanceMap::Zero(10, 14);
+  regions.block(0, 0, 10, 10).setConstant(4);  // A: 100 px, 3 units away
+  regions.block(0, 10, 10, 4).setConstant(8);  // B: 40 px, 5 units away
+  std::vector<fusion::RowMatrixXf> w(2, fusion::RowMatrixXf::Zero(10, 14));
+  w[0].setConstant(0.5f);                     // label 1 (5 units away) blurred over both
+  w[1].block(0, 5, 10, 5).setConstant(0.6f);  // label 2 (3 units away) over half of A
+  w[1].block(0, 10, 10, 4).setConstant(0.3f);
+  const scene::InstanceMap plain = label_mask_regions(regions, w, 0);
+  EXPECT_EQ(plain(0, 0), 1);
+  EXPECT_EQ(plain(0, 13), 2);
+  MaskDepths d;
+  d.region = {{4, 3.0}, {8, 5.0}};
+  d.label = {5.0, 3.0};
+  d.tolerance = 0.1;
+  const scene::InstanceMap checked = label_mask_regions(regions, w, 0, d);
+  EXPECT_EQ(checked(0, 0), 2);
+  EXPECT_EQ(checked(0, 13), 1);
+  d.region = {{4, std::numeric_limits<double>::quiet_NaN()}, {8, 5.0}};
+  EXPECT_TRUE(label_mask_regions(regions, w, 0, d) == checked) << "B's check alone decides";
+  d.region.clear();
+  EXPECT_TRUE(label_mask_regions(regions, w, 0, d) == plain);
+  d.label = {5.0};
+  EXPECT_THROW(label_mask_regions(regions, w, 0, d), std::invalid_argument);
 }
 
 // A view whose image holds a "person" on grey and Gaussians that render it blurred and 2 px off: the rendered map
