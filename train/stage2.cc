@@ -322,31 +322,29 @@ std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParam
         v.camera, Varf(), ro);
     const Index C = out.shape()[2];
     const int H = v.camera.height, W = v.camera.width;
-    // channels[0] = the human mask, channels[k] = label k's rendered weight, each H×W.
-    std::vector<fusion::RowMatrixXf> channels(std::size_t(P + 1), fusion::RowMatrixXf(H, W));
-    for (int k = 0; k <= P; ++k)
-      for (int i = 0; i < H; ++i)
-        for (int j = 0; j < W; ++j) channels[std::size_t(k)](i, j) = out.value()[(Index(i) * W + j) * C + 3 + k];
+    // Pixel (i, j): out[(i·W + j)·C + 3] is the human mask, + 3 + k label k's rendered weight.
+    auto at = [&](int i, int j, int k) { return out.value()[(Index(i) * W + j) * C + 3 + k]; };
     scene::InstanceMap map = scene::InstanceMap::Zero(H, W);
     if (from_masks) {
       if (v.instances.rows() != H || v.instances.cols() != W)
         throw std::invalid_argument("render_instance_maps: view " + v.camera.name + "'s instance mask is " +
                                     std::to_string(v.instances.cols()) + "x" + std::to_string(v.instances.rows()) +
                                     ", the camera " + std::to_string(W) + "x" + std::to_string(H));
+      std::vector<fusion::RowMatrixXf> weights(std::size_t(P), fusion::RowMatrixXf(H, W));
+      for (int k = 1; k <= P; ++k)
+        for (int i = 0; i < H; ++i)
+          for (int j = 0; j < W; ++j) weights[std::size_t(k - 1)](i, j) = at(i, j, k);
       MaskDepths depths;
       if (io.depth_tolerance > 0) depths = mask_depths(g, labels, P, v, io.depth_tolerance);
-      map = label_mask_regions(v.instances, std::vector<fusion::RowMatrixXf>(channels.begin() + 1, channels.end()),
-                               io.min_iou, depths);
+      map = label_mask_regions(v.instances, weights, io.min_iou, depths);
     } else if (P > 0) {
       for (int i = 0; i < H; ++i)
         for (int j = 0; j < W; ++j) {
-          if (channels[0](i, j) <= threshold) continue;
+          if (at(i, j, 0) <= threshold) continue;
           int best = 0;
           float bv = 0;
-          for (int k = 1; k <= P; ++k) {
-            const float x = channels[std::size_t(k)](i, j);
-            if (x > bv) bv = x, best = k;
-          }
+          for (int k = 1; k <= P; ++k)
+            if (at(i, j, k) > bv) bv = at(i, j, k), best = k;
           map(i, j) = std::uint16_t(best);
         }
     }

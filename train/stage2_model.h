@@ -70,7 +70,7 @@ SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stag
 // Renders the one-hot of token labels (0 = none) with the colour pass's weights; per pixel the arg-max where the
 // rendered human mask exceeds io.threshold (io.source "rendered"), or each region of the view's 2D instance mask
 // labelled by label_mask_regions (io.source "masks"). `prune` renders only the tiles where a person pixel can be
-// (same maps, less work; "rendered" with a threshold ≥ 0.5 only).
+// (same maps, less work; "rendered" only).
 std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParams<float>& g,
                                                      const std::vector<std::int32_t>& labels,
                                                      const std::vector<ViewData>& views,
