@@ -780,6 +780,20 @@ SceneBundle generate_scene(const SynthOptions& o, const smpl::SmplModelData& bod
         root_seen[std::size_t(v)].push_back(geom::matrix_to_rot6d(R).cast<float>());
       }
   }
+  // centre_maps: each person's pelvis projected into view v with the regressor's error, (u / W, v / H), [V][person];
+  // NaN where it lies behind the camera (no value written).
+  std::vector<std::vector<Eigen::Vector2f>> centre_seen(static_cast<std::size_t>(V));
+  if (o.centre_maps) {
+    Rng crng(mix(mix(o.seed, std::uint64_t(index)), 0xc2b2ae35ull));
+    for (int v = 0; v < V; ++v)
+      for (const Person& person : persons) {
+        const Vector3d e = crng.normal3() * noise.centre_px;  // the third component is not used
+        const auto uv = gt_cams[std::size_t(v)].project(person.joints.row(0).transpose());
+        centre_seen[std::size_t(v)].push_back(
+            uv ? Eigen::Vector2f(float((uv->x() + e.x()) / W), float((uv->y() + e.y()) / H))
+               : Eigen::Vector2f::Constant(std::numeric_limits<float>::quiet_NaN()));
+      }
+  }
   const Eigen::MatrixXf Papp = projection(o.feature_seed, 3, std::max(1, o.app_channels), kAppIn);
   const float ss = float(o.semantic_strength);
   for (int v = 0; v < V; ++v) {
@@ -793,6 +807,7 @@ SceneBundle generate_scene(const SynthOptions& o, const smpl::SmplModelData& bod
     std::vector<std::vector<float>> pose(std::size_t(o.pose_channels), std::vector<float>(nf));
     std::vector<std::vector<float>> app(std::size_t(o.app_channels), std::vector<float>(nf));
     std::vector<std::vector<float>> orient(o.orient_maps ? 6u : 0u, std::vector<float>(nf, 0.f));
+    std::vector<std::vector<float>> centre(o.centre_maps ? 3u : 0u, std::vector<float>(nf, 0.f));
     // Projected joints of everyone (heatmaps), in image coordinates.
     std::vector<std::vector<Eigen::Vector2d>> joints2d(persons.size());
     for (std::size_t k = 0; k < persons.size(); ++k)
@@ -858,6 +873,10 @@ SceneBundle generate_scene(const SynthOptions& o, const smpl::SmplModelData& bod
         if (o.orient_maps && r.cls[p] == kPersonClass)
           for (int c = 0; c < 6; ++c)
             orient[std::size_t(c)][q] = root_seen[std::size_t(v)][std::size_t(r.object[p])][c];
+        if (o.centre_maps && r.cls[p] == kPersonClass) {
+          const Eigen::Vector2f& cu = centre_seen[std::size_t(v)][std::size_t(r.object[p])];
+          if (std::isfinite(cu.x())) centre[0][q] = cu.x(), centre[1][q] = cu.y(), centre[2][q] = 1.f;
+        }
         if (o.app_channels > 0) {
           Eigen::Matrix<float, kAppIn, 1> ad_ = Eigen::Matrix<float, kAppIn, 1>::Zero();
           if (r.cls[p] == kPersonClass) ad_.head<8>() = persons[std::size_t(r.object[p])].code;
@@ -873,6 +892,7 @@ SceneBundle generate_scene(const SynthOptions& o, const smpl::SmplModelData& bod
     for (int c = 0; c < o.pose_channels; ++c) bb.channels[channel_name("pose", c)] = std::move(pose[std::size_t(c)]);
     for (int c = 0; c < o.app_channels; ++c) bb.channels[channel_name("app", c)] = std::move(app[std::size_t(c)]);
     for (std::size_t c = 0; c < orient.size(); ++c) bb.channels[channel_name("orient", int(c))] = std::move(orient[c]);
+    for (std::size_t c = 0; c < centre.size(); ++c) bb.channels[channel_name("centre", int(c))] = std::move(centre[c]);
   }
   return b;
 }

@@ -30,6 +30,7 @@ struct BackboneNoiseOptions {
   double depth_add = 0.005;        // additive depth noise (std, as a fraction of the scene size)
   double feature_noise = 0.1;      // std of the noise added to every feature channel
   double pose_rad = 0.15;          // pose_maps romp, orient_maps: per-joint error of the simulated regressor (rad)
+  double centre_px = 3.0;          // centre_maps: error of each person's 2D body centre, per axis (px)
   template <class V>
   void visit(V& v) {
     v("preset", preset, "default | hard | custom (custom: the four values below)");
@@ -42,6 +43,9 @@ struct BackboneNoiseOptions {
       "pose_maps romp and orient_maps: std (rad) of the per-joint axis-angle error of the simulated body-pose "
       "regressor (the root included), drawn per person and view",
       InRange{0, 3.2});
+    v("centre_px", centre_px,
+      "centre_maps: std (px, per image axis) of the error of each person's 2D body centre, drawn per person and view",
+      InRange{0, 1000});
   }
   // The values in force after the preset.
   BackboneNoiseOptions resolved() const;
@@ -73,6 +77,11 @@ struct SynthOptions {
   // the global orientation a single-view regressor (ROMP) predicts, which only that view's camera relates to the
   // other views. Drawn from a stream of its own: every other channel is the same with or without them.
   bool orient_maps = false;
+  // centre.000..002: on person pixels, that person's body centre (the pelvis joint) projected into the view, with
+  // a per-view error of noise.centre_px: (u / W, v / H, 1), 0 elsewhere (the third channel marks the support). The
+  // 2D centre a bottom-up single-view regressor finds each person by (ROMP's body-centre heatmap). A stream of its
+  // own as well.
+  bool centre_maps = false;
   int app_channels = 8;            // app.NNN (0: none written)
   double semantic_strength = 0.3;  // weight of the class code (person / ground / occluder) in the geometry features
   std::uint64_t feature_seed = 7;  // the fixed random projections (shared by every scene of a dataset)
@@ -110,6 +119,9 @@ struct SynthOptions {
     v("orient_maps", orient_maps,
       "also write orient.000..005: each person's root orientation in the view's camera frame (6D), with a per-view "
       "error of noise.pose_rad, as a single-view regressor's global orientation");
+    v("centre_maps", centre_maps,
+      "also write centre.000..002: each person's projected body centre (pelvis) in the view, (u/W, v/H, 1) on its "
+      "pixels, with a per-view error of noise.centre_px, as a single-view regressor's body-centre map");
     v("app_channels", app_channels, "appearance feature channels (0: none)", InRange{0, 512});
     v("semantic_strength", semantic_strength, "class-code weight in the geometry features", InRange{0, 10});
     v("feature_seed", feature_seed, "seed of the fixed feature projections");

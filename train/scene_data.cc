@@ -133,6 +133,16 @@ ViewData view_data(const scene::BundleView& bv, const geom::Camera& cam, const s
       for (std::size_t q = 0; q < n; ++q) vd.orient(Eigen::Index(q), Eigen::Index(c)) = ch[q];
     }
   }
+  if (const std::vector<std::string> names = bv.backbone.group("centre."); !names.empty()) {
+    if (names.size() != 3)
+      throw std::runtime_error(where + ": " + std::to_string(names.size()) +
+                               " centre.NNN channels; expected 3 (u / W, v / H, support: centre.000..002)");
+    vd.centre.resize(Eigen::Index(n), 3);
+    for (std::size_t c = 0; c < 3; ++c) {
+      const std::vector<float>& ch = bv.backbone.channel(names[c], where);
+      for (std::size_t q = 0; q < n; ++q) vd.centre(Eigen::Index(q), Eigen::Index(c)) = ch[q];
+    }
+  }
   return vd;
 }
 

@@ -47,6 +47,7 @@ struct ViewData {
   std::vector<float> depth;            // [h·w] backbone Z (estimated units)
   fusion::RowMatrixXf geo, pose, app;  // [h·w, C] feature groups (pose / app empty when the bundle has none)
   fusion::RowMatrixXf orient;          // [h·w, 6] "orient.000..005", camera-frame root rotations (empty: none)
+  fusion::RowMatrixXf centre;  // [h·w, 3] "centre.000..002", (u / W, v / H, support) body centres (empty: none)
 };
 
 struct SceneSample {

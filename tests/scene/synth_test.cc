@@ -406,6 +406,71 @@ TEST(Synth, OrientMapsHoldTheRootOrientationInEachCameraFrame) {
   EXPECT_LT(std::sqrt(ms), 2.0 * std::sqrt(3.0) * 0.15);
 }
 
+// centre_maps: on each person pixel, centre.000..002 hold (u / W, v / H, 1) of that person's pelvis projected by the
+// view's true camera, exactly with noise.centre_px = 0 and about centre_px off per axis with it (per person and view,
+// the same at every pixel); 0 off the persons; every other channel is what it is without them.
+TEST(Synth, CentreMapsHoldEachPersonsProjectedPelvis) {
+  SynthOptions o = small_options();
+  o.width = o.height = 128;
+  o.min_persons = o.max_persons = 3;
+  o.orient_maps = true;
+  const SceneBundle plain = generate_scene(o, body(), 5);
+  o.centre_maps = true;
+  o.noise.centre_px = 4.0;
+  const SceneBundle noisy = generate_scene(o, body(), 5);
+  o.noise.centre_px = 0;
+  const SceneBundle exact = generate_scene(o, body(), 5);
+  for (std::size_t v = 0; v < plain.views.size(); ++v) {
+    const FloatImage& a = noisy.views[v].backbone;
+    EXPECT_EQ(a.channels.size(), plain.views[v].backbone.channels.size() + 3);
+    for (const auto& [name, values] : plain.views[v].backbone.channels) EXPECT_EQ(a.channels.at(name), values) << name;
+  }
+  std::vector<double> err;  // per (person, view) and axis, pixels
+  int on_person = 0;
+  for (const SceneBundle* r : {&exact, &noisy}) {
+    std::map<std::pair<std::size_t, int>, Eigen::Vector2d> seen;
+    for (std::size_t v = 0; v < r->views.size(); ++v) {
+      const FloatImage& a = r->views[v].backbone;
+      const geom::Camera& cam = r->gt_cameras[v];
+      for (int i = 0; i < a.height; ++i)
+        for (int j = 0; j < a.width; ++j) {
+          const std::size_t q = std::size_t(i * a.width + j);
+          const Eigen::Vector3d c(a.channels.at("centre.000")[q], a.channels.at("centre.001")[q],
+                                  a.channels.at("centre.002")[q]);
+          const int id = r->views[v].instances(8 * i + 4, 8 * j + 4);
+          if (id == 0) {
+            EXPECT_EQ(c.norm(), 0.0) << "view " << v << " pixel " << i << "," << j;
+            continue;
+          }
+          EXPECT_EQ(c.z(), 1.0f);
+          const auto person =
+              std::find_if(r->persons.begin(), r->persons.end(), [&](const scene::GtPerson& p) { return p.id == id; });
+          ASSERT_NE(person, r->persons.end());
+          const auto want = cam.project(person->joints3d.row(0).transpose());
+          ASSERT_TRUE(want.has_value());
+          const Eigen::Vector2d got(c.x() * cam.width, c.y() * cam.height);
+          const auto [it, fresh] = seen.emplace(std::make_pair(v, id), got);
+          if (!fresh) {
+            EXPECT_LT((it->second - got).norm(), 1e-3) << "view " << v << " person " << id;
+          }
+          if (r == &exact) {
+            EXPECT_LT((*want - got).norm(), 1e-3) << "view " << v << " person " << id;
+            ++on_person;
+          } else if (fresh) {
+            err.push_back(got.x() - want->x());
+            err.push_back(got.y() - want->y());
+          }
+        }
+    }
+  }
+  EXPECT_GT(on_person, 50);
+  ASSERT_GE(err.size(), 12u);
+  double ms = 0;
+  for (double x : err) ms += x * x / double(err.size());
+  EXPECT_GT(std::sqrt(ms), 0.5 * 4.0);
+  EXPECT_LT(std::sqrt(ms), 2.0 * 4.0);
+}
+
 TEST(Synth, PosesWithinLimitsPeopleOnTheGroundAndApart) {
   SynthOptions o = small_options();
   o.min_persons = o.max_persons = 4;
