@@ -134,4 +134,29 @@ RowMatrixXf mean_sampled_rotations(const Samples& s, std::span<const RotationVie
   return out;
 }
 
+std::vector<CentreSample> sampled_centres(const Samples& s, std::span<const RotationView> views, Eigen::Index tokens) {
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    const RowMatrixXf* m = views[v].map;
+    if (!m || m->rows() != Eigen::Index(views[v].width) * views[v].height || m->cols() != 3)
+      throw std::invalid_argument("sampled_centres: view " + std::to_string(v) + ": the map must be [" +
+                                  std::to_string(views[v].width * views[v].height) + ", 3]");
+  }
+  std::vector<CentreSample> out;
+  for (std::size_t k = 0; k < s.size(); ++k) {
+    const std::int32_t t = s.token[k], v = s.view[k];
+    if (t < 0 || t >= tokens || v < 0 || std::size_t(v) >= views.size())
+      throw std::invalid_argument("sampled_centres: sample " + std::to_string(k) + " has token " + std::to_string(t) +
+                                  " and view " + std::to_string(v) + ", outside 0.." + std::to_string(tokens - 1) +
+                                  " and 0.." + std::to_string(views.size()) + " - 1");
+    const RotationView& V = views[std::size_t(v)];
+    const int j = int(std::floor(double(s.uv[k].x()) * V.width / V.camera.width));
+    const int i = int(std::floor(double(s.uv[k].y()) * V.height / V.camera.height));
+    if (i < 0 || j < 0 || i >= V.height || j >= V.width) continue;
+    const auto row = V.map->row(Eigen::Index(i) * V.width + j);
+    if (!(row[2] >= 0.5f)) continue;
+    out.push_back({t, v, Eigen::Vector2d(double(row[0]) * V.camera.width, double(row[1]) * V.camera.height)});
+  }
+  return out;
+}
+
 }  // namespace mvhr::fusion

@@ -40,8 +40,8 @@ Samples sample_views(const Eigen::MatrixX3f& positions, std::span<const std::int
 // std::invalid_argument for a sample whose token is outside 0..tokens − 1.
 RowMatrixXf mean_samples(const Samples& samples, Eigen::Index tokens, double delta);
 
-// Per-view maps of camera-frame rotations (a single-view regressor's global orientation, e.g. ROMP's), taken into
-// the shared frame. map: [h·w, 6] at feature resolution, 6D = the first two columns [R00 R10 R20 R01 R11 R21].
+// A view's per-pixel map from a single-view regressor (e.g. ROMP) at feature resolution, [h·w, C]: the orientation
+// maps (C = 6: camera-frame rotations as the first two columns [R00 R10 R20 R01 R11 R21]) or the centre maps (C = 3).
 struct RotationView {
   geom::Camera camera;  // image resolution; x_cam = R x + t
   int width = 0, height = 0;
@@ -55,5 +55,17 @@ struct RotationView {
 // the regressor's support, where the maps are 0) is left out. Throws std::invalid_argument for a sample whose
 // view or token is out of range or a map that is not [h·w, 6].
 RowMatrixXf mean_sampled_rotations(const Samples& samples, std::span<const RotationView> views, Eigen::Index tokens);
+
+// The 2D body centres a single-view regressor's centre maps give at the samples (views[v].map [h·w, 3]: (u / W,
+// v / H, support), 0 off the persons). Each sample reads the feature pixel its image point falls in (nearest, not
+// bilinear: a person's value is one point, and a mix of two persons' is nobody's) and is kept when the support
+// there is ≥ 1/2; its centre is (u, v) in image pixels. In the order of the samples. Throws
+// std::invalid_argument for a sample whose view or token is out of range or a map that is not [h·w, 3].
+struct CentreSample {
+  std::int32_t token = 0, view = 0;
+  Eigen::Vector2d pixel;
+};
+std::vector<CentreSample> sampled_centres(const Samples& samples, std::span<const RotationView> views,
+                                          Eigen::Index tokens);
 
 }  // namespace mvhr::fusion

@@ -152,6 +152,51 @@ TEST(MeanSampledRotations, CameraFrameRotationsMeetInTheSharedFrame) {
               ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("view 1: the map must be [16, 6]")));
 }
 
+// Centre maps ((u / W, v / H, support) on a person's pixels): each sample reads the feature pixel its image point
+// falls in, not a bilinear mix, so a sample on the border between two persons gets one of their centres whole;
+// samples where the support is below 1/2 or outside the map are left out; bad views, tokens and maps are named.
+TEST(SampledCentres, EachSampleReadsItsFeaturePixelsCentre) {
+  const int w = 4, h = 4;  // 32 × 32 images: feature pixel = image point / 8
+  std::vector<RowMatrixXf> maps(2, RowMatrixXf::Zero(w * h, 3));
+  for (int q = 0; q < w * h; ++q) {
+    if (q % w == 0) maps[0].row(q) << 0.25f, 0.5f, 1.f;    // person A in column 0
+    if (q % w == 1) maps[0].row(q) << 0.75f, 0.125f, 1.f;  // person B in column 1
+    if (q % w == 3) maps[0].row(q) << 0.5f, 0.5f, 0.4f;    // weak support
+    maps[1].row(q) << 0.5f, 0.25f, 1.f;
+  }
+  std::vector<RotationView> views;
+  for (int v = 0; v < 2; ++v) views.push_back({cam(std::string(1, char('a' + v)), 0), w, h, &maps[std::size_t(v)]});
+  Samples s;
+  // token 0: inside column 0 just left of the border with B (x 7.9); token 1: just right of it (x 8.1); token 2:
+  // in column 2 (0); token 3: the weak column 3; token 4: outside the image; token 5: view 1.
+  s.token = {0, 1, 2, 3, 4, 5};
+  s.view = {0, 0, 0, 0, 0, 1};
+  s.uv = {{7.9f, 12}, {8.1f, 12}, {20, 12}, {28, 12}, {40, 12}, {3, 3}};
+  const std::vector<CentreSample> c = sampled_centres(s, views, 6);
+  ASSERT_EQ(c.size(), 3u);
+  EXPECT_EQ(c[0].token, 0);
+  EXPECT_EQ(c[0].view, 0);
+  EXPECT_DOUBLE_EQ(c[0].pixel.x(), 0.25 * 32);
+  EXPECT_DOUBLE_EQ(c[0].pixel.y(), 0.5 * 32);
+  EXPECT_EQ(c[1].token, 1);
+  EXPECT_DOUBLE_EQ(c[1].pixel.x(), 0.75 * 32);
+  EXPECT_DOUBLE_EQ(c[1].pixel.y(), 0.125 * 32);
+  EXPECT_EQ(c[2].token, 5);
+  EXPECT_EQ(c[2].view, 1);
+  EXPECT_DOUBLE_EQ(c[2].pixel.x(), 16);
+  EXPECT_DOUBLE_EQ(c[2].pixel.y(), 8);
+  s.view[5] = 2;
+  EXPECT_THAT([&] { sampled_centres(s, views, 6); },
+              ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("sample 5 has token 5 and view 2")));
+  s.view[5] = 1;
+  EXPECT_THAT([&] { sampled_centres(s, views, 5); },
+              ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("sample 5 has token 5")));
+  const RowMatrixXf narrow(w * h, 6);
+  views[1].map = &narrow;
+  EXPECT_THAT([&] { sampled_centres(s, views, 6); },
+              ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("view 1: the map must be [16, 3]")));
+}
+
 TEST(CrossModalFusion, ResidualPerTokenWithViewWeights) {
   ad::ParameterStore<double> store;
   CrossModalOptions o;
