@@ -61,8 +61,9 @@ PersonPooling<T>::PersonPooling(ad::ParameterStore<T>& store, const std::string&
 
 template <class T>
 PooledPersons<T> PersonPooling<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& f, const ad::Var<T>& p,
-                                           const ad::Var<T>& h, std::span<const std::int32_t> labels,
-                                           int num_persons) const {
+                                           const ad::Var<T>& h, std::span<const std::int32_t> labels, int num_persons,
+                                           const ad::Var<T>* references,
+                                           std::span<const std::uint8_t> has_reference) const {
   ad::same_tape("PersonPooling", f, p, h);
   if (f.shape().rank() != 2 || f.shape()[1] != F_)
     ad::shape_error("PersonPooling", "features", "[N, " + std::to_string(F_) + "]", f.shape());
@@ -77,6 +78,16 @@ PooledPersons<T> PersonPooling<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& 
                                 " entries, features has " + std::to_string(N) + " rows");
   if (num_persons < 0)
     throw std::invalid_argument("PersonPooling: num_persons must be >= 0, got " + std::to_string(num_persons));
+  if (references) {
+    ad::same_tape("PersonPooling", f, *references);
+    if (references->shape() != ad::Shape{num_persons, 3})
+      ad::shape_error("PersonPooling", "references", "[" + std::to_string(num_persons) + ", 3]", references->shape());
+    if (ad::Index(has_reference.size()) != num_persons)
+      throw std::invalid_argument("PersonPooling: has_reference has " + std::to_string(has_reference.size()) +
+                                  " entries for " + std::to_string(num_persons) + " persons");
+  } else if (!has_reference.empty()) {
+    throw std::invalid_argument("PersonPooling: has_reference given without references");
+  }
   std::vector<std::int32_t> sel, seg;  // person tokens and their rows ℓ − 1
   for (std::size_t i = 0; i < labels.size(); ++i) {
     if (labels[i] < 0 || labels[i] > num_persons)
@@ -104,7 +115,12 @@ PooledPersons<T> PersonPooling<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& 
   const ad::Var<T> p_sel = ad::gather_rows(p, sel);  // [M, 3]
   const ad::Var<T> W = ad::segment_sum(w, seg, P);   // [P, 1] s_p
   // c_p = Σ w p / Σ w; the denominator is clamped at ε so that a person without weight gets 0, not NaN.
-  const ad::Var<T> c = ad::segment_sum(w * p_sel, seg, P) / ad::clamp(W, eps, std::numeric_limits<T>::max());
+  ad::Var<T> c = ad::segment_sum(w * p_sel, seg, P) / ad::clamp(W, eps, std::numeric_limits<T>::max());
+  if (references) {  // c ← (1 − m) c + m r, m the persons with a reference
+    ad::Tensor<T> m(ad::Shape{P, 1}), keep(ad::Shape{P, 1});
+    for (ad::Index k = 0; k < P; ++k) m[k] = has_reference[std::size_t(k)] ? T(1) : T(0), keep[k] = T(1) - m[k];
+    c = c * tape.constant(keep) + *references * tape.constant(m);
+  }
   const ad::Var<T> rel = p_sel - ad::gather_rows(c, seg);  // [M, 3]
   const ad::Var<T> x = options_.position_scale == 1.0 ? rel : rel * T(options_.position_scale);
   const ad::Var<T> fs = ad::gather_rows(f, sel);

@@ -69,9 +69,13 @@ class PersonPooling {
   // features f̃ [N, F], positions p [N, 3], human confidences h [N] or [N, 1] (> 0 when γ < 1, where h^γ has an
   // unbounded derivative at 0), labels ℓ [N] in 0..num_persons (0 = not a person). Every Var may require a
   // gradient. Persons without tokens get t_p = 0, c_p = 0, s_p = 0 (invalid). num_persons = 0 gives empty Vars
-  // and empty vectors. Throws std::invalid_argument naming the input for bad shapes or labels.
+  // and empty vectors. With `references` [P, 3] and `has_reference` [P], a person whose flag is 1 is pooled about
+  // its reference (e.g. a measured body centre) instead of its centroid: c_p in p_i − c_p and in `centroids` is
+  // that point. Throws std::invalid_argument naming the input for bad shapes or labels.
   PooledPersons<T> forward(ad::Tape<T>& tape, const ad::Var<T>& features, const ad::Var<T>& positions,
-                           const ad::Var<T>& human, std::span<const std::int32_t> labels, int num_persons) const;
+                           const ad::Var<T>& human, std::span<const std::int32_t> labels, int num_persons,
+                           const ad::Var<T>* references = nullptr,
+                           std::span<const std::uint8_t> has_reference = {}) const;
   const PersonPoolingOptions& options() const { return options_; }
   ad::Index feature_dim() const { return F_; }
 
@@ -88,6 +92,15 @@ struct SmplHeadOptions {
   // train/: the root rotation is predicted relative to each person's measured orientation (the orient.* maps of
   // its tokens' visible views, taken into the shared frame and averaged), R_root = R̄_p R(θ̂_root).
   bool root_from_maps = false;
+  // train/: each person's pelvis is predicted relative to its body centre triangulated from the centre.* maps (a
+  // single-view regressor's 2D body centre per view, over the estimated cameras): the pooling's offsets p − c and
+  // the translation are taken about that point, pelvis = c̄_p + W_t z_p + b_t. A person seen with a centre in fewer
+  // than two views is taken about its centroid instead (the pelvis = centroid + offset, the same offset head).
+  bool centre_from_maps = false;
+  // train/, with root_from_maps: each measured root is turned, by the smallest rotation, so that its up axis (y) is
+  // the scene's up, the normal of the ground plane fitted to the tokens that are not human; the heading is kept.
+  // For people standing on one ground: the per-view measurements' tilt is removed.
+  bool upright_roots = false;
   // One scale for all the persons of a forward call (one scene): exp of the mean of their log scales. The
   // estimated frame has one metric scale per scene; the persons' own sizes are left to the betas.
   bool shared_scale = false;
@@ -99,6 +112,12 @@ struct SmplHeadOptions {
     v("root_from_maps", root_from_maps,
       "predict the root rotation relative to each person's orientation read from the orient.NNN maps (a single-view "
       "regressor's global orientation per view, taken into the shared frame by each view's camera and averaged)");
+    v("centre_from_maps", centre_from_maps,
+      "predict the pelvis relative to each person's body centre triangulated from the centre.NNN maps (a single-view "
+      "regressor's 2D body centre per view) over the estimated cameras; the pooling's offsets are taken about it");
+    v("upright_roots", upright_roots,
+      "with root_from_maps: turn each measured root so that its up axis is the normal of the ground plane fitted to "
+      "the non-human tokens (people standing on one ground; the heading is kept)");
     v("shared_scale", shared_scale,
       "one scale for all persons of a scene: exp(mean of their predicted log scales); the frame's metric scale is "
       "one per scene, the persons' sizes are left to the betas");

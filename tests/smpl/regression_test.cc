@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cmath>
 #include <functional>
+#include <map>
 #include <numeric>
 #include <random>
 #include <sstream>
@@ -111,7 +112,7 @@ std::vector<double> ref_mlp(ad::ParameterStore<double>& store, const std::string
 // The pooling formulas as plain loops, person by person.
 RefPool ref_pool(ad::ParameterStore<double>& store, const std::string& name, int layers, const Tensord& f,
                  const Tensord& p, const Tensord& h, const std::vector<std::int32_t>& labels, int P,
-                 const PersonPoolingOptions& o) {
+                 const PersonPoolingOptions& o, const std::map<int, Eigen::Vector3d>& references = {}) {
   const Index N = f.shape()[0], F = f.shape()[1];
   RefPool r;
   for (int person = 1; person <= P; ++person) {
@@ -123,6 +124,8 @@ RefPool ref_pool(ad::ParameterStore<double>& store, const std::string& name, int
         for (int k = 0; k < 3; ++k) c[k] += w * p[i * 3 + k];
       }
     for (double& ck : c) ck = W > 0 ? ck / W : 0;
+    if (const auto it = references.find(person); it != references.end())
+      for (int k = 0; k < 3; ++k) c[k] = it->second[k];
     std::vector<double> t(std::size_t(o.token_dim), 0.0);
     for (Index i = 0; i < N; ++i)
       if (labels[std::size_t(i)] == person) {
@@ -295,6 +298,51 @@ TEST(PersonPooling, GradientsOfEveryInputAndParameter) {
       {});
   EXPECT_TRUE(rp.ok) << rp.report;
   EXPECT_EQ(rp.checked, int(store.num_scalars()));
+}
+
+// With references, the flagged persons are pooled about their reference point (p − r in pool_mlp, r as the
+// centroid) and the others about their centroid, as the loop reference does it; gradients reach the references.
+TEST(PersonPooling, ReferencesReplaceTheCentroidsOfTheFlaggedPersons) {
+  const PersonPoolingOptions o = small_pooling();
+  ad::ParameterStore<double> store;
+  const PersonPooling<double> pool(store, "pool_mlp", 5, o, 3);
+  const Index N = Index(kLabels.size());
+  const Tensord f = ad::random_tensor(Shape{N, 5}, 1), p = ad::random_tensor(Shape{N, 3}, 2, -2, 2),
+                h = ad::random_tensor(Shape{N}, 3, 0.2, 1.0), refs = ad::random_tensor(Shape{3, 3}, 4, -1, 1);
+  const std::vector<std::uint8_t> has = {1, 0, 1};
+  Taped tape;
+  const Vard rv = tape.constant(refs);
+  const PooledPersons<double> out =
+      pool.forward(tape, tape.constant(f), tape.constant(p), tape.constant(h), kLabels, 3, &rv, has);
+  const RefPool ref =
+      ref_pool(store, "pool_mlp", 2, f, p, h, kLabels, 3, o,
+               {{1, Eigen::Vector3d(refs[0], refs[1], refs[2])}, {3, Eigen::Vector3d(refs[6], refs[7], refs[8])}});
+  const RefPool plain = ref_pool(store, "pool_mlp", 2, f, p, h, kLabels, 3, o);
+  for (int q = 0; q < 3; ++q) {
+    for (int k = 0; k < 4; ++k) EXPECT_NEAR(out.tokens.value()[q * 4 + k], ref.t[q][k], 1e-12);
+    for (int k = 0; k < 3; ++k) EXPECT_NEAR(out.centroids.value()[q * 3 + k], ref.c[q][k], 1e-12);
+    EXPECT_NEAR(out.validity[q], ref.s[q], 1e-12);
+  }
+  for (int k = 0; k < 3; ++k) EXPECT_NEAR(out.centroids.value()[3 + k], plain.c[1][k], 1e-12) << "person 2 unflagged";
+  EXPECT_GT(std::abs(out.tokens.value()[0] - plain.t[0][0]), 1e-6) << "the reference moves the descriptor";
+  const auto fn = [&](Taped& t, std::span<const Vard> in) {
+    const PooledPersons<double> r = pool.forward(t, in[0], in[1], in[2], kLabels, 3, &in[3], has);
+    return ad::concat({r.tokens, r.centroids}, 1);
+  };
+  const ad::GradCheckResult g =
+      ad::check_gradients(fn, {ad::random_tensor(Shape{N, 5}, 5), ad::random_tensor(Shape{N, 3}, 6),
+                               ad::random_tensor(Shape{N}, 7, 0.3, 1), ad::random_tensor(Shape{3, 3}, 8)});
+  EXPECT_TRUE(g.ok) << g.report;
+  const Tensord bad(Shape{2, 3});
+  const Vard bv = tape.constant(bad);
+  EXPECT_THAT([&] { pool.forward(tape, tape.constant(f), tape.constant(p), tape.constant(h), kLabels, 3, &bv, has); },
+              ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("references must be [3, 3]")));
+  EXPECT_THAT(
+      [&] {
+        pool.forward(tape, tape.constant(f), tape.constant(p), tape.constant(h), kLabels, 3, &rv,
+                     std::vector<std::uint8_t>{1});
+      },
+      ::testing::ThrowsMessage<std::invalid_argument>(::testing::HasSubstr("has_reference has 1 entries")));
 }
 
 TEST(PersonPooling, BadInputsAreRejectedWithTheirNames) {
