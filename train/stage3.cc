@@ -3,6 +3,8 @@
 #include <omp.h>
 
 #include <Eigen/Core>
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
 #include <Eigen/LU>
 #include <algorithm>
 #include <chrono>
@@ -77,6 +79,8 @@ struct Stage3Scene {
   std::vector<ViewData> views;  // estimated cameras, images, instance masks
   Tensorf ft, p, h;             // [T, F] enhanced features (+ [T, G] mean samples: sampled_maps), [T, 3], [T, 1] h
   Tensorf orient;               // [T, 9] root_from_maps: each token's mean measured orientation (shared frame)
+  std::vector<fusion::CentreSample> centres;  // centre_from_maps: the 2D body centres at the tokens' samples
+  std::optional<Eigen::Vector3d> up;          // upright_roots: the ground plane's normal (estimated frame)
   // The decoded Gaussians (values), for photometric camera refinement.
   Tensorf means, log_scales, quats, opacity_logits, sh;
   std::vector<std::int32_t> labels3d;  // training persons: 3D labels (ground-truth person ids), 0 none
@@ -96,6 +100,50 @@ struct Stage3Scene {
   };
   std::map<int, SmplTarget> smpl;  // ground-truth person id → SMPL parameters, persons with SMPL
 };
+
+// upright_roots: the scene's up direction in the estimated frame, the unit normal of the ground plane fitted to
+// the tokens with h < 1/2 (RANSAC over fixed-seed triples, inliers within 0.01 frame units ≈ 5 cm at the default
+// viewing distances, then least squares on the inliers), turned towards the cameras' centres. nullopt when fewer
+// than 20 tokens qualify or the best plane holds fewer than a fifth of them.
+std::optional<Eigen::Vector3d> ground_up(const Stage3Scene& s) {
+  constexpr double kTol = 0.01;
+  std::vector<Eigen::Vector3d> x;
+  for (Index t = 0; t < s.h.numel(); ++t)
+    if (s.h[t] < 0.5f) x.emplace_back(double(s.p[t * 3]), double(s.p[t * 3 + 1]), double(s.p[t * 3 + 2]));
+  if (x.size() < 20) return std::nullopt;
+  std::mt19937_64 rng(0x5eed);
+  std::uniform_int_distribution<std::size_t> pick(0, x.size() - 1);
+  Eigen::Vector3d best_n = Eigen::Vector3d::Zero();
+  double best_d = 0;
+  std::size_t best = 0;
+  for (int it = 0; it < 300; ++it) {
+    const Eigen::Vector3d& a = x[pick(rng)];
+    const Eigen::Vector3d n = (x[pick(rng)] - a).cross(x[pick(rng)] - a);
+    if (n.norm() < 1e-12) continue;
+    const Eigen::Vector3d u = n.normalized();
+    const double d = u.dot(a);
+    std::size_t in = 0;
+    for (const Eigen::Vector3d& q : x) in += std::abs(u.dot(q) - d) < kTol;
+    if (in > best) best = in, best_n = u, best_d = d;
+  }
+  if (best * 5 < x.size()) return std::nullopt;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  std::vector<Eigen::Vector3d> in;
+  for (const Eigen::Vector3d& q : x)
+    if (std::abs(best_n.dot(q) - best_d) < kTol) in.push_back(q), mean += q;
+  mean /= double(in.size());
+  Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+  for (const Eigen::Vector3d& q : in) C += (q - mean) * (q - mean).transpose();
+  Eigen::Vector3d n = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(C).eigenvectors().col(0);
+  double side = 0;
+  for (const ViewData& v : s.views) side += n.dot(v.camera.center() - mean);
+  return side < 0 ? Eigen::Vector3d(-n) : n;
+}
+
+// The smallest rotation taking R's column 1 (the body's up) to `up` (unit), applied on the left.
+Eigen::Matrix3d upright(const Eigen::Matrix3d& R, const Eigen::Vector3d& up) {
+  return Eigen::Quaterniond::FromTwoVectors(R.col(1), up).toRotationMatrix() * R;
+}
 
 // The frozen stage-2 outputs of a scene (instances included); no ground truth is read.
 // instances "no_scl": the persons come from the shuffled-and-linked 2D masks instead of the clusters.
@@ -136,6 +184,17 @@ Stage3Scene make_stage3_scene(const Stage3Options& o, const Stage2Options& o2, S
     const fusion::RowMatrixXf r = fusion::mean_sampled_rotations(c.samples, views, s.ft.shape()[0]);
     s.orient = Tensorf(ad::Shape{r.rows(), 9}, std::span<const float>(r.data(), std::size_t(r.size())));
   }
+  if (o.smpl_head.centre_from_maps) {  // the 2D body centres the centre.* maps give at each token's visible views
+    std::vector<fusion::RotationView> views;
+    for (const ViewData& v : c.s1.sample.views) {
+      if (v.centre.rows() == 0)
+        throw std::runtime_error(s.dir + "/views/" + v.camera.name +
+                                 "/backbone.exr: smpl_head.centre_from_maps needs the channels centre.000..002 "
+                                 "(a single-view regressor's 2D body centres; mvhr synth: centre_maps)");
+      views.push_back({v.camera, v.feature_width, v.feature_height, &v.centre});
+    }
+    s.centres = fusion::sampled_centres(c.samples, views, s.ft.shape()[0]);
+  }
   s.p = c.s1.p;
   s.h = Tensorf(ad::Shape{F.g.human.shape()[0], 1});
   for (Index t = 0; t < s.h.numel(); ++t) s.h[t] = F.g.human.value()[t];
@@ -148,6 +207,7 @@ Stage3Scene make_stage3_scene(const Stage3Options& o, const Stage2Options& o2, S
   s.labels3d = std::move(c.labels3d);
   for (std::int32_t l : s.labels3d) s.num_gt_labels = std::max(s.num_gt_labels, int(l));
   s.views = std::move(c.s1.sample.views);  // c is spent: its views (images included) move, not copy
+  if (o.smpl_head.upright_roots) s.up = ground_up(s);
   return s;
 }
 
@@ -231,6 +291,9 @@ struct Stage3Model {
   smpl::PersonPooling<float> pool;
   smpl::SmplHead<float> head;
   Stage3Model(const Stage3Options& o, const Stage2Options& o2, Index F, Index G) : base(o2, F, G) {
+    if (o.smpl_head.upright_roots && !o.smpl_head.root_from_maps)
+      throw std::runtime_error(
+          "smpl_head.upright_roots: turns the measured roots, so it needs smpl_head.root_from_maps: true");
     const std::uint64_t seed = std::uint64_t(o.train.seed);
     pool = smpl::PersonPooling<float>(base.store, "pool_mlp", o.pooling.sampled_maps ? F + G : F, o.pooling, seed + 4);
     head = smpl::SmplHead<float>(base.store, "smpl_head", o.pooling.token_dim, o.smpl_head, seed + 5);
@@ -260,7 +323,7 @@ struct Persons {
 // weighted as the pooling weights them (w = h^γ), [rows, 9] row-major; the identity for a person none of whose
 // tokens has a measurement.
 Tensorf measured_roots(const Stage3Scene& s, const std::vector<std::int32_t>& labels,
-                       const std::vector<std::int32_t>& rows, double gamma) {
+                       const std::vector<std::int32_t>& rows, double gamma, bool stand_upright) {
   if (s.orient.shape() != ad::Shape{Index(labels.size()), 9})
     throw std::logic_error("measured_roots: " + s.name + " has no token orientations for its " +
                            std::to_string(labels.size()) + " tokens");
@@ -272,12 +335,60 @@ Tensorf measured_roots(const Stage3Scene& s, const std::vector<std::int32_t>& la
     for (int a = 0; a < 3; ++a)
       for (int b = 0; b < 3; ++b) M(a, b) += w * double(s.orient[Index(t) * 9 + 3 * a + b]);
   }
+  const std::optional<Eigen::Vector3d> up = stand_upright ? s.up : std::nullopt;
   Tensorf out(ad::Shape{Index(rows.size()), 9});
   for (std::size_t k = 0; k < rows.size(); ++k) {
     const auto it = sum.find(rows[k] + 1);
-    const Eigen::Matrix3d R = geom::nearest_rotation(it == sum.end() ? Eigen::Matrix3d::Zero() : it->second);
+    Eigen::Matrix3d R = geom::nearest_rotation(it == sum.end() ? Eigen::Matrix3d::Zero() : it->second);
+    if (up && it != sum.end()) R = upright(R, *up);
     for (int a = 0; a < 3; ++a)
       for (int b = 0; b < 3; ++b) out[Index(k) * 9 + 3 * a + b] = float(R(a, b));
+  }
+  return out;
+}
+
+// centre_from_maps: persons 1..P's body centres, rows p − 1 of [P, 3], triangulated (DLT over the estimated
+// cameras) from one 2D centre per view: the h^γ-weighted median, per image axis, of the centres read at the
+// person's tokens' samples in that view (tokens at a person's edge may read a neighbour's value; the median keeps
+// the majority). has[p − 1] = 0 (the row 0) for a person with a centre in fewer than two views or whose DLT fails.
+Tensorf measured_centres(const Stage3Scene& s, const std::vector<std::int32_t>& labels, int P, double gamma,
+                         std::vector<std::uint8_t>& has) {
+  const std::size_t V = s.views.size();
+  // per (person, view): (value, weight) lists for u and v
+  std::vector<std::vector<std::vector<std::pair<double, double>>>> us(
+      static_cast<std::size_t>(P), std::vector<std::vector<std::pair<double, double>>>(V)),
+      vs = us;
+  for (const fusion::CentreSample& c : s.centres) {
+    if (c.token < 0 || std::size_t(c.token) >= labels.size() || std::size_t(c.view) >= V)
+      throw std::logic_error("measured_centres: " + s.name + ": a centre sample outside the tokens or views");
+    const std::int32_t l = labels[std::size_t(c.token)];
+    if (l <= 0 || l > P) continue;
+    const double w = std::pow(double(s.h[Index(c.token)]), gamma);
+    if (!(w > 0)) continue;
+    us[std::size_t(l - 1)][std::size_t(c.view)].push_back({c.pixel.x(), w});
+    vs[std::size_t(l - 1)][std::size_t(c.view)].push_back({c.pixel.y(), w});
+  }
+  auto weighted_median = [](std::vector<std::pair<double, double>>& xs) {
+    std::sort(xs.begin(), xs.end());
+    double total = 0, acc = 0;
+    for (const auto& x : xs) total += x.second;
+    for (const auto& x : xs)
+      if ((acc += x.second) >= 0.5 * total) return x.first;
+    return xs.back().first;
+  };
+  std::vector<geom::Camera> cams;
+  for (const ViewData& v : s.views) cams.push_back(v.camera);
+  Tensorf out(ad::Shape{Index(P), 3});
+  has.assign(std::size_t(P), 0);
+  for (int p = 0; p < P; ++p) {
+    std::vector<Eigen::Vector2d> px(V, Eigen::Vector2d::Constant(std::numeric_limits<double>::quiet_NaN()));
+    for (std::size_t v = 0; v < V; ++v)
+      if (!us[std::size_t(p)][v].empty())
+        px[v] = {weighted_median(us[std::size_t(p)][v]), weighted_median(vs[std::size_t(p)][v])};
+    const std::optional<eval::TriangulatedPoint> X = eval::triangulate_point(cams, px);
+    if (!X) continue;
+    has[std::size_t(p)] = 1;
+    for (int a = 0; a < 3; ++a) out[Index(p) * 3 + a] = float(X->point[a]);
   }
   return out;
 }
@@ -286,15 +397,31 @@ Persons predict_persons(ad::Tapef& tape, const Stage3Model& m, const smpl::BodyM
                         const std::vector<std::int32_t>& labels, int P) {
   Persons r;
   if (P == 0) return r;
+  const bool centred = m.head.options().centre_from_maps;
+  std::vector<std::uint8_t> has_centre;
+  std::optional<Varf> centres;
+  if (centred) centres = tape.constant_copy(measured_centres(s, labels, P, m.pool.options().gamma, has_centre).ref());
   const smpl::PooledPersons<float> pooled =
-      m.pool.forward(tape, tape.constant(s.ft), tape.constant(s.p), tape.constant(s.h), labels, P);
+      m.pool.forward(tape, tape.constant(s.ft), tape.constant(s.p), tape.constant(s.h), labels, P,
+                     centres ? &*centres : nullptr, has_centre);
   const std::vector<std::int32_t> rows = pooled.valid_rows();
   if (rows.empty()) return r;
   for (std::int32_t q : rows) r.ids.push_back(q + 1);
   std::optional<Tensorf> frames;
-  if (m.head.options().root_from_maps) frames = measured_roots(s, labels, rows, m.pool.options().gamma);
+  if (m.head.options().root_from_maps)
+    frames = measured_roots(s, labels, rows, m.pool.options().gamma, m.head.options().upright_roots);
   r.out = m.head.forward(tape, ad::gather_rows(pooled.tokens, rows), ad::gather_rows(pooled.centroids, rows),
                          frames ? &*frames : nullptr);
+  if (centred) {  // the pelvis, s·J_0(β) + transl, at the centre + offset: transl −= s·(j_0 + J_0,β β)
+    const Index b = r.out.betas.shape()[1];
+    Tensorf j0(ad::Shape{1, 3}), dirs(ad::Shape{b, 3});
+    for (int a = 0; a < 3; ++a) {
+      j0[a] = body.j_template[a];
+      for (Index k = 0; k < b; ++k) dirs[k * 3 + a] = body.j_shapedirs[Index(a) * body.j_shapedirs.shape()[1] + k];
+    }
+    r.out.transl = r.out.transl - r.out.scale * (ad::matmul(r.out.betas, tape.constant_copy(dirs.ref())) +
+                                                 tape.constant_copy(j0.ref()));
+  }
   r.body = smpl::body_forward(body, r.out.body_inputs());
   return r;
 }

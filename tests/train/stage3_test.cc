@@ -50,6 +50,7 @@ const Fixture& fixture() {
     o.split = {0.5, 0.25, 0.25};
     o.stride = 4;
     o.orient_maps = true;  // read only by smpl_head.root_from_maps; every other channel is the same without them
+    o.centre_maps = true;  // read only by smpl_head.centre_from_maps (likewise)
     const smpl::SmplModelData body = smpl::make_test_body();
     smpl::write_smpl_model(x.data + "/test_body.npz", body, false);
     scene::generate_dataset(o, body, x.data, "test", "h");
@@ -382,6 +383,119 @@ TEST(Stage3, RootFromMapsStartsAtTheMeasuredOrientation) {
     EXPECT_THAT(e.what(), HasSubstr(view0));
     EXPECT_THAT(e.what(), HasSubstr("orient.000..005"));
   }
+}
+
+// Per person pooled over the 3D labels (baselines/gt_labels) of a run's evaluated scenes, in the true world: the
+// predicted pelvis's distance to the true one (m) and the angle (deg) between the predicted root's up axis and the
+// world's up (+y; the synthetic people stand upright). Medians.
+struct PelvisAndTilt {
+  double pelvis_m = 1e9, tilt_deg = 180;
+  int persons = 0;
+};
+PelvisAndTilt median_pelvis_and_tilt(const std::string& run, const std::string& data) {
+  std::vector<double> d, tilt;
+  for (const std::string& p : eval::find_predictions(run + "/baselines/gt_labels")) {
+    const std::string name = fs::path(p).parent_path().filename().string();
+    const nlohmann::json pred = nlohmann::json::parse(read_file(p));
+    const nlohmann::json gt = nlohmann::json::parse(read_file(data + "/" + name + "/gt/persons.json"));
+    const nlohmann::json frame = nlohmann::json::parse(read_file(data + "/" + name + "/gt/frame.json"));
+    Eigen::Matrix3d F;
+    for (int a = 0; a < 9; ++a) F(a / 3, a % 3) = frame["R"][a].get<double>();
+    const Eigen::Vector3d t(frame["t"][0].get<double>(), frame["t"][1].get<double>(), frame["t"][2].get<double>());
+    const double s = frame["s"].get<double>();
+    for (const nlohmann::json& q : pred["persons"])
+      for (const nlohmann::json& g : gt["persons"])
+        if (g["id"] == q["id"]) {
+          const nlohmann::json& a = q["joints3d"][0];
+          const Eigen::Vector3d x = s * F * Eigen::Vector3d(a[0], a[1], a[2]) + t;
+          const nlohmann::json& b = g["joints3d"][0];
+          d.push_back((x - Eigen::Vector3d(b[0], b[1], b[2])).norm());
+          const nlohmann::json& r = q["smpl"]["global_orient"];
+          const Eigen::Matrix3d R = F * geom::axis_angle_to_matrix(Eigen::Vector3d(r[0], r[1], r[2]));
+          tilt.push_back(std::acos(std::clamp(R(1, 1), -1.0, 1.0)) * 180 / M_PI);
+        }
+  }
+  PelvisAndTilt out;
+  out.persons = int(d.size());
+  if (d.empty()) return out;
+  auto median = [](std::vector<double> v) {
+    std::nth_element(v.begin(), v.begin() + std::ptrdiff_t(v.size() / 2), v.end());
+    return v[v.size() / 2];
+  };
+  out.pelvis_m = median(d);
+  out.tilt_deg = median(tilt);
+  return out;
+}
+
+// smpl_head.centre_from_maps and upright_roots, untrained (lr ≈ 0), on a set made with exact cameras and exact
+// centre maps (the depth keeps its noise): each person's pelvis starts at its centre triangulated from the maps,
+// which is then the true pelvis up to float rounding, against several centimetres from the tokens' centroid; and
+// each measured root is turned upright by the ground plane fitted to the non-human tokens, against the per-view
+// measurements' tilt of several degrees. Inference agrees with the run; a bundle without the centre channels is an
+// error naming its file and the channels; upright_roots without root_from_maps is an error.
+TEST(Stage3, CentreFromMapsAndUprightRootsStartAtTheirMeasurements) {
+  const std::string out = tmp("centre_maps");
+  fs::remove_all(out);
+  const std::string data = out + "/data";
+  {
+    scene::SynthOptions so;
+    so.scenes = 6;
+    so.width = so.height = 128;
+    so.max_persons = 2;
+    so.geo_channels = 6;
+    so.pose_channels = so.app_channels = 4;
+    so.split = {0.5, 0.25, 0.25};
+    so.stride = 4;
+    so.orient_maps = so.centre_maps = true;
+    so.noise.preset = scene::NoisePreset::kCustom;
+    so.noise.rotation_deg = so.noise.translation_frac = 0;
+    so.noise.centre_px = 0;
+    const smpl::SmplModelData body = smpl::make_test_body();
+    smpl::write_smpl_model(data + "/test_body.npz", body, false);
+    scene::generate_dataset(so, body, data, "test", "h");
+  }
+  Stage3Options o = tiny_options(out, "centred");
+  o.data.dir = data;
+  o.refine.train = o.refine.test_time = false;
+  o.eval_split = "train";  // more persons
+  o.train.steps = 1;
+  o.train.lr = 1e-12;
+  o.smpl_head.root_from_maps = true;
+  o.smpl_head.centre_from_maps = o.smpl_head.upright_roots = true;
+  run_stage3(o, to_yaml(o), false);
+  Stage3Options plain = o;
+  plain.name = "plain";
+  plain.smpl_head.centre_from_maps = plain.smpl_head.upright_roots = false;
+  run_stage3(plain, to_yaml(plain), false);
+  const PelvisAndTilt with = median_pelvis_and_tilt(out + "/centred", data);
+  const PelvisAndTilt without = median_pelvis_and_tilt(out + "/plain", data);
+  ASSERT_GE(with.persons, 3);
+  EXPECT_LT(with.pelvis_m, 1e-3);
+  EXPECT_GT(without.pelvis_m, 0.02);
+  EXPECT_LT(with.tilt_deg, 1.0);
+  EXPECT_GT(without.tilt_deg, 3.0);
+  std::vector<std::string> dirs;
+  for (const std::string& name : read_split(data, "train")) dirs.push_back(data + "/" + name);
+  run_inference(o, out + "/centred/checkpoint.ckpt", dirs, out + "/pred");
+  expect_same_persons(eval::find_predictions(out + "/centred/predictions"), out + "/pred", false);
+  const std::string bare = out + "/bare";
+  fs::copy(dirs[0], bare, fs::copy_options::recursive);
+  const std::string view0 = bare + "/views/" + scene::read_bundle(bare).views[0].name + "/backbone.exr";
+  scene::FloatImage bb = scene::read_exr(view0);
+  std::erase_if(bb.channels, [](const auto& kv) { return kv.first.starts_with("centre."); });
+  scene::write_exr(view0, bb);
+  try {
+    run_inference(o, out + "/centred/checkpoint.ckpt", {bare}, out + "/pred_bare");
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr(view0));
+    EXPECT_THAT(e.what(), HasSubstr("centre.000..002"));
+  }
+  Stage3Options bad = o;
+  bad.name = "bad";
+  bad.smpl_head.root_from_maps = false;
+  EXPECT_THAT([&] { run_stage3(bad, to_yaml(bad), false); },
+              ::testing::ThrowsMessage<std::runtime_error>(HasSubstr("needs smpl_head.root_from_maps")));
 }
 
 // A dataset whose persons have joints but no SMPL fits: the terms against SMPL parameters are an error naming the
