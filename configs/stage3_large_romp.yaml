@@ -1,8 +1,9 @@
 # Stage 3 on the large set with ROMP-like pose maps (docs/training.md, "ROMP-like pose maps"): as
 # configs/stage3_large.yaml, on data/large_romp, from the stage-2 checkpoint of the default set made with
 # configs/synth/romp.yaml, with 4 scenes per step (6000 steps, lr 3e-3), the body pose term (docs/training.md,
-# "Supervising the body pose itself") and the root read from the regressor's orientation maps ("The root from the
-# regressor's orientation maps"). Keys: mvhr config --schema stage3.
+# "Supervising the body pose itself"), the root read from the regressor's orientation maps ("The root from the
+# regressor's orientation maps") and the pelvis from its centre maps ("Where the rest of CA comes from").
+# Keys: mvhr config --schema stage3.
 stage: 3
 name: stage3_large_romp
 init_from: runs/stage2_romp/checkpoint.ckpt
@@ -31,13 +32,15 @@ pooling:
 smpl_head:
   hidden: [128, 128]
   root_from_maps: true  # the root relative to the orient.* maps' measurement (facing 37 -> 4 degrees)
+  centre_from_maps: true  # the pelvis relative to the centre triangulated from the centre.* maps
+  upright_roots: true     # the measured roots stood on the ground plane of the non-human tokens (6 degrees of tilt)
 loss:
   lambda_j2d: 1.0
   lambda_j3d: 1.0
   lambda_j3d_local: 1.0 # the body pose learns apart from the root's errors
   lambda_pose: 3.0      # body joint rotations vs the ground-truth body_pose: PA 73 -> 60 mm at 6000 steps
   lambda_root: 1.0
-  lambda_seg: 0.1
+  lambda_seg: 0.0       # the silhouette term: 3.7 mm of CA for about 90 % of the step time (docs/training.md)
   seg_radius: 0.02
 refine:
   train: false
