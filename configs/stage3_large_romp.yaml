@@ -2,7 +2,7 @@
 # configs/stage3_large.yaml, on data/large_romp, from the stage-2 checkpoint of the default set made with
 # configs/synth/romp.yaml, with 4 scenes per step (6000 steps, lr 3e-3), the body pose term (docs/training.md,
 # "Supervising the body pose itself"), the root read from the regressor's orientation maps ("The root from the
-# regressor's orientation maps") and the pelvis from its centre maps ("Where the rest of CA comes from").
+# regressor's orientation maps") and stood upright on the ground plane ("Where the rest of CA comes from").
 # Keys: mvhr config --schema stage3.
 stage: 3
 name: stage3_large_romp
@@ -32,8 +32,7 @@ pooling:
 smpl_head:
   hidden: [128, 128]
   root_from_maps: true  # the root relative to the orient.* maps' measurement (facing 37 -> 4 degrees)
-  centre_from_maps: true  # the pelvis relative to the centre triangulated from the centre.* maps
-  upright_roots: true     # the measured roots stood on the ground plane of the non-human tokens (6 degrees of tilt)
+  upright_roots: true   # the measured roots stood on the ground plane of the non-human tokens: CA 129 -> 115 mm
 loss:
   lambda_j2d: 1.0
   lambda_j3d: 1.0

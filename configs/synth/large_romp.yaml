@@ -1,5 +1,5 @@
 # configs/synth/large.yaml with ROMP-like pose maps (as configs/synth/romp.yaml) and the regressor's root orientation
-# and body-centre maps: 2000 scenes for stage 3.
+# maps: 2000 scenes for stage 3.
 # mvhr synth --config configs/synth/large_romp.yaml --out data/large_romp   (every key: mvhr config --schema synth)
 synth:
   scenes: 2000
@@ -17,7 +17,6 @@ synth:
   pose_channels: 32
   pose_maps: romp     # pose maps that carry the body pose, as ROMP's parameter maps (docs/synth.md)
   orient_maps: true   # and each person's root orientation in the view's camera frame (orient.000..005)
-  centre_maps: true   # and each person's 2D body centre in the view (centre.000..002); the other channels unchanged
   app_channels: 8
   semantic_strength: 0.3
   noise:
