@@ -119,7 +119,7 @@ PooledPersons<T> PersonPooling<T>::forward(ad::Tape<T>& tape, const ad::Var<T>& 
   if (references) {  // c ← (1 − m) c + m r, m the persons with a reference
     ad::Tensor<T> m(ad::Shape{P, 1}), keep(ad::Shape{P, 1});
     for (ad::Index k = 0; k < P; ++k) m[k] = has_reference[std::size_t(k)] ? T(1) : T(0), keep[k] = T(1) - m[k];
-    c = c * tape.constant(keep) + *references * tape.constant(m);
+    c = c * tape.constant_copy(keep.ref()) + *references * tape.constant_copy(m.ref());
   }
   const ad::Var<T> rel = p_sel - ad::gather_rows(c, seg);  // [M, 3]
   const ad::Var<T> x = options_.position_scale == 1.0 ? rel : rel * T(options_.position_scale);
