@@ -1,9 +1,6 @@
 #include "splat/rasterize.h"
 
 #include <omp.h>
-#ifdef __AVX512F__
-#include <immintrin.h>
-#endif
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
@@ -19,12 +16,8 @@
 #include "autodiff/op_helpers.h"
 #include "autodiff/parallel.h"
 #include "geom/se3.h"
+#include "splat/lanes.h"
 #include "splat/sh.h"
-
-// The lane helpers below take and return vector-extension types wider than the target's registers when built
-// without AVX-512 (e.g. 64-byte vectors on AVX2); they are internal and always inlined, so the ABI note GCC emits
-// for such signatures does not apply.
-#pragma GCC diagnostic ignored "-Wpsabi"
 
 namespace mvhr::splat {
 
@@ -394,100 +387,17 @@ template <class T, class Fn>
 }
 
 // ---- Lanes: one tile row (16 pixels) as one SIMD vector -----------------------------------------------------------
-// GCC/Clang vector extensions: the same code compiles to AVX-512 (one register per row in float), AVX2, SSE or
-// NEON, and runs identically for float and double. Comparisons give integer masks (all ones / zero per lane) that
-// `m ? a : b` selects with.
+// splat/lanes.h: 16 lanes as whole native vectors (one AVX-512 register per row in float, two AVX2 ones, …); the
+// same code runs for float and double. Comparisons give integer masks (all ones / zero per lane) that
+// lanes::select takes.
 template <class T>
-struct LaneTypes;
-template <>
-struct LaneTypes<float> {
-  using Int = std::int32_t;
-  typedef float V __attribute__((vector_size(kTileSize * sizeof(float))));
-  typedef std::int32_t M __attribute__((vector_size(kTileSize * sizeof(std::int32_t))));
+using Lanes = lanes::Vec<T, kTileSize>;  // [16] T
+template <class T>
+using Mask = lanes::MaskOf<Lanes<T>>;  // [16] integers of T's width: masks, counters, list positions
+template <class T>
+struct LaneTypes {
+  using Int = lanes::IntOf<T>;
 };
-template <>
-struct LaneTypes<double> {
-  using Int = std::int64_t;
-  typedef double V __attribute__((vector_size(kTileSize * sizeof(double))));
-  typedef std::int64_t M __attribute__((vector_size(kTileSize * sizeof(std::int64_t))));
-};
-template <class T>
-using Lanes = typename LaneTypes<T>::V;  // [16] T
-template <class T>
-using Mask = typename LaneTypes<T>::M;  // [16] integers of T's width: masks, counters, list positions
-
-template <class V, class S>
-[[gnu::always_inline]] inline V load_lanes(const S* p) {
-  V v;
-  std::memcpy(&v, p, sizeof(V));
-  return v;
-}
-template <class V, class S>
-[[gnu::always_inline]] inline void store_lanes(S* p, const V& v) {
-  std::memcpy(p, &v, sizeof(V));
-}
-template <class V>
-[[gnu::always_inline]] inline V iota_lanes() {
-  V v;
-  for (int l = 0; l < kTileSize; ++l) v[l] = l;
-  return v;
-}
-// Whether any lane of a mask is set: halves OR-ed together down to one 64-bit word (one test on AVX-512).
-template <class M>
-[[gnu::always_inline]] inline bool any_lane(const M& m) {
-#ifdef __AVX512F__
-  if constexpr (sizeof(M) == 64) return _mm512_test_epi32_mask(__m512i(m), __m512i(m)) != 0;
-#endif
-  std::uint64_t w[sizeof(M) / 8];
-  std::memcpy(w, &m, sizeof(M));
-  std::uint64_t r = 0;
-  for (std::size_t i = 0; i < sizeof(M) / 8; ++i) r |= w[i];
-  return r != 0;
-}
-// Sum of the lanes in a fixed pairwise order: the upper half added to the lower, 16 → 8 → 4 → 2 → 1.
-template <class V>
-[[gnu::always_inline]] inline auto sum_lanes(const V& v) {
-  using E = std::remove_cvref_t<decltype(v[0])>;
-  typedef E V8 __attribute__((vector_size(8 * sizeof(E))));
-  typedef E V4 __attribute__((vector_size(4 * sizeof(E))));
-  typedef E V2 __attribute__((vector_size(2 * sizeof(E))));
-  static_assert(sizeof(V) == 16 * sizeof(E));
-  const V8 a = __builtin_shufflevector(v, v, 0, 1, 2, 3, 4, 5, 6, 7) +
-               __builtin_shufflevector(v, v, 8, 9, 10, 11, 12, 13, 14, 15);
-  const V4 b = __builtin_shufflevector(a, a, 0, 1, 2, 3) + __builtin_shufflevector(a, a, 4, 5, 6, 7);
-  const V2 c = __builtin_shufflevector(b, b, 0, 1) + __builtin_shufflevector(b, b, 2, 3);
-  return c[0] + c[1];
-}
-
-// 16 × 16 transpose of lane vectors (a tile row's channel vectors → its pixels' channel runs): swap_blocks<K>
-// exchanges the off-diagonal K × K blocks of rows a and b (lane l of a takes b[l − K] where l & K, lane l of b
-// takes a[l + K] where not); K = 8, 4, 2, 1 in turn transposes.
-template <int K, class V>
-[[gnu::always_inline]] inline void swap_blocks(V& a, V& b) {
-  V lo, hi;
-  if constexpr (K == 8) {
-    lo = __builtin_shufflevector(a, b, 0, 1, 2, 3, 4, 5, 6, 7, 16, 17, 18, 19, 20, 21, 22, 23);
-    hi = __builtin_shufflevector(a, b, 8, 9, 10, 11, 12, 13, 14, 15, 24, 25, 26, 27, 28, 29, 30, 31);
-  } else if constexpr (K == 4) {
-    lo = __builtin_shufflevector(a, b, 0, 1, 2, 3, 16, 17, 18, 19, 8, 9, 10, 11, 24, 25, 26, 27);
-    hi = __builtin_shufflevector(a, b, 4, 5, 6, 7, 20, 21, 22, 23, 12, 13, 14, 15, 28, 29, 30, 31);
-  } else if constexpr (K == 2) {
-    lo = __builtin_shufflevector(a, b, 0, 1, 16, 17, 4, 5, 20, 21, 8, 9, 24, 25, 12, 13, 28, 29);
-    hi = __builtin_shufflevector(a, b, 2, 3, 18, 19, 6, 7, 22, 23, 10, 11, 26, 27, 14, 15, 30, 31);
-  } else {
-    lo = __builtin_shufflevector(a, b, 0, 16, 2, 18, 4, 20, 6, 22, 8, 24, 10, 26, 12, 28, 14, 30);
-    hi = __builtin_shufflevector(a, b, 1, 17, 3, 19, 5, 21, 7, 23, 9, 25, 11, 27, 13, 29, 15, 31);
-  }
-  a = lo;
-  b = hi;
-}
-template <class V>
-[[gnu::always_inline]] inline void transpose16(V* m) {
-  for (int i = 0; i < 8; ++i) swap_blocks<8>(m[i], m[i + 8]);
-  for (int i : {0, 1, 2, 3, 8, 9, 10, 11}) swap_blocks<4>(m[i], m[i + 4]);
-  for (int i : {0, 1, 4, 5, 8, 9, 12, 13}) swap_blocks<2>(m[i], m[i + 2]);
-  for (int i = 0; i < 16; i += 2) swap_blocks<1>(m[i], m[i + 1]);
-}
 
 // exp per lane with Eigen's vectorised exp (≈ 1 ulp).
 template <class T>
@@ -496,35 +406,28 @@ template <class T>
   A a;
   std::memcpy(a.data(), &x, sizeof(x));
   const A r = a.exp();
-  return load_lanes<Lanes<T>>(r.data());
+  return lanes::load<Lanes<T>>(r.data());
 }
 
 // Two lane layouts of a box row step. Full: lane l is column l of tile row r. Paired (boxes at most 8 wide): lanes
 // 0..7 are columns s..s+7 of row r and lanes 8..15 the same columns of row r + 1, so a narrow box takes half the
 // steps. Tile-row arrays are [rows, 16] row-major; p points at row r, column s (s = 0 when full).
-template <class V>
-struct HalfOf {
-  using E = std::remove_cvref_t<decltype(V{}[0])>;
-  typedef E type __attribute__((vector_size(sizeof(V) / 2)));
-};
 template <bool kPair, class V, class S>
 [[gnu::always_inline]] inline V load_rows(const S* p) {
   if constexpr (!kPair) {
-    return load_lanes<V>(p);
+    return lanes::load<V>(p);
   } else {
-    using H = typename HalfOf<V>::type;
-    const H a = load_lanes<H>(p), b = load_lanes<H>(p + kTileSize);
-    return __builtin_shufflevector(a, b, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    using H = lanes::HalfOf<V>;
+    return lanes::concat(lanes::load<H>(p), lanes::load<H>(p + kTileSize));
   }
 }
 template <bool kPair, class V, class S>
 [[gnu::always_inline]] inline void store_rows(S* p, const V& v) {
   if constexpr (!kPair) {
-    store_lanes(p, v);
+    lanes::store(p, v);
   } else {
-    using H = typename HalfOf<V>::type;
-    store_lanes(p, H(__builtin_shufflevector(v, v, 0, 1, 2, 3, 4, 5, 6, 7)));
-    store_lanes(p + kTileSize, H(__builtin_shufflevector(v, v, 8, 9, 10, 11, 12, 13, 14, 15)));
+    lanes::store(p, lanes::lower(v));
+    lanes::store(p + kTileSize, lanes::upper(v));
   }
 }
 
@@ -539,13 +442,14 @@ template <class T, bool kPair>
 [[gnu::always_inline]] inline BoxLanes<T> box_lanes(const Proj<T>& P, int xa, int lo, int hi) {
   using Int = typename LaneTypes<T>::Int;
   BoxLanes<T> b;
-  Mask<T> column = iota_lanes<Mask<T>>();
+  Mask<T> column = lanes::iota<Mask<T>>();
   if constexpr (kPair) {
     b.s = std::min(lo, kTileSize / 2);
     column = (column & Int(kTileSize / 2 - 1)) + Int(b.s);
   }
-  Lanes<T> fcol;
-  for (int l = 0; l < kTileSize; ++l) fcol[l] = T(column[l]);
+  T cols[kTileSize];
+  for (int l = 0; l < kTileSize; ++l) cols[l] = T(column[l]);
+  const Lanes<T> fcol = lanes::load<Lanes<T>>(cols);
   b.dx = (P.mx - (T(xa) + T(0.5))) - (fcol - T(lo));
   b.in_box = (column >= Int(lo)) & (column <= Int(hi));
   return b;
@@ -556,7 +460,7 @@ struct RowDy {
   T dy0, dy1;
   Lanes<T> lanes() const {  // per lane
     const Lanes<T> zero{};
-    return iota_lanes<Mask<T>>() < kTileSize / 2 ? zero + dy0 : zero + dy1;
+    return lanes::select(lanes::iota<Mask<T>>() < kTileSize / 2, zero + dy0, zero + dy1);
   }
 };
 template <class T, bool kPair>
@@ -577,15 +481,16 @@ template <class T>
   const T bdy0 = P.cb * dy.dy0, cdy0 = T(0.5) * P.cc * dy.dy0 * dy.dy0;
   const T bdy1 = P.cb * dy.dy1, cdy1 = T(0.5) * P.cc * dy.dy1 * dy.dy1;
   const Lanes<T> zero{};
-  const Mask<T> first = iota_lanes<Mask<T>>() < kTileSize / 2;
-  const Lanes<T> bdy = first ? zero + bdy0 : zero + bdy1, cdy = first ? zero + cdy0 : zero + cdy1;
+  const Mask<T> first = lanes::iota<Mask<T>>() < kTileSize / 2;
+  const Lanes<T> bdy = lanes::select(first, zero + bdy0, zero + bdy1),
+                 cdy = lanes::select(first, zero + cdy0, zero + cdy1);
   const Lanes<T> sigma = (hca * B.dx + bdy) * B.dx + cdy;
   const Mask<T> ok = B.in_box & (sigma >= T(0)) & (sigma <= P.sigma_max);
-  if (!any_lane(ok)) return false;
-  vis = exp_lanes<T>(-(sigma > zero ? sigma : zero));
+  if (!lanes::any(ok)) return false;
+  vis = exp_lanes<T>(-lanes::select(sigma > zero, sigma, zero));
   const Lanes<T> a = P.op * vis;
-  const Lanes<T> ac = a < T(kAlphaMax) ? a : zero + T(kAlphaMax);
-  al = (ok & (ac >= T(kAlphaMin))) ? ac : zero;
+  const Lanes<T> ac = lanes::select(a < T(kAlphaMax), a, zero + T(kAlphaMax));
+  al = lanes::select(ok & (ac >= T(kAlphaMin)), ac, zero);
   return true;
 }
 
@@ -609,13 +514,13 @@ template <int NC, class T>
                                                   int F) {
   using V = Lanes<T>;
   V a[NC];
-  for (int j = 0; j < NC; ++j) a[j] = load_lanes<V>(acc + Index(j) * kTilePixels);
+  for (int j = 0; j < NC; ++j) a[j] = lanes::load<V>(acc + Index(j) * kTilePixels);
   for (int q = 0; q < n; ++q) {
-    const V wq = load_lanes<V>(w + q * kTileSize);
+    const V wq = lanes::load<V>(w + q * kTileSize);
     const T* fe = feat + Index(g[q]) * F;
     for (int j = 0; j < NC; ++j) a[j] += wq * fe[j];
   }
-  for (int j = 0; j < NC; ++j) store_lanes(acc + Index(j) * kTilePixels, a[j]);
+  for (int j = 0; j < NC; ++j) lanes::store(acc + Index(j) * kTilePixels, a[j]);
 }
 
 // Forward over one tile: writes the output pixels, T_final and the last contributor (list position + 1). Each row
@@ -658,20 +563,20 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
       const std::int32_t* g = qg + r * kRowQueue;
       T* ar = acc + r * kTileSize;
       {  // RGB and depth: 4 values per Gaussian in `colours`, channels 0, 1, 2 and D − 1
-        V a0 = load_lanes<V>(ar), a1 = load_lanes<V>(ar + kTilePixels), a2 = load_lanes<V>(ar + 2 * kTilePixels);
-        V a3 = load_lanes<V>(ar + Index(D - 1) * kTilePixels);
+        V a0 = lanes::load<V>(ar), a1 = lanes::load<V>(ar + kTilePixels), a2 = lanes::load<V>(ar + 2 * kTilePixels);
+        V a3 = lanes::load<V>(ar + Index(D - 1) * kTilePixels);
         for (int q = 0; q < n; ++q) {
           const T* c = rgbz + Index(g[q]) * 4;
-          const V wq = load_lanes<V>(w + q * kTileSize);
+          const V wq = lanes::load<V>(w + q * kTileSize);
           a0 += wq * c[0];
           a1 += wq * c[1];
           a2 += wq * c[2];
           a3 += wq * c[3];
         }
-        store_lanes(ar, a0);
-        store_lanes(ar + kTilePixels, a1);
-        store_lanes(ar + 2 * kTilePixels, a2);
-        store_lanes(ar + Index(D - 1) * kTilePixels, a3);
+        lanes::store(ar, a0);
+        lanes::store(ar + kTilePixels, a1);
+        lanes::store(ar + 2 * kTilePixels, a2);
+        lanes::store(ar + Index(D - 1) * kTilePixels, a3);
       }
       for (int c0 = 0; c0 < f.F; c0 += 8) {  // the features, 8 channels at a time
         T* a = ar + Index(3 + c0) * kTilePixels;
@@ -725,27 +630,27 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
       const M live = (al != T(0)) & ~dn;
       const M stop = live & (nt <= tmin);  // this splat is not added; the pixel is done
       const M blend = live & ~stop;
-      const V w = blend ? al * t : zero;
-      store_rows<kPair>(Tc + at, blend ? nt : t);
-      store_rows<kPair>(lastk + at, blend ? kval : load_rows<kPair, M>(lastk + at));
+      const V w = lanes::select(blend, al * t, zero);
+      store_rows<kPair>(Tc + at, lanes::select(blend, nt, t));
+      store_rows<kPair>(lastk + at, lanes::select(blend, kval, load_rows<kPair, M>(lastk + at)));
       store_rows<kPair>(done + at, dn | stop);
       nblend -= blend;
       nstop -= stop;
       stopped |= stop;
-      if (!any_lane(blend)) return;
+      if (!lanes::any(blend)) return;
       // Queue w for its row(s); w is 0 outside `blend`, so a drained entry adds exactly 0 there (colours are
       // finite). Paired: lanes 0..7 go to columns s..s+7 of row r, lanes 8..15 to those of row r + 1.
       const int r = y - oy;
       bool full_queue = false;
       auto push = [&](int row, const V& wrow) {
-        store_lanes(qw + (row * kRowQueue + qn[row]) * kTileSize, wrow);
+        lanes::store(qw + (row * kRowQueue + qn[row]) * kTileSize, wrow);
         qg[row * kRowQueue + qn[row]] = g;
         full_queue |= ++qn[row] == kRowQueue;
       };
       if constexpr (!kPair) {
         push(r, w);
       } else {
-        using H = typename HalfOf<V>::type;
+        using H = lanes::HalfOf<V>;
         V lo = zero, hi = zero;
         std::memcpy(reinterpret_cast<T*>(&lo) + B.s, &w, sizeof(H));
         std::memcpy(reinterpret_cast<T*>(&hi) + B.s, reinterpret_cast<const T*>(&w) + kTileSize / 2, sizeof(H));
@@ -761,25 +666,25 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
       for (; y < yb; y += 2) step.template operator()<true>(pair, y);
     }
     for (; y <= yb; ++y) step.template operator()<false>(full, y);
-    if (any_lane(stopped) && int(sum_lanes(nstop)) >= npix) break;
+    if (lanes::any(stopped) && int(lanes::sum(nstop)) >= npix) break;
   }
   drain();
   for (int y = 0; y < th; ++y) {
     const Index pix0 = Index(oy + y) * cam.width + ox;
     // A full row: channel vectors transposed in blocks of 16 into pixel-major runs. Output channel c of the row.
     auto channel = [&](int c, const V& tf) {
-      const V a = c < D ? load_lanes<V>(acc + Index(c) * kTilePixels + y * kTileSize) : zero;
+      const V a = c < D ? lanes::load<V>(acc + Index(c) * kTilePixels + y * kTileSize) : zero;
       return c < 3 ? a + tf * bg[c] : c == D ? T(1) - tf : a;
     };
     if (tw == kTileSize && C >= kTileSize) {  // whole blocks straight into the output, the rest per pixel
-      const V tf = load_lanes<V>(Tc + y * kTileSize);
+      const V tf = lanes::load<V>(Tc + y * kTileSize);
       T* o = out + pix0 * C;
       const int full = C / kTileSize;
       for (int blk = 0; blk < full; ++blk) {
         V m[kTileSize];
         for (int q = 0; q < kTileSize; ++q) m[q] = channel(blk * kTileSize + q, tf);
-        transpose16(m);
-        for (int x = 0; x < kTileSize; ++x) store_lanes(o + x * C + blk * kTileSize, m[x]);
+        lanes::transpose(m);
+        for (int x = 0; x < kTileSize; ++x) lanes::store(o + x * C + blk * kTileSize, m[x]);
       }
       for (int c = full * kTileSize; c < C; ++c) {
         const V v = channel(c, tf);
@@ -790,14 +695,14 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
       continue;
     }
     if (tw == kTileSize) {  // fewer than 16 channels: one block through rowbuf
-      const V tf = load_lanes<V>(Tc + y * kTileSize);
+      const V tf = lanes::load<V>(Tc + y * kTileSize);
       // The last block writes 16 values per pixel, past the pixel's C into the next one's first channels, so it
       // goes first and the others overwrite those (rowbuf has 16 values of slack for the last pixel).
       for (int blk = (C - 1) / kTileSize; blk >= 0; --blk) {
         V m[kTileSize];
         for (int q = 0; q < kTileSize; ++q) m[q] = channel(blk * kTileSize + q, tf);
-        transpose16(m);
-        for (int x = 0; x < kTileSize; ++x) store_lanes(rowbuf + x * C + blk * kTileSize, m[x]);
+        lanes::transpose(m);
+        for (int x = 0; x < kTileSize; ++x) lanes::store(rowbuf + x * C + blk * kTileSize, m[x]);
       }
       std::memcpy(out + pix0 * C, rowbuf, sizeof(T) * kTileSize * std::size_t(C));
       std::memcpy(T_final + pix0, Tc + y * kTileSize, sizeof(T) * kTileSize);
@@ -815,7 +720,7 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
       last[pix] = std::int32_t(lastk[lp]);
     }
   }
-  return std::int64_t(sum_lanes(nblend));
+  return std::int64_t(lanes::sum(nblend));
 }
 
 // Σ_c G_c c_gc per lane of a row step (G at `at`, [D, 256] channel-major), in four running sums (one chain of D
@@ -824,13 +729,13 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, con
 template <bool kPair, class T>
 [[gnu::always_inline]] inline Lanes<T> dot_channels(const Frame<T>& f, std::int32_t g, const T* G, int at) {
   using V = Lanes<T>;
-  using W = std::conditional_t<kPair, typename HalfOf<V>::type, V>;
+  using W = std::conditional_t<kPair, lanes::HalfOf<V>, V>;
   constexpr int kRows = kPair ? 2 : 1;
   W acc[kRows][4] = {};
   const T* Gat = G + at;
   auto add = [&](int j, Index c, T cv) {
-    acc[0][j] += load_lanes<W>(Gat + c * kTilePixels) * cv;
-    if constexpr (kPair) acc[1][j] += load_lanes<W>(Gat + c * kTilePixels + kTileSize) * cv;
+    acc[0][j] += lanes::load<W>(Gat + c * kTilePixels) * cv;
+    if constexpr (kPair) acc[1][j] += lanes::load<W>(Gat + c * kTilePixels + kTileSize) * cv;
   };
   const T* cz = f.colours.data() + Index(g) * 4;
   add(0, 0, cz[0]);
@@ -847,7 +752,7 @@ template <bool kPair, class T>
     return s0;
   } else {
     const W s1 = (acc[1][0] + acc[1][1]) + (acc[1][2] + acc[1][3]);
-    return __builtin_shufflevector(s0, s1, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    return lanes::concat(s0, s1);
   }
 }
 
@@ -887,12 +792,12 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
   for (int y = 0; y < th; ++y) {
     const Index pix0 = Index(oy + y) * cam.width + ox;
     if (tw == kTileSize) {  // a full row: pixel-major runs transposed in blocks of 16 into channel vectors
-      const V tf = load_lanes<V>(T_final + pix0);
+      const V tf = lanes::load<V>(T_final + pix0);
       V gb = zero;  // Σ_c G_c bg_c
       auto take = [&](int c, const V& v) {
-        if (c < D) store_lanes(G + Index(c) * kTilePixels + y * kTileSize, v);
+        if (c < D) lanes::store(G + Index(c) * kTilePixels + y * kTileSize, v);
         if (c < 3) gb += v * bg[c];
-        if (c == D) store_lanes(gbg + y * kTileSize, (v - gb) * tf);
+        if (c == D) lanes::store(gbg + y * kTileSize, (v - gb) * tf);
       };
       const T* src = dL_dout + pix0 * C;
       // Whole blocks straight from dL/dout; fewer than 16 channels go through rowbuf (16 values of slack for the
@@ -904,16 +809,16 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
       }
       for (int blk = 0; blk < full; ++blk) {
         V m[kTileSize];
-        for (int x = 0; x < kTileSize; ++x) m[x] = load_lanes<V>(src + x * C + blk * kTileSize);
-        transpose16(m);
+        for (int x = 0; x < kTileSize; ++x) m[x] = lanes::load<V>(src + x * C + blk * kTileSize);
+        lanes::transpose(m);
         for (int q = 0; q < kTileSize && blk * kTileSize + q < C; ++q) take(blk * kTileSize + q, m[q]);
       }
       for (int c = full * kTileSize; c < C; ++c) {
-        V v;
+        T v[kTileSize];
         for (int x = 0; x < kTileSize; ++x) v[x] = src[x * C + c];
-        take(c, v);
+        take(c, lanes::load<V>(v));
       }
-      store_lanes(Tc + y * kTileSize, tf);
+      lanes::store(Tc + y * kTileSize, tf);
       for (int x = 0; x < kTileSize; ++x) {
         lastk[y * kTileSize + x] = Int(last[pix0 + x]);
         max_last = std::max(max_last, last[pix0 + x]);
@@ -946,7 +851,7 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
     V gmx = zero, gmy = zero, gca = zero, gcb = zero, gcc = zero, gop = zero;
     // The steps' weights, for dcol after the loop: G is fixed, so dcol_c = Σ_steps Σ_lanes w ⊙ G_c needs no
     // running sums in memory. Paired steps come first (at most 8), then full ones (at most 16).
-    using H = typename HalfOf<V>::type;
+    using H = lanes::HalfOf<V>;
     alignas(64) V ws[kTileSize];                   // full steps
     alignas(64) H wlo[kTileSize], whi[kTileSize];  // paired steps: row r and row r + 1
     int ats[kTileSize];
@@ -958,14 +863,14 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
       const V dy = rdy.lanes();
       const int at = (y - oy) * kTileSize + B.s;
       const M act = (al != T(0)) & (load_rows<kPair, M>(lastk + at) > kk);
-      if (!any_lane(act)) return;  // nothing of this step is blended behind this splat
+      if (!lanes::any(act)) return;  // nothing of this step is blended behind this splat
       const V ra = T(1) / (T(1) - al);
       const V t = load_rows<kPair, V>(Tc + at);
       const V Ti = t * ra;
-      const V w = act ? al * Ti : zero;
+      const V w = lanes::select(act, al * Ti, zero);
       if constexpr (kPair) {
-        wlo[nsteps] = __builtin_shufflevector(w, w, 0, 1, 2, 3, 4, 5, 6, 7);
-        whi[nsteps] = __builtin_shufflevector(w, w, 8, 9, 10, 11, 12, 13, 14, 15);
+        wlo[nsteps] = lanes::lower(w);
+        whi[nsteps] = lanes::upper(w);
       } else {
         ws[nsteps] = w;
       }
@@ -974,18 +879,18 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
       const V gdotc = dot_channels<kPair>(f, g, G, at);
       const V q = load_rows<kPair, V>(Q + at);
       const V dLda = load_rows<kPair, V>(gbg + at) * ra + (Ti * gdotc - q * ra);
-      store_rows<kPair>(Q + at, act ? q + w * gdotc : q);
-      store_rows<kPair>(Tc + at, act ? Ti : t);
+      store_rows<kPair>(Q + at, lanes::select(act, q + w * gdotc, q));
+      store_rows<kPair>(Tc + at, lanes::select(act, Ti, t));
       if (detach) return;
       const M geo = act & (P.op * vis < amax);  // the 0.99 clamp has zero gradient
       const V dx = B.dx;
       const V dsig = -dLda * al;
-      gop = geo ? gop + dLda * vis : gop;
-      gmx = geo ? gmx + dsig * (P.ca * dx + P.cb * dy) : gmx;
-      gmy = geo ? gmy + dsig * (P.cb * dx + P.cc * dy) : gmy;
-      gca = geo ? gca + T(0.5) * dsig * dx * dx : gca;
-      gcb = geo ? gcb + dsig * dx * dy : gcb;  // b is one scalar: dσ/db = dx·dy
-      gcc = geo ? gcc + T(0.5) * dsig * dy * dy : gcc;
+      gop = lanes::select(geo, gop + dLda * vis, gop);
+      gmx = lanes::select(geo, gmx + dsig * (P.ca * dx + P.cb * dy), gmx);
+      gmy = lanes::select(geo, gmy + dsig * (P.cb * dx + P.cc * dy), gmy);
+      gca = lanes::select(geo, gca + T(0.5) * dsig * dx * dx, gca);
+      gcb = lanes::select(geo, gcb + dsig * dx * dy, gcb);  // b is one scalar: dσ/db = dx·dy
+      gcc = lanes::select(geo, gcc + T(0.5) * dsig * dy * dy, gcc);
     };
     const BoxLanes<T> full = box_lanes<T, false>(P, xa, lo, hi);
     int y = ya;
@@ -999,36 +904,36 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
       std::fill(sl, sl + SW, T(0));
       continue;
     }
-    sl[0] = sum_lanes(gmx);
-    sl[1] = sum_lanes(gmy);
-    sl[2] = sum_lanes(gca);
-    sl[3] = sum_lanes(gcb);
-    sl[4] = sum_lanes(gcc);
-    sl[5] = sum_lanes(gop);
+    sl[0] = lanes::sum(gmx);
+    sl[1] = lanes::sum(gmy);
+    sl[2] = lanes::sum(gca);
+    sl[3] = lanes::sum(gcb);
+    sl[4] = lanes::sum(gcc);
+    sl[5] = lanes::sum(gop);
     // dcol: per lane over the steps in order (w is 0 outside `act`), then over the lanes as sum_lanes does; in
     // blocks of 16 channels the 16 lane sums are one transpose and four levels of vector adds.
     auto dcol = [&](int c) {  // paired steps on their two half rows (no shuffle per step), joined once
       const T* Gc = G + Index(c) * kTilePixels;
       H lo{}, hi{};
       for (int q = 0; q < npaired; ++q) {
-        lo += wlo[q] * load_lanes<H>(Gc + ats[q]);
-        hi += whi[q] * load_lanes<H>(Gc + ats[q] + kTileSize);
+        lo += wlo[q] * lanes::load<H>(Gc + ats[q]);
+        hi += whi[q] * lanes::load<H>(Gc + ats[q] + kTileSize);
       }
-      V d = __builtin_shufflevector(lo, hi, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-      for (int q = npaired; q < nsteps; ++q) d += ws[q] * load_lanes<V>(Gc + ats[q]);
+      V d = lanes::concat(lo, hi);
+      for (int q = npaired; q < nsteps; ++q) d += ws[q] * lanes::load<V>(Gc + ats[q]);
       return d;
     };
     int c = 0;
     for (; c + kTileSize <= D; c += kTileSize) {
       V m[kTileSize];
       for (int j = 0; j < kTileSize; ++j) m[j] = dcol(c + j);
-      transpose16(m);  // m[l] = lane l of the 16 channels
+      lanes::transpose(m);  // m[l] = lane l of the 16 channels
       for (int j = 0; j < 8; ++j) m[j] += m[j + 8];
       for (int j = 0; j < 4; ++j) m[j] += m[j + 4];
       for (int j = 0; j < 2; ++j) m[j] += m[j + 2];
-      store_lanes(sl + kSlotGeom + c, V(m[0] + m[1]));
+      lanes::store(sl + kSlotGeom + c, V(m[0] + m[1]));
     }
-    for (; c < D; ++c) sl[kSlotGeom + c] = sum_lanes(dcol(c));
+    for (; c < D; ++c) sl[kSlotGeom + c] = lanes::sum(dcol(c));
   }
 }
 
