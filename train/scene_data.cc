@@ -68,6 +68,29 @@ std::vector<fusion::ViewInput> view_inputs(const SceneSample& s, const scene::Sc
 
 namespace {
 
+// The named backbone channels as the columns of a [feature pixels, channels] matrix (0 × 0 for no names).
+fusion::RowMatrixXf channel_columns(const scene::BundleView& bv, const std::vector<std::string>& names,
+                                    const std::string& where) {
+  const std::size_t n = names.empty() ? 0 : std::size_t(bv.backbone.width) * std::size_t(bv.backbone.height);
+  fusion::RowMatrixXf m(Eigen::Index(n), Eigen::Index(names.size()));
+  for (std::size_t c = 0; c < names.size(); ++c) {
+    const std::vector<float>& ch = bv.backbone.channel(names[c], where);
+    for (std::size_t q = 0; q < n; ++q) m(Eigen::Index(q), Eigen::Index(c)) = ch[q];
+  }
+  return m;
+}
+
+// An optional channel group of fixed width (`group` = "orient." …): empty when the bundle has none, an error naming
+// the file and what was expected when it has another number of channels.
+fusion::RowMatrixXf fixed_group(const scene::BundleView& bv, const std::string& group, std::size_t width,
+                                const std::string& expected, const std::string& where) {
+  const std::vector<std::string> names = bv.backbone.group(group);
+  if (!names.empty() && names.size() != width)
+    throw std::runtime_error(where + ": " + std::to_string(names.size()) + " " + group + "NNN channels; expected " +
+                             std::to_string(width) + " (" + expected + ")");
+  return channel_columns(bv, names, where);
+}
+
 // One view of a bundle as the stages read it (images as floats, masks, feature groups).
 ViewData view_data(const scene::BundleView& bv, const geom::Camera& cam, const std::string& where,
                    const DataOptions& data) {
@@ -93,12 +116,7 @@ ViewData view_data(const scene::BundleView& bv, const geom::Camera& cam, const s
   vd.feature_width = bv.backbone.width;
   vd.feature_height = bv.backbone.height;
   vd.depth = bv.backbone.channel("Z", where);
-  const std::size_t n = std::size_t(vd.feature_width) * std::size_t(vd.feature_height);
-  vd.geo.resize(Eigen::Index(n), Eigen::Index(geo.size()));
-  for (std::size_t c = 0; c < geo.size(); ++c) {
-    const std::vector<float>& ch = bv.backbone.channel(geo[c], where);
-    for (std::size_t q = 0; q < n; ++q) vd.geo(Eigen::Index(q), Eigen::Index(c)) = ch[q];
-  }
+  vd.geo = channel_columns(bv, geo, where);
   // Pixels whose feature pixel is not lifted (low confidence: the sky) cannot be explained by any token.
   const std::vector<float>& conf = bv.backbone.channel("conf", where);
   vd.valid = ad::Tensorf(ad::Shape{ad::Index(W) * H, 1});
@@ -114,35 +132,10 @@ ViewData view_data(const scene::BundleView& bv, const geom::Camera& cam, const s
     }
   }
   vd.valid_fraction = nvalid / (double(W) * H);
-  for (const char* group : {"pose.", "app."}) {
-    const std::vector<std::string> names = bv.backbone.group(group);
-    fusion::RowMatrixXf m(Eigen::Index(names.empty() ? 0 : n), Eigen::Index(names.size()));
-    for (std::size_t c = 0; c < names.size(); ++c) {
-      const std::vector<float>& ch = bv.backbone.channel(names[c], where);
-      for (std::size_t q = 0; q < n; ++q) m(Eigen::Index(q), Eigen::Index(c)) = ch[q];
-    }
-    (group[0] == 'p' ? vd.pose : vd.app) = std::move(m);
-  }
-  if (const std::vector<std::string> names = bv.backbone.group("orient."); !names.empty()) {
-    if (names.size() != 6)
-      throw std::runtime_error(where + ": " + std::to_string(names.size()) +
-                               " orient.NNN channels; expected 6 (a 6D rotation, orient.000..005)");
-    vd.orient.resize(Eigen::Index(n), 6);
-    for (std::size_t c = 0; c < 6; ++c) {
-      const std::vector<float>& ch = bv.backbone.channel(names[c], where);
-      for (std::size_t q = 0; q < n; ++q) vd.orient(Eigen::Index(q), Eigen::Index(c)) = ch[q];
-    }
-  }
-  if (const std::vector<std::string> names = bv.backbone.group("centre."); !names.empty()) {
-    if (names.size() != 3)
-      throw std::runtime_error(where + ": " + std::to_string(names.size()) +
-                               " centre.NNN channels; expected 3 (u / W, v / H, support: centre.000..002)");
-    vd.centre.resize(Eigen::Index(n), 3);
-    for (std::size_t c = 0; c < 3; ++c) {
-      const std::vector<float>& ch = bv.backbone.channel(names[c], where);
-      for (std::size_t q = 0; q < n; ++q) vd.centre(Eigen::Index(q), Eigen::Index(c)) = ch[q];
-    }
-  }
+  vd.pose = channel_columns(bv, bv.backbone.group("pose."), where);
+  vd.app = channel_columns(bv, bv.backbone.group("app."), where);
+  vd.orient = fixed_group(bv, "orient.", 6, "a 6D rotation, orient.000..005", where);
+  vd.centre = fixed_group(bv, "centre.", 3, "u / W, v / H, support: centre.000..002", where);
   return vd;
 }
 

@@ -172,29 +172,32 @@ Stage3Scene make_stage3_scene(const Stage3Options& o, const Stage2Options& o2, S
     }
     s.ft = std::move(w);
   }
-  if (o.smpl_head.root_from_maps) {  // each token's orientation from the orient.* maps of its visible views
+  // The views with one of the optional map groups, each an error naming its file when it lacks them.
+  auto map_views = [&](fusion::RowMatrixXf ViewData::*maps, const std::string& needs) {
     std::vector<fusion::RotationView> views;
     for (const ViewData& v : c.s1.sample.views) {
-      if (v.orient.rows() == 0)
-        throw std::runtime_error(s.dir + "/views/" + v.camera.name +
-                                 "/backbone.exr: smpl_head.root_from_maps needs the channels orient.000..005 "
-                                 "(a single-view regressor's root orientation; mvhr synth: orient_maps)");
-      views.push_back({v.camera, v.feature_width, v.feature_height, &v.orient});
+      if ((v.*maps).rows() == 0)
+        throw std::runtime_error(s.dir + "/views/" + v.camera.name + "/backbone.exr: " + needs);
+      views.push_back({v.camera, v.feature_width, v.feature_height, &(v.*maps)});
     }
-    const fusion::RowMatrixXf r = fusion::mean_sampled_rotations(c.samples, views, s.ft.shape()[0]);
+    return views;
+  };
+  if (o.smpl_head.root_from_maps) {  // each token's orientation from the orient.* maps of its visible views
+    const fusion::RowMatrixXf r = fusion::mean_sampled_rotations(
+        c.samples,
+        map_views(&ViewData::orient,
+                  "smpl_head.root_from_maps needs the channels orient.000..005 (a single-view "
+                  "regressor's root orientation; mvhr synth: orient_maps)"),
+        s.ft.shape()[0]);
     s.orient = Tensorf(ad::Shape{r.rows(), 9}, std::span<const float>(r.data(), std::size_t(r.size())));
   }
-  if (o.smpl_head.centre_from_maps) {  // the 2D body centres the centre.* maps give at each token's visible views
-    std::vector<fusion::RotationView> views;
-    for (const ViewData& v : c.s1.sample.views) {
-      if (v.centre.rows() == 0)
-        throw std::runtime_error(s.dir + "/views/" + v.camera.name +
-                                 "/backbone.exr: smpl_head.centre_from_maps needs the channels centre.000..002 "
-                                 "(a single-view regressor's 2D body centres; mvhr synth: centre_maps)");
-      views.push_back({v.camera, v.feature_width, v.feature_height, &v.centre});
-    }
-    s.centres = fusion::sampled_centres(c.samples, views, s.ft.shape()[0]);
-  }
+  if (o.smpl_head.centre_from_maps)  // the 2D body centres the centre.* maps give at each token's visible views
+    s.centres = fusion::sampled_centres(
+        c.samples,
+        map_views(&ViewData::centre,
+                  "smpl_head.centre_from_maps needs the channels centre.000..002 (a single-view "
+                  "regressor's 2D body centres; mvhr synth: centre_maps)"),
+        s.ft.shape()[0]);
   s.p = c.s1.p;
   s.h = Tensorf(ad::Shape{F.g.human.shape()[0], 1});
   for (Index t = 0; t < s.h.numel(); ++t) s.h[t] = F.g.human.value()[t];

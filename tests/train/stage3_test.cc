@@ -491,6 +491,17 @@ TEST(Stage3, CentreFromMapsAndUprightRootsStartAtTheirMeasurements) {
     EXPECT_THAT(e.what(), HasSubstr(view0));
     EXPECT_THAT(e.what(), HasSubstr("centre.000..002"));
   }
+  // Two of the three channels: an error naming the file, the count and what was expected.
+  bb = scene::read_exr(dirs[0] + "/views/" + scene::read_bundle(bare).views[0].name + "/backbone.exr");
+  bb.channels.erase("centre.002");
+  scene::write_exr(view0, bb);
+  try {
+    run_inference(o, out + "/centred/checkpoint.ckpt", {bare}, out + "/pred_short");
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr(view0));
+    EXPECT_THAT(e.what(), HasSubstr("2 centre.NNN channels; expected 3"));
+  }
   Stage3Options bad = o;
   bad.name = "bad";
   bad.smpl_head.root_from_maps = false;
