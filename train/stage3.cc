@@ -260,7 +260,7 @@ Stage3Scene make_training_scene(const Stage3Options& o, const Stage2Options& o2,
   const auto gt_cameras = x.gt_cameras;
   const auto frame = x.frame;
   Stage3Scene s = make_stage3_scene(o, o2, std::move(c), m, tape);
-  attach_ground_truth(s, persons, keypoints, gt_cameras, frame);
+  attach_ground_truth(s, persons, keypoints, gt_cameras, o.loss.align_by_cameras ? std::nullopt : frame);
   return s;
 }
 
@@ -1257,7 +1257,8 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
     write_inferred(pred_dir + "/" + r.scene.name, r, bundle, body_data);
     timings.push_back(r.timing);
     Stage3Scene& s = r.scene;
-    attach_ground_truth(s, bundle.persons, bundle.keypoints2d, bundle.gt_cameras, bundle.frame);
+    attach_ground_truth(s, bundle.persons, bundle.keypoints2d, bundle.gt_cameras,
+                        o.loss.align_by_cameras ? std::nullopt : bundle.frame);
     std::vector<geom::Camera> est;
     for (const ViewData& v : s.views) est.push_back(v.camera);
     // The backbone's cameras as they came (before fusion.registration and test-time refinement; view 0, the

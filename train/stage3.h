@@ -31,6 +31,9 @@ struct Stage3LossOptions {
   double seg_radius = 0.02;       // radius of the vertex Gaussians (m)
   double lambda_rgb = 1.0;        // photometric term when camera corrections train
   double lambda_betas = 1e-3;
+  // The 3D targets in the estimated frame by the camera alignment (the Sim(3) the CA metrics use) even where
+  // gt/frame.json gives the exact frame: the frame the cameras imply, which is where CA scores the joints.
+  bool align_by_cameras = false;
   template <class V>
   void visit(V& v) {
     v("lambda_j2d", lambda_j2d, "weight of the 2D keypoint term", NonNegative{});
@@ -51,6 +54,9 @@ struct Stage3LossOptions {
     v("seg_radius", seg_radius, "radius of the splatted vertex Gaussians (m)", Positive{});
     v("lambda_rgb", lambda_rgb, "photometric weight when camera corrections train", NonNegative{});
     v("lambda_betas", lambda_betas, "weight of mean β²", NonNegative{});
+    v("align_by_cameras", align_by_cameras,
+      "map the ground truth into the estimated frame by the camera alignment (as CA-MPJPE does) even where "
+      "gt/frame.json gives the exact frame");
   }
 };
 

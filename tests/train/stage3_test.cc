@@ -118,6 +118,27 @@ Stage3Options tiny_options(const std::string& out, const std::string& name) {
   return o;
 }
 
+// Inference of `o` from `checkpoint` on the bundle `scene` fails with a std::runtime_error naming every one of
+// `parts`.
+void expect_inference_error(const Stage3Options& o, const std::string& checkpoint, const std::string& scene,
+                            const std::string& pred, std::initializer_list<std::string> parts) {
+  try {
+    run_inference(o, checkpoint, {scene}, pred);
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    for (const std::string& part : parts) EXPECT_THAT(e.what(), HasSubstr(part));
+  }
+}
+
+// tiny_options for runs that look at the untrained start: one step at lr ≈ 0, no camera refinement.
+Stage3Options untrained_options(const std::string& out, const std::string& name) {
+  Stage3Options o = tiny_options(out, name);
+  o.refine.train = o.refine.test_time = false;
+  o.train.steps = 1;
+  o.train.lr = 1e-12;
+  return o;
+}
+
 // Inference from the run's checkpoint (written under infer_dir) gives the persons the run itself predicted (its
 // predictions.json files), joint for joint; with `cameras`, the same cameras too.
 void expect_same_persons(const std::vector<std::string>& run_predictions, const std::string& infer_dir, bool cameras) {
@@ -344,6 +365,28 @@ double median_root_error_deg(const std::string& run, const std::string& data) {
   return angles[angles.size() / 2];
 }
 
+// The j3d term of a run's first logged step (log_every = 1).
+double first_j3d(const std::string& run) {
+  const std::string log = read_file(run + "/log.jsonl");
+  return nlohmann::json::parse(log.substr(0, log.find('\n'))).at("j3d").get<double>();
+}
+
+// loss.align_by_cameras: the 3D targets go into the estimated frame by the camera alignment instead of
+// gt/frame.json. On the fixture's noisy cameras the two frames differ, so the first step's j3d term differs (the
+// same scenes, untrained); with exact cameras they agree (CentreFromMapsAndUprightRootsStartAtTheirMeasurements).
+TEST(Stage3, AlignByCamerasMovesTheTargetsWhereTheCamerasAreOff) {
+  const std::string out = tmp("align_by_cameras");
+  fs::remove_all(out);
+  Stage3Options o = untrained_options(out, "frame");
+  run_stage3(o, to_yaml(o), false);
+  Stage3Options a = o;
+  a.name = "cameras";
+  a.loss.align_by_cameras = true;
+  run_stage3(a, to_yaml(a), false);
+  const double by_frame = first_j3d(out + "/frame"), by_cameras = first_j3d(out + "/cameras");
+  EXPECT_GT(std::abs(by_cameras - by_frame), 1e-3 * by_frame) << by_frame << " " << by_cameras;
+}
+
 // smpl_head.root_from_maps: before any training (lr ≈ 0) each person's root is its measurement from the orient
 // maps (0.15 rad per axis and view, averaged over the visible views) — far closer to the truth than the training
 // bodies' mean orientation the root otherwise starts at; inference from the checkpoint gives the run's
@@ -351,10 +394,7 @@ double median_root_error_deg(const std::string& run, const std::string& data) {
 TEST(Stage3, RootFromMapsStartsAtTheMeasuredOrientation) {
   const std::string out = tmp("root_maps");
   fs::remove_all(out);
-  Stage3Options o = tiny_options(out, "maps");
-  o.refine.train = o.refine.test_time = false;
-  o.train.steps = 1;
-  o.train.lr = 1e-12;
+  Stage3Options o = untrained_options(out, "maps");
   o.smpl_head.root_from_maps = true;
   run_stage3(o, to_yaml(o), false);
   Stage3Options plain = o;
@@ -376,13 +416,7 @@ TEST(Stage3, RootFromMapsStartsAtTheMeasuredOrientation) {
   scene::FloatImage bb = scene::read_exr(view0);
   std::erase_if(bb.channels, [](const auto& kv) { return kv.first.starts_with("orient."); });
   scene::write_exr(view0, bb);
-  try {
-    run_inference(o, out + "/maps/checkpoint.ckpt", {bare}, out + "/pred_bare");
-    ADD_FAILURE() << "expected an error";
-  } catch (const std::runtime_error& e) {
-    EXPECT_THAT(e.what(), HasSubstr(view0));
-    EXPECT_THAT(e.what(), HasSubstr("orient.000..005"));
-  }
+  expect_inference_error(o, out + "/maps/checkpoint.ckpt", bare, out + "/pred_bare", {view0, "orient.000..005"});
 }
 
 // Per person pooled over the 3D labels (baselines/gt_labels) of a run's evaluated scenes, in the true world: the
@@ -454,12 +488,9 @@ TEST(Stage3, CentreFromMapsAndUprightRootsStartAtTheirMeasurements) {
     smpl::write_smpl_model(data + "/test_body.npz", body, false);
     scene::generate_dataset(so, body, data, "test", "h");
   }
-  Stage3Options o = tiny_options(out, "centred");
+  Stage3Options o = untrained_options(out, "centred");
   o.data.dir = data;
-  o.refine.train = o.refine.test_time = false;
   o.eval_split = "train";  // more persons
-  o.train.steps = 1;
-  o.train.lr = 1e-12;
   o.smpl_head.root_from_maps = true;
   o.smpl_head.centre_from_maps = o.smpl_head.upright_roots = true;
   run_stage3(o, to_yaml(o), false);
@@ -467,6 +498,11 @@ TEST(Stage3, CentreFromMapsAndUprightRootsStartAtTheirMeasurements) {
   plain.name = "plain";
   plain.smpl_head.centre_from_maps = plain.smpl_head.upright_roots = false;
   run_stage3(plain, to_yaml(plain), false);
+  Stage3Options aligned = o;  // exact cameras: the camera alignment is the exact frame, so the targets agree
+  aligned.name = "aligned";
+  aligned.loss.align_by_cameras = true;
+  run_stage3(aligned, to_yaml(aligned), false);
+  EXPECT_NEAR(first_j3d(out + "/aligned"), first_j3d(out + "/centred"), 1e-4 * first_j3d(out + "/centred"));
   const PelvisAndTilt with = median_pelvis_and_tilt(out + "/centred", data);
   const PelvisAndTilt without = median_pelvis_and_tilt(out + "/plain", data);
   ASSERT_GE(with.persons, 3);
@@ -484,24 +520,13 @@ TEST(Stage3, CentreFromMapsAndUprightRootsStartAtTheirMeasurements) {
   scene::FloatImage bb = scene::read_exr(view0);
   std::erase_if(bb.channels, [](const auto& kv) { return kv.first.starts_with("centre."); });
   scene::write_exr(view0, bb);
-  try {
-    run_inference(o, out + "/centred/checkpoint.ckpt", {bare}, out + "/pred_bare");
-    ADD_FAILURE() << "expected an error";
-  } catch (const std::runtime_error& e) {
-    EXPECT_THAT(e.what(), HasSubstr(view0));
-    EXPECT_THAT(e.what(), HasSubstr("centre.000..002"));
-  }
+  expect_inference_error(o, out + "/centred/checkpoint.ckpt", bare, out + "/pred_bare", {view0, "centre.000..002"});
   // Two of the three channels: an error naming the file, the count and what was expected.
   bb = scene::read_exr(dirs[0] + "/views/" + scene::read_bundle(bare).views[0].name + "/backbone.exr");
   bb.channels.erase("centre.002");
   scene::write_exr(view0, bb);
-  try {
-    run_inference(o, out + "/centred/checkpoint.ckpt", {bare}, out + "/pred_short");
-    ADD_FAILURE() << "expected an error";
-  } catch (const std::runtime_error& e) {
-    EXPECT_THAT(e.what(), HasSubstr(view0));
-    EXPECT_THAT(e.what(), HasSubstr("2 centre.NNN channels; expected 3"));
-  }
+  expect_inference_error(o, out + "/centred/checkpoint.ckpt", bare, out + "/pred_short",
+                         {view0, "2 centre.NNN channels; expected 3"});
   Stage3Options bad = o;
   bad.name = "bad";
   bad.smpl_head.root_from_maps = false;
