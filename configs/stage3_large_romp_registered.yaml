@@ -1,0 +1,64 @@
+# configs/stage3_large_romp.yaml with the views registered before fusion (fusion.registration, at training and
+# test time) and each person's pelvis taken from the simulated regressor's body-centre maps triangulated over the
+# registered cameras (smpl_head.centre_from_maps). The set needs the centre maps:
+#   build/mvhr synth --config configs/synth/large_romp.yaml --out data/large_romp_c synth.centre_maps=true
+# (its other channels are those of data/large_romp). Test CA / GA / PA 96.3 / 68.6 / 49.1 mm against the
+# triangulation's 77.0 / 72.6 / 69.8 over the same cameras; AE 1.31 -> 0.54 deg, s-TE 0.052 -> 0.025
+# (docs/training.md, "The body is better than the triangulation's, its place is not"). Registration costs about
+# 0.3 s per scene at test time; the run took 33 min at two threads beside another job. Keys: mvhr config --schema
+# stage3.
+stage: 3
+name: stage3_large_romp_registered
+init_from: runs/stage2_romp/checkpoint.ckpt
+data:
+  dir: data/large_romp_c
+fusion:
+  registration:
+    enabled: true       # the views registered before lifting (docs/training.md, "Registering the views")
+  sigma: 0.02
+  min_weight: 0.3
+head:
+  hidden: [64, 64]
+sampling:
+  epsilon: 0.1
+  tau_h: 0.5
+cluster:                # chosen on the val split (docs/training.md): fewer split persons, fewer missed ones
+  link_radius: 0.12
+  merge_radius: 0.1
+  min_weight: 0.5       # with the 2D-mask instance maps: missed persons 0.51 -> 0.16 per scene, CA 137 -> 126 mm
+pooling:
+  hidden: [64]
+  token_dim: 64
+  gamma: 1.0
+  s_min: 1.0
+  position_scale: 5.0   # p − c in about metres at the default camera distances
+  sampled_maps: true    # the pose / appearance / geometry samples themselves, not only what stage 2 kept of them
+  moments: true         # feature ⊗ offset: where each feature lies on the body (facing, left and right)
+smpl_head:
+  hidden: [128, 128]
+  root_from_maps: true  # the root relative to the orient.* maps' measurement (facing 37 -> 4 degrees)
+  centre_from_maps: true  # the pelvis about the centre triangulated from the centre.* maps: 101 -> 96 mm
+  upright_roots: true   # the measured roots stood on the ground plane of the non-human tokens: CA 129 -> 115 mm
+loss:
+  lambda_j2d: 1.0
+  lambda_j3d: 1.0
+  lambda_j3d_local: 1.0 # the body pose learns apart from the root's errors
+  lambda_pose: 3.0      # body joint rotations vs the ground-truth body_pose: PA 73 -> 60 mm at 6000 steps
+  lambda_root: 1.0
+  lambda_seg: 0.0       # the silhouette term: 3.7 mm of CA for about 90 % of the step time (docs/training.md)
+  seg_radius: 0.02
+refine:
+  train: false
+  test_time: false
+train:
+  steps: 6000          # with root_from_maps, 12000 steps give the same (docs/training.md)
+  batch_size: 4
+  lr: 3.0e-3
+  schedule: cosine
+  warmup_steps: 50
+  seed: 0
+  threads: 2
+  checkpoint_every: 1000
+  log_every: 25
+  out_dir: runs
+eval_split: test
