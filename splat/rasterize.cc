@@ -910,7 +910,7 @@ void backward_tile(const Frame<T>& f, const CamParams& cam, int tile, const T bg
     sl[3] = lanes::sum(gcb);
     sl[4] = lanes::sum(gcc);
     sl[5] = lanes::sum(gop);
-    // dcol: per lane over the steps in order (w is 0 outside `act`), then over the lanes as sum_lanes does; in
+    // dcol: per lane over the steps in order (w is 0 outside `act`), then over the lanes as lanes::sum does; in
     // blocks of 16 channels the 16 lane sums are one transpose and four levels of vector adds.
     auto dcol = [&](int c) {  // paired steps on their two half rows (no shuffle per step), joined once
       const T* Gc = G + Index(c) * kTilePixels;

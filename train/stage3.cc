@@ -214,14 +214,16 @@ Stage3Scene make_stage3_scene(const Stage3Options& o, const Stage2Options& o2, S
   return s;
 }
 
-// What the losses and the evaluation read: ground-truth joints (true world and estimated frame), 2D keypoints.
+// What the losses and the evaluation read: ground-truth joints (true world and estimated frame), 2D keypoints. The
+// estimated frame is gt/frame.json's, or the camera alignment where that is absent or align_by_cameras asks for it.
 void attach_ground_truth(Stage3Scene& s, const std::vector<scene::GtPerson>& persons,
                          const std::map<std::string, std::map<int, std::vector<scene::Keypoint2d>>>& keypoints2d,
-                         const std::vector<geom::Camera>& gt_cameras, const std::optional<geom::Sim3>& frame) {
+                         const std::vector<geom::Camera>& gt_cameras, const std::optional<geom::Sim3>& frame,
+                         bool align_by_cameras) {
   if (persons.empty()) throw std::runtime_error(s.dir + "/gt/persons.json: stage 3 needs ground-truth persons");
   s.keypoints2d = keypoints2d;
   s.gt_cameras = gt_cameras;
-  if (frame) {
+  if (frame && !align_by_cameras) {
     s.frame = *frame;
   } else {
     std::vector<geom::Camera> est;
@@ -260,7 +262,7 @@ Stage3Scene make_training_scene(const Stage3Options& o, const Stage2Options& o2,
   const auto gt_cameras = x.gt_cameras;
   const auto frame = x.frame;
   Stage3Scene s = make_stage3_scene(o, o2, std::move(c), m, tape);
-  attach_ground_truth(s, persons, keypoints, gt_cameras, o.loss.align_by_cameras ? std::nullopt : frame);
+  attach_ground_truth(s, persons, keypoints, gt_cameras, frame, o.loss.align_by_cameras);
   return s;
 }
 
@@ -1257,8 +1259,8 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
     write_inferred(pred_dir + "/" + r.scene.name, r, bundle, body_data);
     timings.push_back(r.timing);
     Stage3Scene& s = r.scene;
-    attach_ground_truth(s, bundle.persons, bundle.keypoints2d, bundle.gt_cameras,
-                        o.loss.align_by_cameras ? std::nullopt : bundle.frame);
+    attach_ground_truth(s, bundle.persons, bundle.keypoints2d, bundle.gt_cameras, bundle.frame,
+                        o.loss.align_by_cameras);
     std::vector<geom::Camera> est;
     for (const ViewData& v : s.views) est.push_back(v.camera);
     // The backbone's cameras as they came (before fusion.registration and test-time refinement; view 0, the
