@@ -1,5 +1,6 @@
 #include "scene/bundle.h"
 
+#include <cmath>
 #include <filesystem>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -52,6 +53,61 @@ const geom::Camera* find_camera(const std::vector<geom::Camera>& cams, const std
 
 }  // namespace
 
+ViewDetections read_detections(const std::string& path) {
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(read_file(path));
+  } catch (const nlohmann::json::exception& e) {
+    throw std::runtime_error(path + ": not valid JSON (" + e.what() + ")");
+  }
+  ViewDetections d;
+  if (!j.is_object()) throw std::runtime_error(path + ": expected an object {\"joint_set\", \"persons\"}");
+  if (!j.contains("joint_set") || !j["joint_set"].is_string() || joint_set_size(j["joint_set"].get<std::string>()) == 0)
+    throw std::runtime_error(path + ": \"joint_set\": expected one of smpl24, coco17, h36m17");
+  d.joint_set = j["joint_set"].get<std::string>();
+  const std::size_t J = std::size_t(joint_set_size(d.joint_set));
+  if (!j.contains("persons") || !j["persons"].is_object())
+    throw std::runtime_error(path + ": \"persons\": expected an object of instance id -> joints");
+  for (const auto& [key, joints] : j["persons"].items()) {
+    const std::string field = "\"persons." + key + "\"";
+    std::size_t used = 0;
+    int id = 0;
+    try {
+      id = std::stoi(key, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used != key.size() || id < 1)
+      throw std::runtime_error(path + ": " + field + ": expected an instance id (an integer >= 1) as the key");
+    if (!joints.is_array() || joints.size() != J)
+      throw std::runtime_error(path + ": " + field + ": expected " + std::to_string(J) + " joints (" + d.joint_set +
+                               ")");
+    std::vector<Detection2d> v;
+    for (std::size_t k = 0; k < J; ++k) {
+      const auto& e = joints[k];
+      const bool numbers = e.is_array() && e.size() == 3 && e[0].is_number() && e[1].is_number() && e[2].is_number();
+      const Detection2d det =
+          numbers ? Detection2d{e[0].get<double>(), e[1].get<double>(), e[2].get<double>()} : Detection2d{};
+      if (!numbers || !std::isfinite(det.u) || !std::isfinite(det.v) || !(det.confidence >= 0 && det.confidence <= 1))
+        throw std::runtime_error(path + ": " + field + "[" + std::to_string(k) +
+                                 "]: expected [u, v, confidence] (finite numbers, confidence in [0, 1])");
+      v.push_back(det);
+    }
+    d.persons[id] = std::move(v);
+  }
+  return d;
+}
+
+void write_detections(const std::string& path, const ViewDetections& d) {
+  nlohmann::json persons = nlohmann::json::object();
+  for (const auto& [id, joints] : d.persons) {
+    nlohmann::json a = nlohmann::json::array();
+    for (const Detection2d& k : joints) a.push_back({k.u, k.v, k.confidence});
+    persons[std::to_string(id)] = a;
+  }
+  write_json(path, {{"joint_set", d.joint_set}, {"persons", persons}});
+}
+
 void write_bundle(const std::string& dir, const SceneBundle& b) {
   if (b.name.empty()) throw std::invalid_argument(dir + ": bundle name is empty");
   if (b.views.size() != b.cameras.size())
@@ -85,6 +141,7 @@ void write_bundle(const std::string& dir, const SceneBundle& b) {
     write_png(vd + "/image.png", bgr);
     write_exr(vd + "/backbone.exr", v.backbone);
     write_instance_map(vd + "/instances.png", v.instances);
+    if (v.detections) write_detections(vd + "/keypoints2d.json", *v.detections);
   }
   geom::write_cameras(dir + "/gt/cameras.json", b.gt_cameras);
   nlohmann::json persons = nlohmann::json::array();
@@ -206,6 +263,17 @@ std::vector<std::string> validate_bundle(const std::string& dir, const ValidateO
         problem(e.what());
       }
     }
+    if (fs::exists(vd + "/keypoints2d.json")) {  // optional: a 2D keypoint detector's output
+      try {
+        const ViewDetections d = read_detections(vd + "/keypoints2d.json");
+        for (const auto& [id, joints] : d.persons)
+          if (has_gt && !person_ids.count(id))
+            problem(vd + "/keypoints2d.json: \"persons." + std::to_string(id) + "\": instance id " +
+                    std::to_string(id) + " is not in gt/persons.json");
+      } catch (const std::exception& e) {
+        problem(e.what());
+      }
+    }
   }
   if (fs::exists(dir + "/gt/frame.json")) {
     try {
@@ -243,6 +311,7 @@ SceneBundle read_bundle(const std::string& dir, const ValidateOptions& options) 
     if (fs::exists(vd + "/backbone.exr")) view.backbone = read_exr(vd + "/backbone.exr");
     view.instances = fs::exists(vd + "/instances.png") ? read_instance_map(vd + "/instances.png")
                                                        : InstanceMap::Zero(view.image.rows, view.image.cols);
+    if (fs::exists(vd + "/keypoints2d.json")) view.detections = read_detections(vd + "/keypoints2d.json");
     b.views.push_back(std::move(view));
   }
   b.gt_cameras = gt.cameras;

@@ -21,11 +21,30 @@ struct Keypoint2d {
   int visible = 0;      // 0 or 1
 };
 
+// One joint of a 2D keypoint detector's output.
+struct Detection2d {
+  double u = 0, v = 0;    // image-plane coordinates (pixel centres at +0.5)
+  double confidence = 0;  // in [0, 1]; 0: not detected (u, v are then not used)
+};
+
+// views/<v>/keypoints2d.json: a 2D keypoint detector's output for one view, one joint list per region of that view's
+// instances.png (the key is the region's id there; only which region, not the id across views, is meaningful to
+// the method). {"joint_set": "smpl24", "persons": {"<instance id>": [[u, v, confidence] ×J]}}.
+struct ViewDetections {
+  std::string joint_set = "smpl24";
+  std::map<int, std::vector<Detection2d>> persons;
+};
+
+// Throws std::runtime_error naming the file and the field of the first problem.
+ViewDetections read_detections(const std::string& path);
+void write_detections(const std::string& path, const ViewDetections& d);  // atomic
+
 struct BundleView {
   std::string name;
   cv::Mat image;          // CV_8UC3, RGB order, camera size
   FloatImage backbone;    // feature resolution: "Z", "conf", "geo.NNN", optional "pose.NNN", "app.NNN"
   InstanceMap instances;  // [H, W] at image resolution; 0 background, k = person id
+  std::optional<ViewDetections> detections;  // views/<v>/keypoints2d.json, when the bundle has it
 };
 
 struct SceneBundle {

@@ -645,6 +645,10 @@ SceneBundle generate_scene(const SynthOptions& o, const smpl::SmplModelData& bod
   std::vector<ViewRender> renders;
   nlohmann::json occ_views = nlohmann::json::object();
   std::vector<int> occluded_views(persons.size(), 0);
+  // detections: the 2D keypoint detector's error, from a stream of its own (every other output is the same with or
+  // without them).
+  Rng krng(mix(mix(o.seed, std::uint64_t(index)), 0x27d4eb2full));
+  const double keypoint_px = o.noise.keypoint_px;
   for (int v = 0; v < V; ++v) {
     const geom::Camera& cam = gt_cams[std::size_t(v)];
     renders.push_back(render_view(cam, persons, boxes, body_faces, info, look));
@@ -673,11 +677,13 @@ SceneBundle generate_scene(const SynthOptions& o, const smpl::SmplModelData& bod
       if (hidden > 0.5) ++occluded_views[k];
       // 2D keypoints: visible when inside the image and nothing but the person's own body is in front.
       std::vector<Keypoint2d> kps;
+      std::vector<bool> in_front;
       for (int jn = 0; jn < smpl::kNumJoints; ++jn) {
         const Vector3d X = persons[k].joints.row(jn).transpose();
         const Vector3d xc = cam.to_camera(X);
         Keypoint2d kp;
-        if (xc.z() > geom::kNearPlane) {
+        in_front.push_back(xc.z() > geom::kNearPlane);
+        if (in_front.back()) {
           kp.u = cam.fx * xc.x() / xc.z() + cam.cx;
           kp.v = cam.fy * xc.y() / xc.z() + cam.cy;
           const int pj = int(std::floor(kp.u)), pi = int(std::floor(kp.v));
@@ -689,7 +695,25 @@ SceneBundle generate_scene(const SynthOptions& o, const smpl::SmplModelData& bod
         kps.push_back(kp);
       }
       b.keypoints2d[cam.name][persons[k].id] = kps;
+      // The detector's output: every joint in front of the camera at its projection with a per-axis error of
+      // noise.keypoint_px, confidence 1 where the joint is visible and 0 where it is not; a person without a
+      // visible joint in this view is not detected.
+      if (o.detections) {
+        std::vector<Detection2d> det;
+        bool any = false;
+        for (std::size_t jn = 0; jn < kps.size(); ++jn) {
+          const Keypoint2d& kp = kps[jn];
+          const double eu = krng.normal() * keypoint_px, ev = krng.normal() * keypoint_px;
+          det.push_back(in_front[jn] ? Detection2d{kp.u + eu, kp.v + ev, double(kp.visible)} : Detection2d{});
+          any = any || kp.visible;
+        }
+        if (any) {
+          if (!view.detections) view.detections = ViewDetections{};
+          view.detections->persons[persons[k].id] = std::move(det);
+        }
+      }
     }
+    if (o.detections && !view.detections) view.detections = ViewDetections{};
     occ_views[cam.name] = occ;
     b.views.push_back(std::move(view));
   }

@@ -31,6 +31,7 @@ struct BackboneNoiseOptions {
   double feature_noise = 0.1;      // std of the noise added to every feature channel
   double pose_rad = 0.15;          // pose_maps romp, orient_maps: per-joint error of the simulated regressor (rad)
   double centre_px = 3.0;          // centre_maps: error of each person's 2D body centre, per axis (px)
+  double keypoint_px = 3.0;        // detections: error of each detected 2D joint, per axis (px)
   template <class V>
   void visit(V& v) {
     v("preset", preset, "default | hard | custom (custom: the four values below)");
@@ -45,6 +46,10 @@ struct BackboneNoiseOptions {
       InRange{0, 3.2});
     v("centre_px", centre_px,
       "centre_maps: std (px, per image axis) of the error of each person's 2D body centre, drawn per person and view",
+      InRange{0, 1000});
+    v("keypoint_px", keypoint_px,
+      "detections: std (px, per image axis) of the error of each detected 2D joint, drawn per joint, person and view "
+      "(the triangulation baseline's simulated detections)",
       InRange{0, 1000});
   }
   // The values in force after the preset.
@@ -82,6 +87,11 @@ struct SynthOptions {
   // 2D centre a bottom-up single-view regressor finds each person by (ROMP's body-centre heatmap). A stream of its
   // own as well.
   bool centre_maps = false;
+  // views/<v>/keypoints2d.json: a 2D keypoint detector's output per person region of instances.png, every joint at
+  // its projection with a per-axis error of noise.keypoint_px (confidence 1 visible, 0 occluded). What the
+  // triangulation baseline triangulates and the test-time person fit (refine.persons) fits the bodies to. A stream
+  // of its own as well.
+  bool detections = true;
   int app_channels = 8;            // app.NNN (0: none written)
   double semantic_strength = 0.3;  // weight of the class code (person / ground / occluder) in the geometry features
   std::uint64_t feature_seed = 7;  // the fixed random projections (shared by every scene of a dataset)
@@ -122,6 +132,9 @@ struct SynthOptions {
     v("centre_maps", centre_maps,
       "also write centre.000..002: each person's projected body centre (pelvis) in the view, (u/W, v/H, 1) on its "
       "pixels, with a per-view error of noise.centre_px, as a single-view regressor's body-centre map");
+    v("detections", detections,
+      "also write views/<v>/keypoints2d.json: a 2D keypoint detector's joints per person region, with a per-joint "
+      "error of noise.keypoint_px (confidence 1 visible, 0 occluded)");
     v("app_channels", app_channels, "appearance feature channels (0: none)", InRange{0, 512});
     v("semantic_strength", semantic_strength, "class-code weight in the geometry features", InRange{0, 10});
     v("feature_seed", feature_seed, "seed of the fixed feature projections");

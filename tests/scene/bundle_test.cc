@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <filesystem>
+#include <fstream>
 #include <opencv2/imgcodecs.hpp>
 
 #include "scene/bundle.h"
@@ -44,6 +45,11 @@ SceneBundle small_bundle() {
       view.backbone.channels[ch] = std::vector<float>(12, 1.5f + float(v));
     view.instances = InstanceMap::Zero(12, 16);
     view.instances.block(2, 3, 5, 4).setConstant(1);
+    if (v == 0) {  // the detections file is optional: the first view has one, the second not
+      view.detections = ViewDetections{};
+      view.detections->persons[1] = std::vector<Detection2d>(24, Detection2d{4.25, 3.75, 0.9});
+      view.detections->persons[1][3] = Detection2d{0, 0, 0};
+    }
     b.views.push_back(view);
     b.keypoints2d[c.name][1] = std::vector<Keypoint2d>(24, Keypoint2d{4.5, 3.5, 1});
   }
@@ -93,6 +99,14 @@ TEST_F(BundleTest, RoundTrip) {
   }
   EXPECT_EQ(b.persons[0].smpl->betas, a.persons[0].smpl->betas);
   EXPECT_EQ(b.keypoints2d.at("cam02").at(1).size(), 24u);
+  ASSERT_TRUE(b.views[0].detections.has_value());
+  EXPECT_FALSE(b.views[1].detections.has_value());
+  const std::vector<Detection2d>& d = b.views[0].detections->persons.at(1);
+  ASSERT_EQ(d.size(), 24u);
+  EXPECT_EQ(d[0].u, 4.25);
+  EXPECT_EQ(d[0].v, 3.75);
+  EXPECT_EQ(d[0].confidence, 0.9);
+  EXPECT_EQ(d[3].confidence, 0);
   EXPECT_EQ((*b.occlusion)["severe"], false);
   EXPECT_EQ(b.frame->s, 2);
 }
@@ -116,6 +130,34 @@ TEST_F(BundleTest, ValidationNamesFileAndField) {
   EXPECT_THAT([&] { read_bundle(dir_); }, ::testing::ThrowsMessage<std::runtime_error>(HasSubstr("more problems")));
   fs::remove_all(dir_ + "/views/cam02");
   EXPECT_THAT(validate_bundle(dir_), ::testing::Contains(HasSubstr("cam02: missing view folder")));
+}
+
+// views/<v>/keypoints2d.json: each malformed field is an error naming the file and the field.
+TEST_F(BundleTest, DetectionErrorsNameFileAndField) {
+  const std::string path = dir_ + "/views/cam01/keypoints2d.json";
+  auto expect_problem = [&](const std::string& text, const std::string& part) {
+    std::ofstream(path) << text;
+    EXPECT_THAT(validate_bundle(dir_), ::testing::Contains(HasSubstr(path + ": " + part))) << text;
+    EXPECT_THROW(read_bundle(dir_), std::runtime_error);
+  };
+  std::string joints = "[";
+  for (int k = 0; k < 24; ++k) joints += std::string(k ? "," : "") + "[1, 2, 1]";
+  joints += "]";
+  expect_problem("{\"persons\": {}}", "\"joint_set\": expected one of smpl24");
+  expect_problem("{\"joint_set\": \"smpl24\"}", "\"persons\": expected an object");
+  expect_problem("{\"joint_set\": \"smpl24\", \"persons\": {\"x\": " + joints + "}}",
+                 "\"persons.x\": expected an instance id");
+  expect_problem("{\"joint_set\": \"smpl24\", \"persons\": {\"1\": [[1, 2, 1]]}}",
+                 "\"persons.1\": expected 24 joints (smpl24)");
+  std::string bad = joints;
+  bad.replace(bad.find("[1, 2, 1]"), 9, "[1, 2, 7]");
+  expect_problem("{\"joint_set\": \"smpl24\", \"persons\": {\"1\": " + bad + "}}",
+                 "\"persons.1\"[0]: expected [u, v, confidence]");
+  expect_problem("{\"joint_set\": \"smpl24\", \"persons\": {\"9\": " + joints + "}}",
+                 "\"persons.9\": instance id 9 is not in gt/persons.json");
+  expect_problem("{nope", "not valid JSON");
+  std::ofstream(path) << "{\"joint_set\": \"smpl24\", \"persons\": {\"1\": " + joints + "}}";
+  EXPECT_TRUE(validate_bundle(dir_).empty());
 }
 
 // Converted real-data bundles (scripts/convert_*.py) have no backbone.exr and no instances.png yet: by default both

@@ -471,6 +471,61 @@ TEST(Synth, CentreMapsHoldEachPersonsProjectedPelvis) {
   EXPECT_LT(std::sqrt(ms), 2.0 * 4.0);
 }
 
+// views/<v>/keypoints2d.json: the detector's joints are the ground-truth keypoints (exactly with keypoint_px 0,
+// about keypoint_px off per axis with it), confidence 1 where visible and 0 where not, for the persons with a
+// visible joint in the view; every other output is the same with or without them.
+TEST(Synth, DetectionsAreTheKeypointsWithTheDetectorsError) {
+  SynthOptions o = small_options();
+  o.width = o.height = 128;
+  o.min_persons = o.max_persons = 3;
+  o.detections = false;
+  const SceneBundle plain = generate_scene(o, body(), 4);
+  o.detections = true;
+  o.noise.keypoint_px = 0;
+  const SceneBundle exact = generate_scene(o, body(), 4);
+  o.noise.keypoint_px = 5.0;
+  const SceneBundle noisy = generate_scene(o, body(), 4);
+  std::vector<double> err;
+  int detected = 0;
+  for (std::size_t v = 0; v < plain.views.size(); ++v) {
+    EXPECT_FALSE(plain.views[v].detections.has_value());
+    EXPECT_EQ(noisy.views[v].backbone.channels, plain.views[v].backbone.channels);
+    EXPECT_EQ(cv::norm(noisy.views[v].image, plain.views[v].image, cv::NORM_INF), 0);
+    EXPECT_EQ(noisy.views[v].instances, plain.views[v].instances);
+    EXPECT_EQ(noisy.cameras[v].t, plain.cameras[v].t);
+    const std::string& name = plain.views[v].name;
+    for (const SceneBundle* r : {&exact, &noisy}) {
+      ASSERT_TRUE(r->views[v].detections.has_value());
+      const ViewDetections& d = *r->views[v].detections;
+      EXPECT_EQ(d.joint_set, "smpl24");
+      for (const auto& [id, kps] : plain.keypoints2d.at(name)) {
+        bool any = false;
+        for (const Keypoint2d& k : kps) any = any || k.visible;
+        ASSERT_EQ(d.persons.count(id), any ? 1u : 0u) << name << " person " << id;
+        if (!any) continue;
+        const std::vector<Detection2d>& det = d.persons.at(id);
+        ASSERT_EQ(det.size(), kps.size());
+        for (std::size_t j = 0; j < kps.size(); ++j) {
+          EXPECT_EQ(det[j].confidence, double(kps[j].visible));
+          if (r == &exact) {
+            EXPECT_NEAR(det[j].u, kps[j].u, 1e-12);
+            EXPECT_NEAR(det[j].v, kps[j].v, 1e-12);
+            detected += kps[j].visible;
+          } else if (kps[j].visible) {
+            err.push_back(det[j].u - kps[j].u);
+            err.push_back(det[j].v - kps[j].v);
+          }
+        }
+      }
+    }
+  }
+  EXPECT_GT(detected, 40);
+  double ms = 0;
+  for (double x : err) ms += x * x / double(err.size());
+  EXPECT_GT(std::sqrt(ms), 0.8 * 5.0);
+  EXPECT_LT(std::sqrt(ms), 1.2 * 5.0);
+}
+
 TEST(Synth, PosesWithinLimitsPeopleOnTheGroundAndApart) {
   SynthOptions o = small_options();
   o.min_persons = o.max_persons = 4;
