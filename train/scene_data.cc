@@ -113,6 +113,7 @@ ViewData view_data(const scene::BundleView& bv, const geom::Camera& cam, const s
     for (int i = 0; i < H; ++i) vd.mask[ad::Index(i) * W + j] = col[i] > 0 ? 1.f : 0.f;
   }
   vd.instances = bv.instances;
+  vd.detections = bv.detections;
   vd.feature_width = bv.backbone.width;
   vd.feature_height = bv.backbone.height;
   vd.depth = bv.backbone.channel("Z", where);

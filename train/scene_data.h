@@ -43,6 +43,7 @@ struct ViewData {
   ad::Tensorf valid;    // [H·W, 1] 1 where the pixel's feature pixel was lifted (confidence ≥ min), else 0
   double valid_fraction = 0;
   scene::InstanceMap instances;
+  std::optional<scene::ViewDetections> detections;  // views/<v>/keypoints2d.json, when the bundle has it
   int feature_width = 0, feature_height = 0;
   std::vector<float> depth;            // [h·w] backbone Z (estimated units)
   fusion::RowMatrixXf geo, pose, app;  // [h·w, C] feature groups (pose / app empty when the bundle has none)

@@ -673,9 +673,11 @@ nlohmann::json joints_json(const Eigen::MatrixX3d& j) {
   return a;
 }
 
-// Baseline (a): DLT per joint over the estimated cameras of the ground-truth keypoints with Gaussian noise,
-// dropped where occluded; joints seen in fewer than two views take the mean of the triangulated ones.
-nlohmann::json triangulation_persons(const Stage3Scene& s, double noise_px, std::mt19937_64& rng) {
+// Baseline (a): DLT per joint over the estimated cameras of 2D detections, dropped where occluded (confidence
+// below 1/2); joints seen in fewer than two views take the mean of the triangulated ones. The detections are the
+// views' keypoints2d.json (`simulated` false: the instance id of a ground-truth person is its id) or the
+// ground-truth keypoints with Gaussian noise of noise_px drawn here.
+nlohmann::json triangulation_persons(const Stage3Scene& s, bool simulated, double noise_px, std::mt19937_64& rng) {
   std::normal_distribution<double> n01(0, 1);
   std::vector<geom::Camera> cams;
   for (const ViewData& v : s.views) cams.push_back(v.camera);
@@ -687,14 +689,28 @@ nlohmann::json triangulation_persons(const Stage3Scene& s, double noise_px, std:
     for (const geom::Camera& c : cams) {
       Eigen::MatrixX2d k = Eigen::MatrixX2d::Zero(J, 2);
       Eigen::VectorXd w = Eigen::VectorXd::Zero(J);
-      const auto kv = s.keypoints2d.find(c.name);
-      if (kv != s.keypoints2d.end()) {
-        const auto kp = kv->second.find(id);
-        if (kp != kv->second.end())
+      if (simulated) {
+        const auto kv = s.keypoints2d.find(c.name);
+        if (kv != s.keypoints2d.end()) {
+          const auto kp = kv->second.find(id);
+          if (kp != kv->second.end())
+            for (Index j = 0; j < J && j < Index(kp->second.size()); ++j) {
+              k(j, 0) = kp->second[std::size_t(j)].u + noise_px * n01(rng);
+              k(j, 1) = kp->second[std::size_t(j)].v + noise_px * n01(rng);
+              w[j] = kp->second[std::size_t(j)].visible ? 1 : 0;
+            }
+        }
+      } else {
+        const ViewData& vd = s.views[std::size_t(&c - cams.data())];
+        if (!vd.detections)
+          throw std::runtime_error(s.dir + "/views/" + c.name +
+                                   "/keypoints2d.json: missing; baseline_keypoints: detections triangulates the "
+                                   "views' 2D detections (baseline_keypoints: simulated draws them from gt/)");
+        const auto kp = vd.detections->persons.find(id);
+        if (kp != vd.detections->persons.end())
           for (Index j = 0; j < J && j < Index(kp->second.size()); ++j) {
-            k(j, 0) = kp->second[std::size_t(j)].u + noise_px * n01(rng);
-            k(j, 1) = kp->second[std::size_t(j)].v + noise_px * n01(rng);
-            w[j] = kp->second[std::size_t(j)].visible ? 1 : 0;
+            const scene::Detection2d& d = kp->second[std::size_t(j)];
+            k(j, 0) = d.u, k(j, 1) = d.v, w[j] = d.confidence >= 0.5 ? 1 : 0;
           }
       }
       kps.push_back(k);
@@ -777,11 +793,79 @@ nlohmann::json persons_json(const std::vector<PersonOut>& ps) {
   return a;
 }
 
+// person_fit: the views' detections a person is fitted to. In each view, the person's region is where the
+// instance map `maps[v]` holds its label (the predicted maps of the clusters), and its detection the one of the
+// instances.png region covering most of it; with maps = nullptr (the association oracle, persons by the 3D labels),
+// the detection of the instance id equal to the label. Throws std::runtime_error naming the file when a view has no
+// keypoints2d.json.
+std::vector<JointObservation> person_observations(const Stage3Scene& s, const std::vector<scene::InstanceMap>* maps,
+                                                  int label) {
+  std::vector<JointObservation> obs;
+  for (std::size_t v = 0; v < s.views.size(); ++v) {
+    const ViewData& vd = s.views[v];
+    if (!vd.detections)
+      throw std::runtime_error(s.dir + "/views/" + vd.camera.name +
+                               "/keypoints2d.json: missing; person_fit needs the 2D keypoint detections of every "
+                               "view (person_fit.enabled: false runs without them)");
+    int id = label;
+    if (maps) {
+      const scene::InstanceMap& mp = (*maps)[v];
+      if (mp.rows() != vd.instances.rows() || mp.cols() != vd.instances.cols())
+        throw std::logic_error("person_observations: " + s.name + ": instance maps of different sizes");
+      std::map<int, std::int64_t> cover;
+      for (Eigen::Index k = 0; k < mp.size(); ++k)
+        if (mp.data()[k] == label && vd.instances.data()[k] > 0) ++cover[vd.instances.data()[k]];
+      id = 0;
+      std::int64_t best = 0;
+      for (const auto& [i, n] : cover)
+        if (n > best) best = n, id = i;
+    }
+    const auto it = vd.detections->persons.find(id);
+    if (id <= 0 || it == vd.detections->persons.end()) continue;
+    for (std::size_t j = 0; j < it->second.size() && Index(j) < smpl::kNumJoints; ++j) {
+      const scene::Detection2d& d = it->second[j];
+      if (d.confidence > 0) obs.push_back({int(v), int(j), Eigen::Vector2d(d.u, d.v), d.confidence});
+    }
+  }
+  return obs;
+}
+
+// Moves a predicted person by a correction about its pelvis: joints, vertices and the SMPL parameters (the root
+// turned, the scale multiplied, the translation so that the pelvis lands where the correction takes it).
+void apply_correction(PersonOut& p, const BodyCorrection& c) {
+  const Eigen::Vector3d pelvis = p.joints.row(0).transpose();
+  const double scale = p.smpl["scale"].get<double>();
+  Eigen::Vector3d transl, go;
+  for (int a = 0; a < 3; ++a)
+    transl[a] = p.smpl["transl"][std::size_t(a)].get<double>(),
+    go[a] = p.smpl["global_orient"][std::size_t(a)].get<double>();
+  const Eigen::Vector3d j0 = (pelvis - transl) / scale;  // the rest pelvis, s·J_0(β) + transl = pelvis
+  const double scale2 = scale * std::exp(c.log_scale);
+  const Eigen::Vector3d transl2 = c.apply(pelvis) - scale2 * j0;
+  const Eigen::Vector3d go2 = geom::matrix_to_axis_angle(c.R * geom::axis_angle_to_matrix(go));
+  p.joints = c.apply(p.joints);
+  p.vertices = c.apply(p.vertices);
+  p.smpl["scale"] = scale2;
+  p.smpl["transl"] = {transl2.x(), transl2.y(), transl2.z()};
+  p.smpl["global_orient"] = {go2.x(), go2.y(), go2.z()};
+}
+
+// person_fit over a scene's predicted persons (labels as in person_observations), through `cameras`.
+void fit_persons(std::vector<PersonOut>& persons, const Stage3Scene& s, std::span<const geom::Camera> cameras,
+                 const std::vector<scene::InstanceMap>* maps, const PersonFitOptions& o) {
+  for (PersonOut& p : persons) {
+    const std::vector<JointObservation> obs = person_observations(s, maps, p.id);
+    const BodyCorrection c = fit_person(p.joints, p.joints.row(0).transpose(), cameras, obs, o);
+    if (c.fitted) apply_correction(p, c);
+  }
+}
+
 // One scene through the feed-forward pipeline, timed per stage (the bundle is already read).
 struct InferredScene {
   Stage3Scene scene;
-  std::vector<PersonOut> persons;
-  std::vector<geom::Camera> cameras;  // refined (or the backbone's when refinement is off)
+  std::vector<PersonOut> persons;               // after person_fit (when on)
+  std::vector<PersonOut> feed_forward_persons;  // before it
+  std::vector<geom::Camera> cameras;            // refined (or the backbone's when refinement is off)
   nlohmann::json timing;
 };
 
@@ -815,6 +899,8 @@ InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& bo
   }
   const auto t3 = clock::now();
   r.cameras = refine_cameras(r.scene, o);
+  r.feed_forward_persons = r.persons;
+  if (o.person_fit.enabled) fit_persons(r.persons, r.scene, r.cameras, &r.scene.inst.view_maps, o.person_fit);
   const auto t4 = clock::now();
   // make_stage3_scene holds the second decode (with the enhanced features) and the instances: it is counted as
   // segmentation; lifting, aggregation, sampling and the first decode are reconstruction.
@@ -1207,7 +1293,9 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
                            : (o.eval_split == "val" ? o.data.max_val_scenes : o.data.max_train_scenes);
   const std::vector<std::string> eval_names = read_split(o.data.dir, o.eval_split, max_eval);
   const std::string pred_dir = run.file("predictions"), tri_dir = run.file("baselines/triangulation"),
-                    raw_dir = run.file("baselines/no_refinement"), lab_dir = run.file("baselines/gt_labels");
+                    raw_dir = run.file("baselines/no_refinement"), lab_dir = run.file("baselines/gt_labels"),
+                    ff_dir = run.file("baselines/feed_forward");
+  const bool fitted = o.person_fit.enabled;
   std::mt19937_64 rng(std::uint64_t(o.train.seed) + 31);
   if (!o.unified) {
     // Each view's own tokens, persons by that view's 3D labels; joints averaged across views per person.
@@ -1266,12 +1354,16 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
     // The backbone's cameras as they came (before fusion.registration and test-time refinement; view 0, the
     // frame, is never moved, so the persons stay where they are).
     write_predictions(raw_dir + "/" + s.name, s, bundle.cameras, persons_json(r.persons), false);
-    write_predictions(tri_dir + "/" + s.name, s, est, triangulation_persons(s, o.keypoint_noise_px, rng), false);
+    if (fitted) write_predictions(ff_dir + "/" + s.name, s, r.cameras, persons_json(r.feed_forward_persons), false);
+    write_predictions(tri_dir + "/" + s.name, s, est,
+                      triangulation_persons(s, o.baseline_keypoints == "simulated", o.keypoint_noise_px, rng), false);
     {  // the association oracle: persons pooled over the 3D labels (mask majority), as in training
       tape.reset();
       auto guard = tape.no_grad();
       const Persons pr = predict_persons(tape, m, body, s, s.labels3d, s.num_gt_labels);
-      write_predictions(lab_dir + "/" + s.name, s, est, persons_json(persons_out(pr, body.num_vertices)), false);
+      std::vector<PersonOut> ps = persons_out(pr, body.num_vertices);
+      if (fitted) fit_persons(ps, s, r.cameras, nullptr, o.person_fit);
+      write_predictions(lab_dir + "/" + s.name, s, r.cameras, persons_json(ps), false);
       tape.reset();
     }
   }
@@ -1279,7 +1371,9 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
   const nlohmann::json before = eval::evaluate(raw_dir, o.data.dir);
   const nlohmann::json tri = eval::evaluate(tri_dir, o.data.dir);
   const nlohmann::json lab = eval::evaluate(lab_dir, o.data.dir);
+  const nlohmann::json ff = fitted ? eval::evaluate(ff_dir, o.data.dir) : nlohmann::json();
   write_file_atomic(run.file("baselines/gt_labels/metrics.json"), lab.dump(1) + "\n");
+  if (fitted) write_file_atomic(run.file("baselines/feed_forward/metrics.json"), ff.dump(1) + "\n");
   write_file_atomic(run.file("metrics.json"), ours.dump(1) + "\n");
   write_file_atomic(run.file("baselines/no_refinement/metrics.json"), before.dump(1) + "\n");
   write_file_atomic(run.file("baselines/triangulation/metrics.json"), tri.dump(1) + "\n");
@@ -1318,8 +1412,9 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
         ours);
     row("ours, backbone cameras", before);
   } else {
-    row("ours (backbone cameras; test-time refinement off)", ours);
+    row("ours (backbone cameras; test-time camera refinement off)", ours);
   }
+  if (fitted) row("ours, feed-forward (without the person fit)", ff);
   row("ours, pooled over the 3D labels (association oracle)", lab);
   row(registered ? "triangulation of noisy 2D keypoints (DLT, registered cameras)"
                  : "triangulation of noisy 2D keypoints (DLT, backbone cameras)",
@@ -1335,9 +1430,16 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
     md << "\nRuntime per scene (mean over " << timings.size() << "): feed-forward " << cell(ff / n, 1, 3)
        << " s, test-time refinement " << cell(refine / n, 1, 3) << " s; peak RSS " << cell(peak, 1, 0) << " MB.\n";
   }
+  if (fitted)
+    md << "\nThe rows of ours but the feed-forward one include the test-time person fit (person_fit): each person "
+          "turned, moved and scaled about its pelvis to the views' 2D keypoint detections, which the triangulation "
+          "triangulates"
+       << (o.baseline_keypoints == "simulated" ? " (here: its own draw of them, baseline_keypoints: simulated)" : "")
+       << ".\n";
   md << "\nFolders: `predictions/` (with meshes, Gaussians, overlays, timing.json per scene), "
         "`baselines/no_refinement/`, "
-        "`baselines/gt_labels/`, `baselines/triangulation/` (each with metrics.json).\n";
+     << (fitted ? "`baselines/feed_forward/`, " : "")
+     << "`baselines/gt_labels/`, `baselines/triangulation/` (each with metrics.json).\n";
   write_file_atomic(run.file("metrics.md"), md.str());
   return res;
 }

@@ -14,6 +14,7 @@
 
 #include "scene/bundle.h"
 #include "smpl/regression.h"
+#include "train/person_fit.h"
 #include "train/stage2.h"
 #include "train/trainer.h"
 
@@ -98,11 +99,15 @@ struct Stage3Options {
   smpl::SmplHeadOptions smpl_head;
   Stage3LossOptions loss;
   CameraRefineOptions refine;
+  PersonFitOptions person_fit;
   TrainOptions train;
   HumanEvalOptions eval;
   std::string eval_split = "test";
   double clip_grad_norm = 1.0;
-  double keypoint_noise_px = 3.0;  // the triangulation baseline's simulated 2D detections
+  // The triangulation baseline's 2D detections: "detections", the views' keypoints2d.json (what person_fit fits
+  // to), or "simulated", the ground-truth keypoints with keypoint_noise_px of Gaussian noise drawn at evaluation.
+  std::string baseline_keypoints = "detections";
+  double keypoint_noise_px = 3.0;
   template <class V>
   void visit(V& v) {
     v("stage", stage, "which training stage this config runs", InRange{3, 3});
@@ -132,11 +137,17 @@ struct Stage3Options {
     v.section("smpl_head", smpl_head, "SmplHead (smpl_mlp and the linear heads)");
     v.section("loss", loss, "stage-3 loss weights");
     v.section("refine", refine, "camera refinement");
+    v.section("person_fit", person_fit,
+              "test-time fit of each person's rotation, translation and scale to the 2D keypoint detections");
     v.section("train", train, "optimisation");
     v.section("eval", eval, "ground-truth labels for reporting");
     v("eval_split", eval_split, "split of the final evaluation", OneOf{"train", "val", "test"});
     v("clip_grad_norm", clip_grad_norm, "global gradient-norm clip, 0 = off", NonNegative{});
-    v("keypoint_noise_px", keypoint_noise_px, "triangulation baseline: 2D detection noise (px)", NonNegative{});
+    v("baseline_keypoints", baseline_keypoints,
+      "the triangulation baseline's 2D joints: detections (views/<v>/keypoints2d.json, the ones person_fit uses) | "
+      "simulated (the ground-truth keypoints with keypoint_noise_px of noise)",
+      OneOf{"detections", "simulated"});
+    v("keypoint_noise_px", keypoint_noise_px, "baseline_keypoints simulated: 2D detection noise (px)", NonNegative{});
   }
   // The stage-2 options these sections describe.
   Stage2Options stage2() const;

@@ -16,6 +16,8 @@
 #include "geom/rotation.h"
 #include "scene/exr.h"
 #include "scene/synth.h"
+#include "smpl/lbs.h"
+#include "smpl/model_io.h"
 #include "smpl/test_body.h"
 #include "train/stage2_model.h"
 #include "util/atomic_file.h"
@@ -130,10 +132,12 @@ void expect_inference_error(const Stage3Options& o, const std::string& checkpoin
   }
 }
 
-// tiny_options for runs that look at the untrained start: one step at lr ≈ 0, no camera refinement.
+// tiny_options for runs that look at the untrained start: one step at lr ≈ 0, no camera refinement and no person
+// fit (the persons as regressed).
 Stage3Options untrained_options(const std::string& out, const std::string& name) {
   Stage3Options o = tiny_options(out, name);
   o.refine.train = o.refine.test_time = false;
+  o.person_fit.enabled = false;
   o.train.steps = 1;
   o.train.lr = 1e-12;
   return o;
@@ -190,9 +194,11 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
   const Stage3Options o = tiny_options(out, "run");
   run_stage3(o, to_yaml(o), false);
   const std::string run = out + "/run";
-  for (const char* f : {"metrics.json", "metrics.md", "baselines/triangulation/metrics.json",
-                        "baselines/no_refinement/metrics.json", "baselines/gt_labels/metrics.json"})
+  for (const char* f :
+       {"metrics.json", "metrics.md", "baselines/triangulation/metrics.json", "baselines/no_refinement/metrics.json",
+        "baselines/gt_labels/metrics.json", "baselines/feed_forward/metrics.json"})
     EXPECT_TRUE(fs::exists(run + "/" + f)) << f;
+  EXPECT_THAT(read_file(run + "/metrics.md"), HasSubstr("feed-forward (without the person fit)"));
   EXPECT_THAT(read_file(run + "/metrics.md"), HasSubstr("triangulation"));
   const std::vector<std::string> preds = eval::find_predictions(run + "/predictions");
   ASSERT_EQ(preds.size(), read_split(o.data.dir, "test").size()) << "the test split's scenes";
@@ -295,6 +301,109 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
   Stage3Options rendered = o;
   rendered.instance_maps.source = "rendered";
   EXPECT_EQ(run_inference(rendered, run + "/checkpoint.ckpt", {no_masks}, out + "/pred_rendered").scenes, 1);
+  // person_fit (on by default) reads every view's 2D detections: a bundle without one view's is an error naming
+  // the file; with the fit off it runs.
+  const std::string no_detections = out + "/no_detections";
+  fs::copy(dirs[0], no_detections, fs::copy_options::recursive);
+  const std::string det0 =
+      no_detections + "/views/" + eval::read_predictions(preds[0]).cameras[1].name + "/keypoints2d.json";
+  ASSERT_TRUE(fs::exists(det0));
+  fs::remove(det0);
+  ASSERT_TRUE(o.person_fit.enabled);
+  expect_inference_error(o, run + "/checkpoint.ckpt", no_detections, out + "/pred_no_det", {det0, "person_fit"});
+  Stage3Options unfitted = o;
+  unfitted.person_fit.enabled = false;
+  EXPECT_EQ(run_inference(unfitted, run + "/checkpoint.ckpt", {no_detections}, out + "/pred_unfitted").scenes, 1);
+}
+
+// Mean distance (px) between the projections of the persons' joints in `folder` (predictions.json files whose person
+// ids are the bundles' instance ids) and the views' detections of confidence 1; `min_views`: only joints detected
+// in at least that many views.
+double reprojection_px(const std::string& folder, const std::string& data, int min_views = 1) {
+  double sum = 0;
+  int n = 0;
+  for (const std::string& p : eval::find_predictions(folder)) {
+    const eval::Predictions pr = eval::read_predictions(p);
+    const scene::SceneBundle b = scene::read_bundle(data + "/" + pr.scene);
+    for (const eval::PredictedPerson& q : *pr.persons)
+      for (int j = 0; j < int(q.joints3d.rows()); ++j) {
+        int views = 0;
+        for (const scene::BundleView& v : b.views) {
+          const auto it = v.detections->persons.find(q.id);
+          views += it != v.detections->persons.end() && it->second[std::size_t(j)].confidence == 1;
+        }
+        if (views < min_views) continue;
+        for (std::size_t v = 0; v < b.views.size(); ++v) {
+          const auto it = b.views[v].detections->persons.find(q.id);
+          if (it == b.views[v].detections->persons.end() || it->second[std::size_t(j)].confidence != 1) continue;
+          const auto uv = pr.cameras[v].project(q.joints3d.row(j).transpose());
+          if (!uv) continue;
+          sum += (*uv - Eigen::Vector2d(it->second[std::size_t(j)].u, it->second[std::size_t(j)].v)).norm();
+          ++n;
+        }
+      }
+  }
+  return n > 0 ? sum / n : -1;
+}
+
+// person_fit on a set made with exact cameras and exact detections, untrained (lr ≈ 0): the fitted persons project
+// far closer to the detections than the regressed ones; their SMPL parameters, posed, give their joints; the
+// triangulation of the same detections is exact where a joint is seen twice.
+TEST(Stage3, PersonFitMovesTheBodiesOntoTheDetections) {
+  const std::string out = tmp("person_fit");
+  fs::remove_all(out);
+  const std::string data = out + "/data";
+  {
+    scene::SynthOptions so;
+    so.scenes = 6;
+    so.width = so.height = 128;
+    so.max_persons = 2;
+    so.geo_channels = 6;
+    so.pose_channels = so.app_channels = 4;
+    so.split = {0.5, 0.25, 0.25};
+    so.stride = 4;
+    so.noise.preset = scene::NoisePreset::kCustom;
+    so.noise.rotation_deg = so.noise.translation_frac = 0;
+    so.noise.keypoint_px = 0;
+    const smpl::SmplModelData body = smpl::make_test_body();
+    smpl::write_smpl_model(data + "/test_body.npz", body, false);
+    scene::generate_dataset(so, body, data, "test", "h");
+  }
+  Stage3Options plain = untrained_options(out, "plain");
+  plain.data.dir = data;
+  plain.eval_split = "train";  // more persons
+  run_stage3(plain, to_yaml(plain), false);
+  Stage3Options fitted = plain;
+  fitted.name = "fitted";
+  fitted.person_fit.enabled = true;
+  run_stage3(fitted, to_yaml(fitted), false);
+  // Persons by the 3D labels (ids = instance ids): the same regressed bodies, fitted and not.
+  const double before = reprojection_px(out + "/plain/baselines/gt_labels", data);
+  const double after = reprojection_px(out + "/fitted/baselines/gt_labels", data);
+  ASSERT_GT(before, 0);
+  EXPECT_GT(before, 3.0);
+  EXPECT_LT(after, 0.5 * before);
+  // The fitted parameters are the fitted body.
+  const smpl::BodyModel<double> model(smpl::load_smpl_model(data + "/test_body.npz"));
+  int checked = 0;
+  for (const std::string& p : eval::find_predictions(out + "/fitted/baselines/gt_labels")) {
+    const nlohmann::json j = nlohmann::json::parse(read_file(p));
+    for (const nlohmann::json& q : j["persons"]) {
+      smpl::SmplParams sp;
+      sp.pose = q["smpl"]["global_orient"].get<std::vector<double>>();
+      for (double x : q["smpl"]["body_pose"].get<std::vector<double>>()) sp.pose.push_back(x);
+      sp.betas = q["smpl"]["betas"].get<std::vector<double>>();
+      for (int a = 0; a < 3; ++a) sp.transl[std::size_t(a)] = q["smpl"]["transl"][std::size_t(a)].get<double>();
+      sp.scale = q["smpl"]["scale"].get<double>();
+      const smpl::PosedBody b = smpl::pose_body(model, sp);
+      for (int r = 0; r < 24; ++r)
+        for (int a = 0; a < 3; ++a)
+          EXPECT_NEAR(b.joints[r * 3 + a], q["joints3d"][std::size_t(r)][std::size_t(a)].get<double>(), 1e-4);
+      ++checked;
+    }
+  }
+  EXPECT_GE(checked, 3);
+  EXPECT_LT(reprojection_px(out + "/fitted/baselines/triangulation", data, 2), 1e-3);
 }
 
 }  // namespace

@@ -1,0 +1,75 @@
+// Test-time person fit (refine.persons): the regressed body moved, turned and scaled about its pelvis so that its
+// joints project onto a 2D keypoint detector's joints in every view, robustly, with a prior that keeps the
+// correction small. The body's articulation and shape stay the network's; only where it is, which way it faces and
+// how large it is in the estimated frame change. The views' evidence is what the triangulation baseline
+// triangulates: the regressed body replaces the per-joint DLT as the model the detections are explained by.
+#pragma once
+
+#include <Eigen/Core>
+#include <span>
+#include <vector>
+
+#include "geom/camera.h"
+#include "util/options.h"
+
+namespace mvhr::train {
+
+struct PersonFitOptions {
+  bool enabled = true;
+  int max_iterations = 50;         // Levenberg–Marquardt iterations per person
+  double sigma_px = 3.0;           // expected error of a detected joint (px): the residuals' unit
+  double huber = 2.0;              // Huber threshold of a residual, in sigma_px
+  double min_confidence = 0.5;     // detections below are not used
+  int min_views = 2;               // a person detected in fewer views is left as regressed
+  int min_joints = 8;              // ... or with fewer detected joints over all views
+  double rotation_prior_deg = 10;  // σ of the rotation correction (deg)
+  double translation_prior = 1.0;  // σ of the translation, as a multiple of the body's joint spread (RMS distance)
+  double scale_prior = 0.1;        // σ of the log scale correction; 0 keeps the scale
+  template <class V>
+  void visit(V& v) {
+    v("enabled", enabled,
+      "fit each predicted person's pose in the scene (rotation, translation and scale about its pelvis) to the 2D "
+      "keypoint detections of its mask regions (views/<v>/keypoints2d.json) at test time");
+    v("max_iterations", max_iterations, "solver iterations per person", InRange{1, 1000});
+    v("sigma_px", sigma_px, "expected error of a detected joint (px)", Positive{});
+    v("huber", huber, "Huber threshold of a joint's residual, in sigma_px", Positive{});
+    v("min_confidence", min_confidence, "detected joints below this confidence are not used", InRange{0, 1});
+    v("min_views", min_views, "fewest views with detections for a person to be fitted", InRange{1, 1000});
+    v("min_joints", min_joints, "fewest detected joints (all views) for a person to be fitted", InRange{1, 100000});
+    v("rotation_prior_deg", rotation_prior_deg, "σ of the rotation correction (deg)", Positive{});
+    v("translation_prior", translation_prior,
+      "σ of the translation correction, as a multiple of the body's joint spread", Positive{});
+    v("scale_prior", scale_prior, "σ of the log-scale correction (0: the scale is kept)", NonNegative{});
+  }
+};
+
+// One detected joint: the joint's index in the body's joints, the view's camera and the detection.
+struct JointObservation {
+  int camera = 0;  // index into the cameras
+  int joint = 0;
+  Eigen::Vector2d uv = Eigen::Vector2d::Zero();
+  double weight = 1;  // the detection's confidence
+};
+
+// x ↦ centre + t + exp(log_scale)·R·(x − centre).
+struct BodyCorrection {
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d t = Eigen::Vector3d::Zero();
+  double log_scale = 0;
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+  bool fitted = false;  // false: too little evidence (the identity)
+  int views = 0, joints = 0;
+  double cost_before = 0, cost_after = 0;  // the robust cost (priors included) at the identity and the solution
+  Eigen::Vector3d apply(const Eigen::Vector3d& x) const;
+  Eigen::MatrixX3d apply(const Eigen::MatrixX3d& points) const;
+};
+
+// The correction of a body with `joints` (rows; estimated frame) about `centre` (its pelvis) that best explains the
+// observations through the cameras (OpenCV distortion applied where a camera has it). Observations of joints
+// outside the rows, of cameras outside the list, or behind a camera at the start are an error (std::out_of_range)
+// or dropped (behind), respectively.
+BodyCorrection fit_person(const Eigen::MatrixX3d& joints, const Eigen::Vector3d& centre,
+                          std::span<const geom::Camera> cameras, std::span<const JointObservation> observations,
+                          const PersonFitOptions& options);
+
+}  // namespace mvhr::train
