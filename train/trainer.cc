@@ -14,9 +14,26 @@
 
 namespace mvhr::train {
 
+namespace {
+
+// Resume needs the checkpoint and the config it was written with; `c`: the loaded checkpoint.
+void check_resumable(const ad::Checkpoint& c, const std::string& ck, const std::string& hash, const RunDir& run) {
+  if (c.meta.value("config_hash", "") != hash)
+    throw std::runtime_error(ck + ": was written with config hash " + c.meta.value("config_hash", "?") +
+                             ", this config hashes to " + hash + " (see " + run.file("config.yaml") +
+                             "); resume needs the same config");
+}
+
+}  // namespace
+
 StageRun open_stage_run(const std::string& task, const TrainOptions& train, const std::string& name,
                         const std::string& resolved_yaml, bool resume, const nlohmann::json& extra) {
   StageRun r{RunDir(train.out_dir + "/" + name, resume), fnv1a64_hex(resolved_yaml)};
+  if (resume) {  // before anything is written or loaded: the run's config.yaml stays the one its checkpoint names
+    const std::string ck = r.dir.checkpoint_path();
+    if (!std::filesystem::exists(ck)) throw std::runtime_error(ck + ": no checkpoint to resume from");
+    check_resumable(ad::Checkpoint::load(ck), ck, r.hash, r.dir);
+  }
   r.dir.write_config(resolved_yaml, r.hash);
   nlohmann::json prov = extra.is_object() ? extra : nlohmann::json::object();
   prov["task"] = task;
@@ -44,10 +61,7 @@ TrainLoop::TrainLoop(std::string task, const TrainOptions& o, RunDir& run, ad::P
   const std::string ck = run.checkpoint_path();
   if (!std::filesystem::exists(ck)) throw std::runtime_error(ck + ": no checkpoint to resume from");
   const ad::Checkpoint c = ad::Checkpoint::load(ck);
-  if (c.meta.value("config_hash", "") != hash)
-    throw std::runtime_error(ck + ": was written with config hash " + c.meta.value("config_hash", "?") +
-                             ", this config hashes to " + hash + " (see " + run.file("config.yaml") +
-                             "); resume needs the same config");
+  check_resumable(c, ck, hash, run);
   ad::load_parameters_strict(c, store_);
   ad::load_optimizer(c, adam_);
   const ad::TrainerState st = ad::load_trainer_state(c);

@@ -32,9 +32,12 @@ TEST_F(CliTest, TrainStopsResumesAndReports) {
   const nlohmann::json hc = nlohmann::json::parse(read_file(run_dir + "/human_confidence.json"));
   EXPECT_TRUE(hc.contains("learned"));
   EXPECT_TRUE(fs::exists(run_dir + "/report.md"));
+  const std::string config_before = read_file(run_dir + "/config.yaml");
   r = run({"train", "--config", cfg, "--resume", "train.lr=0.5"});
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, HasSubstr("config hash"));
+  // Refused before anything is written: the run's config.yaml is still the one its checkpoint was made with.
+  EXPECT_EQ(read_file(run_dir + "/config.yaml"), config_before);
 }
 
 TEST_F(CliTest, TrainBadConfigNamesTheKey) {
