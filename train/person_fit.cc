@@ -87,8 +87,7 @@ BodyCorrection fit_person(const Eigen::MatrixX3d& joints, const Eigen::Vector3d&
       throw std::out_of_range("fit_person: observation of joint " + std::to_string(ob.joint) + " of " +
                               std::to_string(joints.rows()));
     if (!(ob.weight >= o.min_confidence) || !(ob.weight > 0) || !ob.uv.allFinite()) continue;
-    if (!(cameras[std::size_t(ob.camera)].to_camera(joints.row(ob.joint).transpose()).z() > geom::kNearPlane))
-      continue;
+    if (!(cameras[std::size_t(ob.camera)].to_camera(joints.row(ob.joint).transpose()).z() > geom::kNearPlane)) continue;
     used.push_back(&ob);
     views.insert(ob.camera);
   }
