@@ -806,7 +806,8 @@ std::vector<JointObservation> person_observations(const Stage3Scene& s, const st
     if (!vd.detections)
       throw std::runtime_error(s.dir + "/views/" + vd.camera.name +
                                "/keypoints2d.json: missing; person_fit needs the 2D keypoint detections of every "
-                               "view (person_fit.enabled: false runs without them)");
+                               "view (mvhr synth writes them since synth.detections; person_fit.enabled: false runs "
+                               "without them)");
     int id = label;
     if (maps) {
       const scene::InstanceMap& mp = (*maps)[v];

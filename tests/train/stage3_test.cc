@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include <filesystem>
+#include <functional>
 
 #include "autodiff/checkpoint.h"
 #include "eval/evaluate.h"
@@ -316,6 +317,25 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
   EXPECT_EQ(run_inference(unfitted, run + "/checkpoint.ckpt", {no_detections}, out + "/pred_unfitted").scenes, 1);
 }
 
+// A 6-scene set at 128×128 made with exact cameras (the depth keeps its noise) under `data`, with the test body;
+// `tweak` sets what else the test needs.
+void make_exact_camera_set(const std::string& data, const std::function<void(scene::SynthOptions&)>& tweak) {
+  scene::SynthOptions so;
+  so.scenes = 6;
+  so.width = so.height = 128;
+  so.max_persons = 2;
+  so.geo_channels = 6;
+  so.pose_channels = so.app_channels = 4;
+  so.split = {0.5, 0.25, 0.25};
+  so.stride = 4;
+  so.noise.preset = scene::NoisePreset::kCustom;
+  so.noise.rotation_deg = so.noise.translation_frac = 0;
+  tweak(so);
+  const smpl::SmplModelData body = smpl::make_test_body();
+  smpl::write_smpl_model(data + "/test_body.npz", body, false);
+  scene::generate_dataset(so, body, data, "test", "h");
+}
+
 // Mean distance (px) between the projections of the persons' joints in `folder` (predictions.json files whose person
 // ids are the bundles' instance ids) and the views' detections of confidence 1; `min_views`: only joints detected
 // in at least that many views.
@@ -353,22 +373,7 @@ TEST(Stage3, PersonFitMovesTheBodiesOntoTheDetections) {
   const std::string out = tmp("person_fit");
   fs::remove_all(out);
   const std::string data = out + "/data";
-  {
-    scene::SynthOptions so;
-    so.scenes = 6;
-    so.width = so.height = 128;
-    so.max_persons = 2;
-    so.geo_channels = 6;
-    so.pose_channels = so.app_channels = 4;
-    so.split = {0.5, 0.25, 0.25};
-    so.stride = 4;
-    so.noise.preset = scene::NoisePreset::kCustom;
-    so.noise.rotation_deg = so.noise.translation_frac = 0;
-    so.noise.keypoint_px = 0;
-    const smpl::SmplModelData body = smpl::make_test_body();
-    smpl::write_smpl_model(data + "/test_body.npz", body, false);
-    scene::generate_dataset(so, body, data, "test", "h");
-  }
+  make_exact_camera_set(data, [](scene::SynthOptions& so) { so.noise.keypoint_px = 0; });
   Stage3Options plain = untrained_options(out, "plain");
   plain.data.dir = data;
   plain.eval_split = "train";  // more persons
@@ -580,23 +585,10 @@ TEST(Stage3, CentreFromMapsAndUprightRootsStartAtTheirMeasurements) {
   const std::string out = tmp("centre_maps");
   fs::remove_all(out);
   const std::string data = out + "/data";
-  {
-    scene::SynthOptions so;
-    so.scenes = 6;
-    so.width = so.height = 128;
-    so.max_persons = 2;
-    so.geo_channels = 6;
-    so.pose_channels = so.app_channels = 4;
-    so.split = {0.5, 0.25, 0.25};
-    so.stride = 4;
+  make_exact_camera_set(data, [](scene::SynthOptions& so) {
     so.orient_maps = so.centre_maps = true;
-    so.noise.preset = scene::NoisePreset::kCustom;
-    so.noise.rotation_deg = so.noise.translation_frac = 0;
     so.noise.centre_px = 0;
-    const smpl::SmplModelData body = smpl::make_test_body();
-    smpl::write_smpl_model(data + "/test_body.npz", body, false);
-    scene::generate_dataset(so, body, data, "test", "h");
-  }
+  });
   Stage3Options o = untrained_options(out, "centred");
   o.data.dir = data;
   o.eval_split = "train";  // more persons
