@@ -44,6 +44,8 @@ loss:
 refine:
   train: false
   test_time: false
+person_fit:
+  enabled: true         # each body fitted to the views' 2D detections at test time: CA 115 -> 93 mm (docs/training.md)
 train:
   steps: 6000          # with root_from_maps, 12000 steps give the same (docs/training.md)
   batch_size: 4

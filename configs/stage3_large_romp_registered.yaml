@@ -2,11 +2,11 @@
 # test time) and each person's pelvis taken from the simulated regressor's body-centre maps triangulated over the
 # registered cameras (smpl_head.centre_from_maps). The set needs the centre maps:
 #   build/mvhr synth --config configs/synth/large_romp.yaml --out data/large_romp_c synth.centre_maps=true
-# (its other channels are those of data/large_romp). Test CA / GA / PA 96.3 / 68.6 / 49.1 mm against the
-# triangulation's 77.0 / 72.6 / 69.8 over the same cameras; AE 1.31 -> 0.54 deg, s-TE 0.052 -> 0.025
-# (docs/training.md, "The body is better than the triangulation's, its place is not"). Registration costs about
-# 0.3 s per scene at test time; the run took 33 min at two threads beside another job. Keys: mvhr config --schema
-# stage3.
+# (its other channels are those of data/large_romp). Test CA / GA / PA 62.0 / 52.3 / 49.1 mm with the person fit
+# (96.3 / 68.6 / 49.1 feed-forward) against the triangulation's 76.2 / 71.6 / 69.0 of the same detections over the
+# same cameras; AE 1.31 -> 0.54 deg, s-TE 0.052 -> 0.025 (docs/training.md, "Fitting the bodies to the views' 2D
+# detections"). Registration costs about 0.8 s per scene at test time, the person fit about 3 ms; the run took 33
+# min at two threads beside another job. Keys: mvhr config --schema stage3.
 stage: 3
 name: stage3_large_romp_registered
 init_from: runs/stage2_romp/checkpoint.ckpt
@@ -50,6 +50,8 @@ loss:
 refine:
   train: false
   test_time: false
+person_fit:
+  enabled: true         # each body fitted to the views' 2D detections at test time: CA 96 -> 62 mm (docs/training.md)
 train:
   steps: 6000          # with root_from_maps, 12000 steps give the same (docs/training.md)
   batch_size: 4
