@@ -706,6 +706,9 @@ nlohmann::json triangulation_persons(const Stage3Scene& s, bool simulated, doubl
           throw std::runtime_error(s.dir + "/views/" + c.name +
                                    "/keypoints2d.json: missing; baseline_keypoints: detections triangulates the "
                                    "views' 2D detections (baseline_keypoints: simulated draws them from gt/)");
+        if (vd.detections->joint_set != "smpl24")
+          throw std::runtime_error(s.dir + "/views/" + c.name + "/keypoints2d.json: \"joint_set\": \"" +
+                                   vd.detections->joint_set + "\"; the triangulation's joints are smpl24");
         const auto kp = vd.detections->persons.find(id);
         if (kp != vd.detections->persons.end())
           for (Index j = 0; j < J && j < Index(kp->second.size()); ++j) {
@@ -808,6 +811,9 @@ std::vector<JointObservation> person_observations(const Stage3Scene& s, const st
                                "/keypoints2d.json: missing; person_fit needs the 2D keypoint detections of every "
                                "view (mvhr synth writes them since synth.detections; person_fit.enabled: false runs "
                                "without them)");
+    if (vd.detections->joint_set != "smpl24")
+      throw std::runtime_error(s.dir + "/views/" + vd.camera.name + "/keypoints2d.json: \"joint_set\": \"" +
+                               vd.detections->joint_set + "\"; person_fit fits the body's joints, expected smpl24");
     int id = label;
     if (maps) {
       const scene::InstanceMap& mp = (*maps)[v];

@@ -315,6 +315,13 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
   Stage3Options unfitted = o;
   unfitted.person_fit.enabled = false;
   EXPECT_EQ(run_inference(unfitted, run + "/checkpoint.ckpt", {no_detections}, out + "/pred_unfitted").scenes, 1);
+  // Detections of another joint set cannot be fitted to the body's joints: an error naming the file and the field.
+  scene::ViewDetections coco;
+  coco.joint_set = "coco17";
+  coco.persons[1] = std::vector<scene::Detection2d>(17, scene::Detection2d{10, 10, 1});
+  scene::write_detections(det0, coco);
+  expect_inference_error(o, run + "/checkpoint.ckpt", no_detections, out + "/pred_coco",
+                         {det0, "\"joint_set\": \"coco17\"", "expected smpl24"});
 }
 
 // A 6-scene set at 128×128 made with exact cameras (the depth keeps its noise) under `data`, with the test body;
