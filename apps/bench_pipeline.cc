@@ -79,7 +79,7 @@ int bench_pipeline(std::span<const std::string> args) {
     ConfigTree tree = load_config_file(a.get("config"));
     bind(tree, o);
   }
-  o.refine.test_time = false;
+  o.test_time.refine.enabled = false;
   o.train.threads = int(threads);
   const smpl::SmplModelData body = smpl::make_test_body();
   nlohmann::json results = nlohmann::json::array();

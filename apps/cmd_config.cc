@@ -36,7 +36,8 @@ int cmd_config(std::span<const std::string> args) {
     tree.source = "defaults";
   }
   apply_overrides(tree, a.overrides());
-  const std::string plain = schema->resolve(tree, false);
+  const bool defaults = !a.get_optional("config") && a.overrides().empty() && schema->defaults;
+  const std::string plain = defaults ? schema->defaults(false) : schema->resolve(tree, false);
   const std::string hash = fnv1a64_hex(plain);
   if (a.flag("hash")) {
     std::cout << hash << "\n";
@@ -44,7 +45,7 @@ int cmd_config(std::span<const std::string> args) {
   }
   std::cout << "# mvhr config: schema " << schema->name << ", source " << tree.source
             << (a.overrides().empty() ? "" : " + command line") << ", hash " << hash << "\n";
-  std::cout << (a.flag("comments") ? schema->resolve(tree, true) : plain);
+  std::cout << (!a.flag("comments") ? plain : defaults ? schema->defaults(true) : schema->resolve(tree, true));
   std::cout.flush();
   return 0;
 }

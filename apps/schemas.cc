@@ -16,15 +16,16 @@ namespace {
 // To add a schema: include its header and add one line {name, summary, &resolve_as<YourOptions>}.
 constexpr std::array kSchemas = {
     SchemaInfo{"train", "TrainOptions: optimiser, learning-rate schedule, checkpoints (train/options.h)",
-               &resolve_as<TrainOptions>},
-    SchemaInfo{"fit", "FitOptions: the foundation demo, mvhr fit (train/fit_demo.h)", &resolve_as<train::FitOptions>},
+               &resolve_as<TrainOptions>, &defaults_of<TrainOptions>},
+    SchemaInfo{"fit", "FitOptions: the foundation demo, mvhr fit (train/fit_demo.h)", &resolve_as<train::FitOptions>,
+               &defaults_of<train::FitOptions>},
     SchemaInfo{"stage1", "Stage1Options: fusion, GaussianHead, stage-1 losses, mvhr train (train/stage1.h)",
-               &resolve_as<train::Stage1Options>},
+               &resolve_as<train::Stage1Options>, &defaults_of<train::Stage1Options>},
     SchemaInfo{"stage2",
                "Stage2Options: sampling, fuse_mlp, embeddings, contrastive losses, clustering (train/stage2.h)",
-               &resolve_as<train::Stage2Options>},
+               &resolve_as<train::Stage2Options>, &defaults_of<train::Stage2Options>},
     SchemaInfo{"stage3", "Stage3Options: person pooling, SMPL head, stage-3 losses, camera refinement (train/stage3.h)",
-               &resolve_as<train::Stage3Options>},
+               &resolve_as<train::Stage3Options>, &defaults_of<train::Stage3Options>},
     SchemaInfo{"synth", "SynthOptions under synth: the synthetic dataset, mvhr synth (scene/synth.h)",
                &resolve_synth_schema},
 };

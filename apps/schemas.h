@@ -14,6 +14,9 @@ struct SchemaInfo {
   std::string_view summary;
   // Binds `tree` to the schema's Options (ConfigError on any problem) and returns to_yaml of the result.
   std::string (*resolve)(const ConfigTree& tree, bool with_help);
+  // The schema's defaults as YAML without checking them (a stage's init_from has no default, so the defaults do
+  // not bind); nullptr: resolve an empty document instead.
+  std::string (*defaults)(bool with_help) = nullptr;
 };
 
 // The resolve function of an Options type: default-construct, bind, dump.
@@ -22,6 +25,11 @@ std::string resolve_as(const ConfigTree& tree, bool with_help) {
   Options options;
   bind(tree, options);
   return to_yaml(options, with_help);
+}
+
+template <class Options>
+std::string defaults_of(bool with_help) {
+  return to_yaml(Options{}, with_help);
 }
 
 std::span<const SchemaInfo> schemas();                 // defined in apps/schemas.cc

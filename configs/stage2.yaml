@@ -5,11 +5,6 @@ name: stage2
 init_from: runs/stage1/checkpoint.ckpt
 data:
   dir: data/synth
-fusion:
-  sigma: 0.02
-  min_weight: 0.3
-head:
-  hidden: [64, 64]
 sampling:
   epsilon: 0.1
   tau_h: 0.5

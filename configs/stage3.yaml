@@ -6,14 +6,6 @@ name: stage3
 init_from: runs/stage2/checkpoint.ckpt
 data:
   dir: data/synth
-fusion:
-  sigma: 0.02
-  min_weight: 0.3
-head:
-  hidden: [64, 64]
-sampling:
-  epsilon: 0.1
-  tau_h: 0.5
 pooling:
   hidden: [64]
   token_dim: 64
@@ -26,9 +18,9 @@ loss:
   lambda_j3d: 1.0
   lambda_seg: 0.1
   seg_radius: 0.02
-refine:
-  train: false
-  test_time: false
+test_time:
+  refine:
+    enabled: false      # photometric camera refinement: made the cameras worse here (docs/training.md)
 train:
   steps: 3000
   lr: 2.0e-3

@@ -9,14 +9,6 @@ name: stage3_large_romp
 init_from: runs/stage2_romp/checkpoint.ckpt
 data:
   dir: data/large_romp
-fusion:
-  sigma: 0.02
-  min_weight: 0.3
-head:
-  hidden: [64, 64]
-sampling:
-  epsilon: 0.1
-  tau_h: 0.5
 cluster:                # chosen on the val split (docs/training.md): fewer split persons, fewer missed ones
   link_radius: 0.12
   merge_radius: 0.1
@@ -31,8 +23,9 @@ pooling:
   moments: true         # feature ⊗ offset: where each feature lies on the body (facing, left and right)
 smpl_head:
   hidden: [128, 128]
-  root_from_maps: true  # the root relative to the orient.* maps' measurement (facing 37 -> 4 degrees)
-  upright_roots: true   # the measured roots stood on the ground plane of the non-human tokens: CA 129 -> 115 mm
+  # the root relative to the orient.* maps' measurement (facing 37 -> 4 degrees), each measured root stood upright on
+  # the ground plane of the non-human tokens (CA 129 -> 115 mm)
+  root: maps_upright
 loss:
   lambda_j2d: 1.0
   lambda_j3d: 1.0
@@ -41,13 +34,13 @@ loss:
   lambda_root: 1.0
   lambda_seg: 0.0       # the silhouette term: 3.7 mm of CA for about 90 % of the step time (docs/training.md)
   seg_radius: 0.02
-refine:
-  train: false
-  test_time: false
-person_fit:
-  enabled: true         # each body fitted to the views' 2D detections at test time: CA 115 -> 93 mm (docs/training.md)
+test_time:
+  refine:
+    enabled: false      # photometric camera refinement: made the cameras worse here (docs/training.md)
+  person_fit:
+    enabled: true         # each body fitted to the views' 2D detections at test time: CA 115 -> 93 mm (docs/training.md)
 train:
-  steps: 6000          # with root_from_maps, 12000 steps give the same (docs/training.md)
+  steps: 6000          # with the root from the maps, 12000 steps give the same (docs/training.md)
   batch_size: 4
   lr: 3.0e-3
   schedule: cosine

@@ -1,6 +1,6 @@
-# configs/stage3_large_romp.yaml with the views registered before fusion (fusion.registration, at training and
+# configs/stage3_large_romp.yaml with the views registered before fusion (data.registration, at training and
 # test time) and each person's pelvis taken from the simulated regressor's body-centre maps triangulated over the
-# registered cameras (smpl_head.centre_from_maps). The set needs the centre maps:
+# registered cameras (smpl_head.pelvis: maps). The set needs the centre maps:
 #   build/mvhr synth --config configs/synth/large_romp.yaml --out data/large_romp_c synth.centre_maps=true
 # (its other channels are those of data/large_romp). Test CA / GA / PA 62.0 / 52.3 / 49.1 mm with the person fit
 # (96.3 / 68.6 / 49.1 feed-forward) against the triangulation's 76.2 / 71.6 / 69.0 of the same detections over the
@@ -12,16 +12,8 @@ name: stage3_large_romp_registered
 init_from: runs/stage2_romp/checkpoint.ckpt
 data:
   dir: data/large_romp_c
-fusion:
   registration:
     enabled: true       # the views registered before lifting (docs/training.md, "Registering the views")
-  sigma: 0.02
-  min_weight: 0.3
-head:
-  hidden: [64, 64]
-sampling:
-  epsilon: 0.1
-  tau_h: 0.5
 cluster:                # chosen on the val split (docs/training.md): fewer split persons, fewer missed ones
   link_radius: 0.12
   merge_radius: 0.1
@@ -36,9 +28,10 @@ pooling:
   moments: true         # feature ⊗ offset: where each feature lies on the body (facing, left and right)
 smpl_head:
   hidden: [128, 128]
-  root_from_maps: true  # the root relative to the orient.* maps' measurement (facing 37 -> 4 degrees)
-  centre_from_maps: true  # the pelvis about the centre triangulated from the centre.* maps: 101 -> 96 mm
-  upright_roots: true   # the measured roots stood on the ground plane of the non-human tokens: CA 129 -> 115 mm
+  # the root relative to the orient.* maps' measurement (facing 37 -> 4 degrees), each measured root stood upright on
+  # the ground plane of the non-human tokens (CA 129 -> 115 mm)
+  root: maps_upright
+  pelvis: maps          # the pelvis about the centre triangulated from the centre.* maps: 101 -> 96 mm
 loss:
   lambda_j2d: 1.0
   lambda_j3d: 1.0
@@ -47,13 +40,13 @@ loss:
   lambda_root: 1.0
   lambda_seg: 0.0       # the silhouette term: 3.7 mm of CA for about 90 % of the step time (docs/training.md)
   seg_radius: 0.02
-refine:
-  train: false
-  test_time: false
-person_fit:
-  enabled: true         # each body fitted to the views' 2D detections at test time: CA 96 -> 62 mm (docs/training.md)
+test_time:
+  refine:
+    enabled: false      # photometric camera refinement: made the cameras worse here (docs/training.md)
+  person_fit:
+    enabled: true         # each body fitted to the views' 2D detections at test time: CA 96 -> 62 mm (docs/training.md)
 train:
-  steps: 6000          # with root_from_maps, 12000 steps give the same (docs/training.md)
+  steps: 6000          # with the root from the maps, 12000 steps give the same (docs/training.md)
   batch_size: 4
   lr: 3.0e-3
   schedule: cosine

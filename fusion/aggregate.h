@@ -16,14 +16,12 @@ struct AggregateOptions {
   double sigma = 0.02;           // grid spacing and kernel width, in the estimated frame's units
   double min_weight = 0.3;       // tokens with Σ_j w_ij below this are dropped
   double graph_radius = 2.0;     // neighbour graph: token pairs closer than graph_radius·σ
-  RegisterOptions registration;  // views registered before lifting (off by default)
   template <class V>
   void visit(V& v) {
     v("sigma", sigma, "grid spacing and kernel width (estimated-frame units; the frame has mean depth 1)",
       InRange{1e-5, 10});
     v("min_weight", min_weight, "tokens whose total kernel weight is below this are dropped", NonNegative{});
     v("graph_radius", graph_radius, "neighbour pairs within this many σ (smoothness term)", InRange{0.1, 10});
-    v.section("registration", registration, "multi-view registration of the cameras before lifting");
   }
 };
 

@@ -31,27 +31,6 @@ using Eigen::Vector3d;
 using Eigen::Vector3f;
 using Eigen::VectorXd;
 
-std::string_view to_string(NoisePreset p) {
-  switch (p) {
-    case NoisePreset::kDefault:
-      return "default";
-    case NoisePreset::kHard:
-      return "hard";
-    case NoisePreset::kCustom:
-      return "custom";
-  }
-  return "?";
-}
-
-bool from_string(std::string_view s, NoisePreset& out) {
-  for (NoisePreset p : {NoisePreset::kDefault, NoisePreset::kHard, NoisePreset::kCustom})
-    if (s == to_string(p)) {
-      out = p;
-      return true;
-    }
-  return false;
-}
-
 BackboneNoiseOptions BackboneNoiseOptions::resolved() const {
   BackboneNoiseOptions r = *this;
   if (preset == NoisePreset::kDefault) {

@@ -5,6 +5,7 @@
 // The simulator stands in for VGGT, ROMP and DINOv3, which are not available here; it is not a model of them.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <functional>
 #include <string>
@@ -16,9 +17,10 @@
 
 namespace mvhr::scene {
 
-enum class NoisePreset { kDefault, kHard, kCustom };
-std::string_view to_string(NoisePreset p);
-bool from_string(std::string_view s, NoisePreset& out);
+enum class NoisePreset { kDefault, kHard, kCustom, kCount };
+constexpr std::array<EnumName<NoisePreset>, 3> enum_table(NoisePreset) {
+  return {{{NoisePreset::kDefault, "default"}, {NoisePreset::kHard, "hard"}, {NoisePreset::kCustom, "custom"}}};
+}
 
 // Noise of the simulated backbone. The presets fix the four values (default: 1°, 2 %, 1 %, 0.5 %; hard: 3°, 5 %,
 // 3 %, 1.5 %); `custom` uses the fields as given.

@@ -10,6 +10,7 @@
 // and scale 1 (so the first step's gradient reaches only the heads, not z_p or the pooling).
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <span>
 #include <string>
@@ -85,22 +86,28 @@ class PersonPooling {
   ad::Mlp<T> mlp_;
 };
 
+// Where each person's root rotation comes from: regressed alone | relative to the orientation a single-view
+// regressor's maps measure (orient.NNN, taken into the shared frame and averaged over the person's views) | the
+// same, each measured root first stood upright on the ground plane fitted to the tokens that are not human.
+enum class RootSource { kRegressed, kMaps, kMapsUpright, kCount };
+constexpr std::array<EnumName<RootSource>, 3> enum_table(RootSource) {
+  return {
+      {{RootSource::kRegressed, "regressed"}, {RootSource::kMaps, "maps"}, {RootSource::kMapsUpright, "maps_upright"}}};
+}
+
+// What each person's pelvis (and the pooling's offsets p − c) is taken about: the tokens' centroid | the body centre
+// triangulated from a single-view regressor's centre maps (centre.NNN) over the estimated cameras.
+enum class PelvisSource { kCentroid, kMaps, kCount };
+constexpr std::array<EnumName<PelvisSource>, 2> enum_table(PelvisSource) {
+  return {{{PelvisSource::kCentroid, "centroid"}, {PelvisSource::kMaps, "maps"}}};
+}
+
 struct SmplHeadOptions {
-  std::vector<int> hidden = {128, 128};  // smpl_mlp widths (relu, also after the last): z_p has hidden.back()
-  double scale_eps = 1e-3;               // ε in scale = softplus(·) + ε
-  int num_betas = 10;                    // shape coefficients predicted (≤ the body model's)
-  // train/: the root rotation is predicted relative to each person's measured orientation (the orient.* maps of
-  // its tokens' visible views, taken into the shared frame and averaged), R_root = R̄_p R(θ̂_root).
-  bool root_from_maps = false;
-  // train/: each person's pelvis is predicted relative to its body centre triangulated from the centre.* maps (a
-  // single-view regressor's 2D body centre per view, over the estimated cameras): the pooling's offsets p − c and
-  // the translation are taken about that point, pelvis = c̄_p + W_t z_p + b_t. A person seen with a centre in fewer
-  // than two views is taken about its centroid instead (the pelvis = centroid + offset, the same offset head).
-  bool centre_from_maps = false;
-  // train/, with root_from_maps: each measured root is turned, by the smallest rotation, so that its up axis (y) is
-  // the scene's up, the normal of the ground plane fitted to the tokens that are not human; the heading is kept.
-  // For people standing on one ground: the per-view measurements' tilt is removed.
-  bool upright_roots = false;
+  std::vector<int> hidden = {128, 128};           // smpl_mlp widths (relu, also after the last): z_p has hidden.back()
+  double scale_eps = 1e-3;                        // ε in scale = softplus(·) + ε
+  int num_betas = 10;                             // shape coefficients predicted (≤ the body model's)
+  RootSource root = RootSource::kRegressed;       // train/ reads the maps; the head composes R̄_p R(θ̂_root)
+  PelvisSource pelvis = PelvisSource::kCentroid;  // train/ triangulates the centres; PersonPooling pools about them
   // One scale for all the persons of a forward call (one scene): exp of the mean of their log scales. The
   // estimated frame has one metric scale per scene; the persons' own sizes are left to the betas.
   bool shared_scale = false;
@@ -109,15 +116,14 @@ struct SmplHeadOptions {
     v("hidden", hidden, "smpl_mlp hidden widths", Positive{});
     v("scale_eps", scale_eps, "ε in scale = softplus(W z + b) + ε", InRange{0, 1, false, false});
     v("num_betas", num_betas, "number of SMPL shape coefficients predicted", InRange{1, 300});
-    v("root_from_maps", root_from_maps,
-      "predict the root rotation relative to each person's orientation read from the orient.NNN maps (a single-view "
-      "regressor's global orientation per view, taken into the shared frame by each view's camera and averaged)");
-    v("centre_from_maps", centre_from_maps,
-      "predict the pelvis relative to each person's body centre triangulated from the centre.NNN maps (a single-view "
-      "regressor's 2D body centre per view) over the estimated cameras; the pooling's offsets are taken about it");
-    v("upright_roots", upright_roots,
-      "with root_from_maps: turn each measured root so that its up axis is the normal of the ground plane fitted to "
-      "the non-human tokens (people standing on one ground; the heading is kept)");
+    v("root", root,
+      "each person's root rotation: regressed | maps (relative to the orientation read from the orient.NNN maps, a "
+      "single-view regressor's per view, taken into the shared frame and averaged) | maps_upright (the same, each "
+      "measured root stood upright on the ground plane fitted to the non-human tokens; people on one ground)");
+    v("pelvis", pelvis,
+      "what each person's pelvis and the pooling's offsets are taken about: centroid (of its tokens) | maps (the body "
+      "centre triangulated from the centre.NNN maps over the estimated cameras; a person with a centre in fewer than "
+      "two views falls back to its centroid)");
     v("shared_scale", shared_scale,
       "one scale for all persons of a scene: exp(mean of their predicted log scales); the frame's metric scale is "
       "one per scene, the persons' sizes are left to the betas");

@@ -37,6 +37,7 @@
 //       v.section("adam", adam, "Adam optimiser");
 //     }
 //     std::string validate() const;  // optional: cross-field checks, "" when fine (see config_violation)
+//     static void check_tree(const ConfigTree&);  // optional: rules on the whole document, run before binding
 //   };
 //
 // Field types: bool, any integer type, float, double, std::string, enum class, std::vector of those. Enums need
@@ -491,6 +492,7 @@ void bind(const ConfigTree& tree, T& options) {
     throw ConfigError(tree.source + ": expected a map of key: value pairs at the top level, got " +
                       config_detail::describe_node(tree.root));
   }
+  if constexpr (requires { T::check_tree(tree); }) T::check_tree(tree);  // whole-document rules (frozen keys)
   const std::vector<std::string> all_keys = config_keys(options);
   config_detail::Binder::bind_section(tree, tree.root, options, "", all_keys);
 }

@@ -1,17 +1,20 @@
 // Options structs bound from YAML (see train/config.h): the optimiser/schedule settings of a training run.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <string>
 #include <string_view>
 
 #include "train/config.h"
+#include "util/enum_names.h"
 
 namespace mvhr {
 
-enum class Schedule { kConstant = 0, kStep = 1, kCosine = 2 };
-std::string_view to_string(Schedule s);                  // "constant" | "step" | "cosine"
-bool from_string(std::string_view text, Schedule& out);  // false for anything else
+enum class Schedule { kConstant = 0, kStep = 1, kCosine = 2, kCount };
+constexpr std::array<EnumName<Schedule>, 3> enum_table(Schedule) {
+  return {{{Schedule::kConstant, "constant"}, {Schedule::kStep, "step"}, {Schedule::kCosine, "cosine"}}};
+}
 
 // The adam: section of TrainOptions (named apart from ad::AdamOptions, which it is converted into).
 struct TrainAdamOptions {

@@ -156,8 +156,8 @@ SceneSample sample_from_bundle(const scene::SceneBundle& b, const std::string& d
     s.views[v] = view_data(b.views[v], b.cameras[v], dir + "/views/" + b.views[v].name + "/backbone.exr", data);
   });
   std::vector<fusion::ViewInput> inputs = view_inputs(s, b);
-  if (fo.registration.enabled) {
-    const std::vector<geom::Camera> cams = fusion::register_views(inputs, fo.registration, &s.registration);
+  if (data.registration.enabled) {
+    const std::vector<geom::Camera> cams = fusion::register_views(inputs, data.registration, &s.registration);
     for (std::size_t v = 0; v < inputs.size(); ++v) inputs[v].camera = s.views[v].camera = cams[v];
   }
   const fusion::LiftedPoints pts = fusion::lift(inputs, float(data.min_confidence));

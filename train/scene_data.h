@@ -22,7 +22,8 @@ struct DataOptions {
   int max_train_scenes = 0;        // 0 = all of the split
   int max_val_scenes = 8;
   int max_test_scenes = 0;
-  double min_confidence = 0.05;  // backbone pixels below this are not lifted
+  double min_confidence = 0.05;          // backbone pixels below this are not lifted
+  fusion::RegisterOptions registration;  // the views registered before lifting (off by default)
   template <class V>
   void visit(V& v) {
     v("dir", dir, "dataset folder (scene bundles and splits.json)",
@@ -32,6 +33,8 @@ struct DataOptions {
     v("max_val_scenes", max_val_scenes, "scenes of the val split used, 0 = all", NonNegative{});
     v("max_test_scenes", max_test_scenes, "scenes of the test split used, 0 = all", NonNegative{});
     v("min_confidence", min_confidence, "backbone pixels below this confidence are not lifted", InRange{0, 1});
+    v.section("registration", registration,
+              "multi-view registration of the cameras before lifting, for every scene the stage reads");
   }
   std::string body_model_path() const { return body_model.empty() ? dir + "/test_body.npz" : body_model; }
 };
@@ -57,7 +60,7 @@ struct SceneSample {
   fusion::TokenSet tokens;
   std::vector<std::int32_t> pair_i, pair_j;  // neighbour graph
   fusion::AggregateStats stats;
-  fusion::RegisterReport registration;  // when fusion.registration is enabled
+  fusion::RegisterReport registration;  // when data.registration is enabled
   std::optional<geom::Sim3> frame;      // estimated → true world (synthetic)
   // Ground truth kept for stage 3's losses (empty when the bundle has none).
   std::vector<scene::GtPerson> persons;                                              // joints in metres, true world

@@ -21,22 +21,6 @@
 
 namespace mvhr::train {
 
-std::string_view to_string(MaskMode m) {
-  switch (m) {
-    case MaskMode::kComposited:
-      return "composited";
-    case MaskMode::kLiteral:
-      return "literal";
-  }
-  return "?";
-}
-
-bool from_string(std::string_view s, MaskMode& out) {
-  if (s == "composited") return out = MaskMode::kComposited, true;
-  if (s == "literal") return out = MaskMode::kLiteral, true;
-  return false;
-}
-
 namespace {
 
 using ad::Index;
@@ -48,7 +32,7 @@ using CachedScene = Stage1Scene;
 std::vector<CachedScene> load_split(const Stage1Options& o, const std::string& split, int max, bool with_labels,
                                     const smpl::BodyModel<double>* model) {
   return load_scenes_parallel<CachedScene>(o.data.dir, read_split(o.data.dir, split, max), [&](const std::string& dir) {
-    CachedScene c = make_stage1_scene(load_scene_sample(dir, o.data, o.fusion));
+    CachedScene c = make_stage1_scene(load_scene_sample(dir, o.data, o.model.fusion));
     if (with_labels)
       c.labels = token_human_labels(c.sample, scene::read_scene_ground_truth(c.sample.dir), *model, o.eval.distance);
     return c;
@@ -172,7 +156,7 @@ std::vector<std::string> write_previews(ad::Tapef& tape, const fusion::GaussianH
   tape.reset();
   const fusion::GaussianParams<float> g = head.forward(tape, tape.constant(s.f), tape.constant(s.p));
   splat::GaussianCloud cloud;
-  cloud.sh_degree = o.head.sh_degree;
+  cloud.sh_degree = o.model.head.sh_degree;
   cloud.means = copy_of(g.means.value());
   cloud.log_scales = copy_of(g.log_scales.value());
   cloud.quats = copy_of(g.quats.value());
@@ -246,9 +230,10 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
                                " (all scenes need the same geo.* channel count)");
 
   ad::ParameterStore<float> store;
-  const fusion::GaussianHead<float> head(store, "gaussian_head", F, o.head, o.fusion.sigma,
+  const fusion::GaussianHead<float> head(store, "gaussian_head", F, o.model.head, o.model.fusion.sigma,
                                          std::uint64_t(o.train.seed));
   TrainLoop loop("stage1", o.train, run, store, store.all(), hash, int(train_scenes.size()), resume, o.clip_grad_norm);
+  loop.set_meta("model_spec", model_spec_json(stage_model_spec(o.model, 1, "")));
   ad::Tapef tape;
   auto step_fn = [&](int k, std::int64_t) { return stage1_step(tape, head, train_scenes[std::size_t(k)], o, true); };
   auto validate = [&](std::int64_t) {

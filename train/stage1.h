@@ -3,6 +3,7 @@
 // After training: human awareness of the tokens on held-out scenes (learned h vs 2D mask fusion), renders, tokens.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <map>
 #include <string>
@@ -13,17 +14,20 @@
 #include "fusion/gaussian_head.h"
 #include "train/config.h"
 #include "train/human_eval.h"
+#include "train/model_spec.h"
 #include "train/options.h"
 #include "train/scene_data.h"
 #include "train/trainer.h"
+#include "util/enum_names.h"
 
 namespace mvhr::train {
 
 // How the human mask is rendered: the extra channel h with the colour pass's weights αT (default: occluders in
 // front hide people, as in the 2D masks), or the paper's literal variant, opacity α·h rasterised on its own.
-enum class MaskMode { kComposited, kLiteral };
-std::string_view to_string(MaskMode m);
-bool from_string(std::string_view s, MaskMode& out);
+enum class MaskMode { kComposited, kLiteral, kCount };
+constexpr std::array<EnumName<MaskMode>, 2> enum_table(MaskMode) {
+  return {{{MaskMode::kComposited, "composited"}, {MaskMode::kLiteral, "literal"}}};
+}
 
 struct Stage1LossOptions {
   double lambda_mask = 1.0;    // BCE of the rendered mask
@@ -48,8 +52,7 @@ struct Stage1Options {
   int stage = 1;
   std::string name = "stage1";
   DataOptions data;
-  fusion::AggregateOptions fusion;
-  fusion::GaussianHeadOptions head;
+  ModelSpec model;  // part 1: fusion, head
   Stage1LossOptions loss;
   TrainOptions train;
   HumanEvalOptions eval;
@@ -64,8 +67,7 @@ struct Stage1Options {
       Satisfies{[](const std::string& s) { return !s.empty() && s.find('/') == std::string::npos; },
                 "is a non-empty name without '/'"});
     v.section("data", data, "the dataset");
-    v.section("fusion", fusion, "lifting and soft aggregation into tokens");
-    v.section("head", head, "the GaussianHead g_θ");
+    model.visit_part(1, v);
     v.section("loss", loss, "stage-1 loss weights");
     v.section("train", train, "optimisation");
     v.section("eval", eval, "human-awareness evaluation");

@@ -54,11 +54,13 @@ static std::vector<const fusion::RowMatrixXf*> maps_of(const ViewData& v, const 
   return m;
 }
 
-Stage2Scene make_stage2_scene(const Stage2Options& o, const std::string& dir, const smpl::BodyModel<double>* model) {
-  return make_stage2_scene(o, load_scene_sample(dir, o.data, o.fusion), model);
+Stage2Scene make_stage2_scene(const ModelSpec& spec, const DataOptions& data, const std::string& dir,
+                              const smpl::BodyModel<double>* model, double person_distance) {
+  return make_stage2_scene(spec, load_scene_sample(dir, data, spec.fusion), model, person_distance);
 }
 
-Stage2Scene make_stage2_scene(const Stage2Options& o, SceneSample sample, const smpl::BodyModel<double>* model) {
+Stage2Scene make_stage2_scene(const ModelSpec& spec, SceneSample sample, const smpl::BodyModel<double>* model,
+                              double person_distance) {
   Stage2Scene c;
   const std::string dir = sample.dir;
   c.s1 = make_stage1_scene(std::move(sample));
@@ -70,12 +72,12 @@ Stage2Scene make_stage2_scene(const Stage2Options& o, SceneSample sample, const 
     sv.width = v.feature_width;
     sv.height = v.feature_height;
     sv.depth = v.depth;
-    sv.maps = maps_of(v, o.sampling, dir + "/views/" + v.camera.name + "/backbone.exr");
+    sv.maps = maps_of(v, spec.sampling, dir + "/views/" + v.camera.name + "/backbone.exr");
     views.push_back(sv);
   }
   std::vector<std::int32_t> all(std::size_t(s.tokens.size()));
   std::iota(all.begin(), all.end(), 0);
-  c.samples = fusion::sample_views(s.tokens.p, all, views, o.sampling.epsilon);
+  c.samples = fusion::sample_views(s.tokens.p, all, views, spec.sampling.epsilon);
   if (c.samples.g.cols() == 0)
     throw std::runtime_error(dir + ": sampling reads no maps (sampling.use_pose, use_app and use_geo are all false)");
   // 3D labels: the majority of the instance ids at the visible projections (0 votes count).
@@ -102,33 +104,35 @@ Stage2Scene make_stage2_scene(const Stage2Options& o, SceneSample sample, const 
   }
   if (model) {
     const scene::SceneGroundTruth gt = scene::read_scene_ground_truth(dir);
-    c.person3d = token_person_labels(s, gt, *model, o.eval.distance);
+    c.person3d = token_person_labels(s, gt, *model, person_distance);
   }
   return c;
 }
 
-std::vector<Stage2Scene> load_stage2_scenes(const Stage2Options& o, const std::string& split, int max,
-                                            const smpl::BodyModel<double>* model) {
-  return load_scenes_parallel<Stage2Scene>(o.data.dir, read_split(o.data.dir, split, max),
-                                           [&](const std::string& dir) { return make_stage2_scene(o, dir, model); });
+std::vector<Stage2Scene> load_stage2_scenes(const ModelSpec& spec, const DataOptions& data, const std::string& split,
+                                            int max, const smpl::BodyModel<double>* model, double person_distance) {
+  return load_scenes_parallel<Stage2Scene>(data.dir, read_split(data.dir, split, max), [&](const std::string& dir) {
+    return make_stage2_scene(spec, data, dir, model, person_distance);
+  });
 }
 
-Stage2Model::Stage2Model(const Stage2Options& o, Index F, Index G) {
-  const std::uint64_t seed = std::uint64_t(o.train.seed);
+Stage2Model::Stage2Model(const ModelSpec& model_spec, Index F, Index G, std::uint64_t seed) : spec(model_spec) {
+  const ModelSpec& o = spec;
   head = fusion::GaussianHead<float>(store, "gaussian_head", F, o.head, o.fusion.sigma, seed);
   if (o.enhance) fuse = fusion::CrossModalFusion<float>(store, "fuse_mlp", F, G, o.cross_modal, seed + 1);
-  auto spec = [](Index in, const EmbedOptions& e) {
+  auto mlp_spec = [](Index in, const EmbedOptions& e) {
     ad::MlpSpec s;
     s.dims.push_back(in);
     for (int h : e.hidden) s.dims.push_back(h);
     s.dims.push_back(e.dim);
     return s;
   };
-  embed = ad::Mlp<float>(store, "embed_mlp", spec(F, o.embed), seed + 2);
-  proj = ad::Mlp<float>(store, "proj_mlp", spec(G, o.projection), seed + 3);
+  embed = ad::Mlp<float>(store, "embed_mlp", mlp_spec(F, o.embed), seed + 2);
+  proj = ad::Mlp<float>(store, "proj_mlp", mlp_spec(G, o.projection), seed + 3);
 }
 
-Stage2Forward stage2_forward(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o) {
+Stage2Forward stage2_forward(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c) {
+  const ModelSpec& o = m.spec;
   Stage2Forward out;
   const Varf f = tape.constant(c.s1.f), p = tape.constant(c.s1.p);
   {  // H from the current head on the un-enhanced features (a decision, no gradient)
@@ -161,12 +165,12 @@ Stage2Forward stage2_forward(ad::Tapef& tape, const Stage2Model& m, const Stage2
 // within the link radius; the rendered human mask decides where a person is.
 static std::vector<std::int32_t> spread_labels(const Stage2Scene& c, const Stage2Forward& F,
                                                const std::vector<std::int32_t>& labels,
-                                               const std::vector<std::int32_t>& cl, const Stage2Options& o) {
+                                               const std::vector<std::int32_t>& cl, double link_radius, double tau_h) {
   std::vector<std::int32_t> out = labels;
   const Index T = c.s1.f.rows();
-  const float r2 = float(o.cluster.link_radius * o.cluster.link_radius);
+  const float r2 = float(link_radius * link_radius);
   for (Index t = 0; t < T; ++t) {
-    if (out[std::size_t(t)] > 0 || F.g.human.value()[t] < 0.5f * float(o.sampling.tau_h)) continue;
+    if (out[std::size_t(t)] > 0 || F.g.human.value()[t] < 0.5f * float(tau_h)) continue;
     float best = r2;
     for (std::size_t k = 0; k < F.human.size(); ++k) {
       if (cl[k] <= 0) continue;
@@ -353,11 +357,11 @@ std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParam
   return maps;
 }
 
-SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o,
+SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const InstanceOptions& o,
                                Stage2Forward* forward_out, const std::vector<std::int32_t>* given) {
   tape.reset();
   auto guard = tape.no_grad();
-  const Stage2Forward F = stage2_forward(tape, m, c, o);
+  const Stage2Forward F = stage2_forward(tape, m, c);
   if (forward_out) *forward_out = F;
   const Index T = c.s1.f.rows(), D = F.e.shape()[1];
   SceneInstances r;
@@ -397,7 +401,9 @@ SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stag
     r.labels[std::size_t(F.human[k])] = cl[k];
     P = std::max(P, int(cl[k]));
   }
-  r.view_maps = render_instance_maps(F.g, spread_labels(c, F, r.labels, cl, o), c.s1.sample.views, o.instance_maps);
+  r.view_maps =
+      render_instance_maps(F.g, spread_labels(c, F, r.labels, cl, o.cluster.link_radius, m.spec.sampling.tau_h),
+                           c.s1.sample.views, o.instance_maps);
   return r;
 }
 
@@ -410,7 +416,7 @@ struct Losses {
 
 Losses stage2_loss(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o, double ramp,
                    std::mt19937_64& rng) {
-  const Stage2Forward F = stage2_forward(tape, m, c, o);
+  const Stage2Forward F = stage2_forward(tape, m, c);
   const fusion::GaussianParams<float>& g = F.g;
   const SceneSample& s = c.s1.sample;
   splat::RasterizeOptions ro, re;
@@ -699,27 +705,30 @@ std::vector<std::map<int, int>> link_by_shared_tokens(const std::vector<std::vec
   return out;
 }
 
-Stage2Result run_stage2(const Stage2Options& o, const std::string& resolved_yaml, bool resume,
+Stage2Result run_stage2(const Stage2Options& options, const std::string& resolved_yaml, bool resume,
                         std::int64_t stop_after) {
-  prepare_stage(o.data, o.train.threads);  // bad data is reported before a run folder is made
+  prepare_stage(options.data, options.train.threads);  // bad data is reported before a run folder is made
+  Stage2Options o = options;
+  o.model = stage_model_spec(options.model, 2, options.init_from);  // part 1 from the stage-1 checkpoint
   StageRun opened = open_stage_run("stage2", o.train, o.name, resolved_yaml, resume, {{"init_from", o.init_from}});
   RunDir& run = opened.dir;
   const std::string& hash = opened.hash;
   const smpl::BodyModel<double> body(smpl::load_smpl_model(o.data.body_model_path()));
   MVHR_LOG(INFO) << "stage2: loading " << o.data.dir;
-  std::vector<Stage2Scene> train_scenes = load_stage2_scenes(o, "train", o.data.max_train_scenes, nullptr);
+  std::vector<Stage2Scene> train_scenes =
+      load_stage2_scenes(o.model, o.data, "train", o.data.max_train_scenes, nullptr);
   const Index F = train_scenes[0].s1.f.cols(), G = train_scenes[0].samples.g.cols();
-  Stage2Model m(o, F, G);
+  Stage2Model m(o.model, F, G, std::uint64_t(o.train.seed));
   if (!resume) {
     const ad::Checkpoint c = ad::Checkpoint::load(o.init_from);
     const ad::InitFromReport r = ad::init_from(c, m.store);
     MVHR_LOG(INFO) << "stage2: init_from " << o.init_from << ": " << r.loaded.size() << " tensors loaded, "
                    << r.new_in_model.size() << " new";
-    if (r.loaded.empty())
-      throw std::runtime_error(o.init_from + ": no parameter matches this model (is it a stage-1 checkpoint?)");
+    check_checkpoint_parts(o.model, 1, r.new_in_model, o.init_from);
   }
   TrainLoop loop("stage2", o.train, run, m.store, m.store.all(), hash, int(train_scenes.size()), resume,
                  o.clip_grad_norm);
+  loop.set_meta("model_spec", model_spec_json(o.model));
   ad::Tapef tape;
   auto step_fn = [&](int k, std::int64_t step) {
     tape.reset();
@@ -737,7 +746,8 @@ Stage2Result run_stage2(const Stage2Options& o, const std::string& resolved_yaml
   const int max_eval = o.eval_split == "test"
                            ? o.data.max_test_scenes
                            : (o.eval_split == "val" ? o.data.max_val_scenes : o.data.max_train_scenes);
-  const std::vector<Stage2Scene> eval_scenes = load_stage2_scenes(o, o.eval_split, max_eval, &body);
+  const std::vector<Stage2Scene> eval_scenes =
+      load_stage2_scenes(o.model, o.data, o.eval_split, max_eval, &body, o.eval.distance);
   eval::ViewIdentities ours, reid, noscl, oracle;
   std::vector<std::int32_t> all_labels, all_person;
   // Pooled over the split; only view pairs within one scene count (append_scene_identities).
@@ -747,14 +757,14 @@ Stage2Result run_stage2(const Stage2Options& o, const std::string& resolved_yaml
     auto append = [&](eval::ViewIdentities& all, const eval::ViewIdentities& ids) {
       eval::append_scene_identities(all, c.s1.sample.name, si, ids);
     };
-    const SceneInstances inst = scene_instances(tape, m, c, o);
+    const SceneInstances inst = scene_instances(tape, m, c, o.instances());
     append(ours, ids_from_maps(c, inst.view_maps));
     append(reid, pose_reid(c));
     append(noscl, no_scl(c, std::uint64_t(o.train.seed) + 17));
     {  // bound of the rendering: the 3D labels (instance-mask majority) rendered the same way
       tape.reset();
       auto guard = tape.no_grad();
-      const Stage2Forward F = stage2_forward(tape, m, c, o);
+      const Stage2Forward F = stage2_forward(tape, m, c);
       append(oracle, ids_from_maps(c, render_instance_maps(F.g, c.labels3d, c.s1.sample.views, o.instance_maps)));
     }
     // Purity per scene (cluster ids are per scene): offset them to keep scenes apart.

@@ -8,24 +8,11 @@
 
 #include "contrastive/cluster.h"
 #include "fusion/cross_modal.h"
+#include "train/model_spec.h"
 #include "train/stage1.h"
 #include "train/trainer.h"
 
 namespace mvhr::train {
-
-struct SamplingOptions {
-  double epsilon = 0.1;                                  // visibility: |z − D(u)| < ε·z
-  double tau_h = 0.5;                                    // human tokens: h > τ_h
-  bool use_pose = true, use_app = true, use_geo = true;  // which maps g_i^(v) samples
-  template <class V>
-  void visit(V& v) {
-    v("epsilon", epsilon, "visibility: relative depth agreement with the backbone depth", Positive{});
-    v("tau_h", tau_h, "human tokens are those with h above this", InRange{0, 1});
-    v("use_pose", use_pose, "sample the pose.* maps (an error when a bundle has none)");
-    v("use_app", use_app, "sample the app.* maps (an error when a bundle has none)");
-    v("use_geo", use_geo, "sample the geo.* maps");
-  }
-};
 
 // How the per-view instance maps are made from the splatted one-hot of the token labels (inference and evaluation
 // only: not a model key).
@@ -57,14 +44,10 @@ struct InstanceMapOptions {
   }
 };
 
-struct EmbedOptions {
-  int dim = 16;
-  std::vector<int> hidden = {64};
-  template <class V>
-  void visit(V& v) {
-    v("dim", dim, "embedding dimension", InRange{2, 256});
-    v("hidden", hidden, "hidden widths", Positive{});
-  }
+// How instances are made from a stage-2 model's embeddings (stage 2's evaluation, stage 3, inference).
+struct InstanceOptions {
+  contrastive::ClusterOptions cluster;
+  InstanceMapOptions instance_maps;
 };
 
 struct Stage2LossOptions {
@@ -91,12 +74,8 @@ struct Stage2Options {
   std::string name = "stage2";
   std::string init_from;  // the stage-1 checkpoint (parameters only)
   DataOptions data;
-  fusion::AggregateOptions fusion;
-  fusion::GaussianHeadOptions head;
-  SamplingOptions sampling;
-  bool enhance = true;  // false: no fuse_mlp (the "w/o reprojection enhancement" ablation)
-  fusion::CrossModalOptions cross_modal;
-  EmbedOptions embed, projection;
+  ModelSpec model;  // part 2 (sampling, enhance, cross_modal, embed, projection) from the config; part 1 from
+                    // init_from when the stage runs
   Stage2LossOptions loss;
   contrastive::ClusterOptions cluster;
   InstanceMapOptions instance_maps;
@@ -105,6 +84,9 @@ struct Stage2Options {
   int val_every = 0;
   std::string eval_split = "test";
   double clip_grad_norm = 1.0;
+  InstanceOptions instances() const { return {cluster, instance_maps}; }
+  // The sections of stages 1 are frozen in init_from's model spec.
+  static void check_tree(const ConfigTree& tree) { check_frozen_keys(tree, 2); }
   template <class V>
   void visit(V& v) {
     v("stage", stage, "which training stage this config runs", InRange{2, 2});
@@ -114,13 +96,7 @@ struct Stage2Options {
     v("init_from", init_from, "stage-1 checkpoint to start from (parameters only)",
       Satisfies{[](const std::string& s) { return !s.empty(); }, "is not empty"});
     v.section("data", data, "the dataset");
-    v.section("fusion", fusion, "lifting and soft aggregation into tokens (as in stage 1)");
-    v.section("head", head, "the GaussianHead g_θ (as in stage 1)");
-    v.section("sampling", sampling, "reprojection and map sampling");
-    v("enhance", enhance, "cross-modal fusion of the sampled features (false: the ablation without it)");
-    v.section("cross_modal", cross_modal, "fuse_mlp φ");
-    v.section("embed", embed, "embed_mlp h_φ (instance embeddings)");
-    v.section("projection", projection, "projection head of the semantic contrastive term");
+    model.visit_part(2, v);
     v.section("loss", loss, "stage-2 loss weights");
     v.section("cluster", cluster, "instances from embeddings");
     v.section("instance_maps", instance_maps, "per-view instance maps from the clusters");

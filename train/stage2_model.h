@@ -27,25 +27,30 @@ struct Stage2Scene {
   std::vector<std::int32_t> person3d;  // per token: ground-truth person within eval.distance (when a model is given)
 };
 
-// Loads a bundle; `model` (optional) gives person3d from the ground-truth bodies.
-Stage2Scene make_stage2_scene(const Stage2Options& o, const std::string& dir, const smpl::BodyModel<double>* model);
-Stage2Scene make_stage2_scene(const Stage2Options& o, SceneSample sample, const smpl::BodyModel<double>* model);
-std::vector<Stage2Scene> load_stage2_scenes(const Stage2Options& o, const std::string& split, int max,
-                                            const smpl::BodyModel<double>* model);
+// Loads a bundle and samples the maps as `spec` says (its fusion and sampling parts); `model` (optional) gives
+// person3d from the ground-truth bodies, within person_distance of a body.
+Stage2Scene make_stage2_scene(const ModelSpec& spec, const DataOptions& data, const std::string& dir,
+                              const smpl::BodyModel<double>* model, double person_distance = 0);
+Stage2Scene make_stage2_scene(const ModelSpec& spec, SceneSample sample, const smpl::BodyModel<double>* model,
+                              double person_distance = 0);
+std::vector<Stage2Scene> load_stage2_scenes(const ModelSpec& spec, const DataOptions& data, const std::string& split,
+                                            int max, const smpl::BodyModel<double>* model, double person_distance = 0);
 
 // The "w/o SCL" baseline as token labels: each view's instance ids shuffled independently (seeded; what a
 // per-image instance segmenter gives), lifted onto the human tokens at their visible projections, views linked by
 // the tokens they share; a token's label is the majority of its linked ids (1..P, 0 none). No embeddings.
 std::vector<std::int32_t> no_scl_token_labels(const Stage2Scene& c, std::uint64_t seed);
 
-// The networks of stage 2 ("gaussian_head.", "fuse_mlp.", "embed_mlp.", "proj_mlp." in one store).
+// The networks of stage 2 ("gaussian_head.", "fuse_mlp.", "embed_mlp.", "proj_mlp." in one store), built from parts
+// 1 and 2 of a model spec.
 struct Stage2Model {
+  ModelSpec spec;
   ad::ParameterStore<float> store;
   fusion::GaussianHead<float> head;
   fusion::CrossModalFusion<float> fuse;
   ad::Mlp<float> embed, proj;
-  // F: token feature width, G: width of a sampled map vector.
-  Stage2Model(const Stage2Options& o, ad::Index F, ad::Index G);
+  // F: token feature width, G: width of a sampled map vector; seed: the initialisation's.
+  Stage2Model(const ModelSpec& spec, ad::Index F, ad::Index G, std::uint64_t seed);
 };
 
 struct Stage2Forward {
@@ -55,7 +60,7 @@ struct Stage2Forward {
   std::vector<std::int32_t> human;    // human tokens (h > τ_h under the pre-fusion head)
   std::vector<std::int32_t> samples;  // indices into Stage2Scene::samples of human tokens
 };
-Stage2Forward stage2_forward(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o);
+Stage2Forward stage2_forward(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c);
 
 struct SceneInstances {
   std::vector<std::int32_t> labels;           // per token, 0..P (clusters of the human tokens' embeddings)
@@ -64,7 +69,7 @@ struct SceneInstances {
 // Clusters the human tokens' embeddings and renders the per-view instance maps (no gradient; resets the tape).
 // forward_out (optional) receives the forward pass, valid until the tape is next reset. `given` (optional, one
 // label per token): these labels instead of the clusters, rendered as they are (no clustering is run).
-SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const Stage2Options& o,
+SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const InstanceOptions& o,
                                Stage2Forward* forward_out = nullptr, const std::vector<std::int32_t>* given = nullptr);
 
 // Renders the one-hot of token labels (0 = none) with the colour pass's weights; per pixel the arg-max where the

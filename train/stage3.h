@@ -5,6 +5,7 @@
 // metrics.md) beside the triangulation baseline.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -20,6 +21,28 @@
 
 namespace mvhr::train {
 
+// The stage-3 ablations of the paper (stage 2's "w/o reprojection" is its enhance: false, stage 1's literal mask its
+// loss.mask).
+enum class Stage3Ablation { kFull, kNoUnified, kNoScl, kCount };
+constexpr std::array<EnumName<Stage3Ablation>, 3> enum_table(Stage3Ablation) {
+  return {{{Stage3Ablation::kFull, "full"},
+           {Stage3Ablation::kNoUnified, "no_unified"},
+           {Stage3Ablation::kNoScl, "no_scl"}}};
+}
+
+// The frame the 3D targets are taken into: gt/frame.json's similarity where the bundle has one (else the camera
+// alignment) | always the camera alignment, the Sim(3) CA-MPJPE scores in.
+enum class TargetsFrame { kGtFrame, kCameraAlignment, kCount };
+constexpr std::array<EnumName<TargetsFrame>, 2> enum_table(TargetsFrame) {
+  return {{{TargetsFrame::kGtFrame, "gt_frame"}, {TargetsFrame::kCameraAlignment, "camera_alignment"}}};
+}
+
+// The triangulation baseline's 2D joints.
+enum class BaselineKeypoints { kDetections, kSimulated, kCount };
+constexpr std::array<EnumName<BaselineKeypoints>, 2> enum_table(BaselineKeypoints) {
+  return {{{BaselineKeypoints::kDetections, "detections"}, {BaselineKeypoints::kSimulated, "simulated"}}};
+}
+
 struct Stage3LossOptions {
   double lambda_j2d = 1.0;        // projected joints vs 2D keypoints (visible), Huber on image-normalised coordinates
   double lambda_j3d = 1.0;        // joints vs ground truth in the estimated frame (mean distance, estimated units)
@@ -32,9 +55,7 @@ struct Stage3LossOptions {
   double seg_radius = 0.02;       // radius of the vertex Gaussians (m)
   double lambda_rgb = 1.0;        // photometric term when camera corrections train
   double lambda_betas = 1e-3;
-  // The 3D targets in the estimated frame by the camera alignment (the Sim(3) the CA metrics use) even where
-  // gt/frame.json gives the exact frame: the frame the cameras imply, which is where CA scores the joints.
-  bool align_by_cameras = false;
+  TargetsFrame targets_frame = TargetsFrame::kGtFrame;
   template <class V>
   void visit(V& v) {
     v("lambda_j2d", lambda_j2d, "weight of the 2D keypoint term", NonNegative{});
@@ -55,26 +76,64 @@ struct Stage3LossOptions {
     v("seg_radius", seg_radius, "radius of the splatted vertex Gaussians (m)", Positive{});
     v("lambda_rgb", lambda_rgb, "photometric weight when camera corrections train", NonNegative{});
     v("lambda_betas", lambda_betas, "weight of mean β²", NonNegative{});
-    v("align_by_cameras", align_by_cameras,
-      "map the ground truth into the estimated frame by the camera alignment (as CA-MPJPE does) even where "
-      "gt/frame.json gives the exact frame");
+    v("targets_frame", targets_frame,
+      "how the ground truth enters the estimated frame: gt_frame (gt/frame.json where the bundle has it, else the "
+      "camera alignment) | camera_alignment (always the Sim(3) of the estimated onto the true cameras, as CA-MPJPE "
+      "aligns; what real data without a frame.json gets)");
   }
 };
 
-struct CameraRefineOptions {
-  // Both off by default: on the synthetic data neither improves the cameras yet (see docs/training.md).
-  bool train = false;         // per-scene se(3) corrections of views 2..V during training
-  bool test_time = false;     // test-time refinement from the photometric term only
-  int test_steps = 40;        // steps of test-time refinement
-  double test_seconds = 2.0;  // and its time budget per scene
-  double lr = 2e-4;           // learning rate of the corrections (test time)
+// Test-time photometric refinement of the cameras: per-scene se(3) corrections of views 2..V that make the scene's
+// Gaussians reproduce the images (no ground truth). Off by default: on the synthetic data it made the cameras
+// worse (docs/training.md); data.registration is the camera refinement that works there.
+struct PhotometricRefineOptions {
+  bool enabled = false;
+  int steps = 40;        // optimiser steps per scene
+  double seconds = 2.0;  // and the time budget per scene
+  double lr = 2e-4;      // learning rate of the corrections
   template <class V>
   void visit(V& v) {
-    v("train", train, "learn per-scene camera corrections (views 2..V) during training");
-    v("test_time", test_time, "refine the cameras at evaluation and inference (photometric term; no ground truth)");
-    v("test_steps", test_steps, "test-time refinement steps per scene", NonNegative{});
-    v("test_seconds", test_seconds, "test-time refinement budget per scene (s)", Positive{});
-    v("lr", lr, "test-time learning rate of the corrections", Positive{});
+    v("enabled", enabled, "refine the cameras at evaluation and inference from the photometric term");
+    v("steps", steps, "refinement steps per scene", NonNegative{});
+    v("seconds", seconds, "refinement budget per scene (s)", Positive{});
+    v("lr", lr, "learning rate of the corrections", Positive{});
+  }
+};
+
+// What runs on each scene after the feed-forward pass, at evaluation and inference.
+struct TestTimeOptions {
+  PhotometricRefineOptions refine;
+  PersonFitOptions person_fit;
+  template <class V>
+  void visit(V& v) {
+    v.section("refine", refine, "photometric camera refinement");
+    v.section("person_fit", person_fit,
+              "the fit of each person's rotation, translation and scale to the views' 2D keypoint detections");
+  }
+};
+
+// The triangulation baseline reported beside the method.
+struct BaselineOptions {
+  BaselineKeypoints keypoints = BaselineKeypoints::kDetections;
+  double noise_px = 3.0;  // keypoints: simulated
+  template <class V>
+  void visit(V& v) {
+    v("keypoints", keypoints,
+      "its 2D joints: detections (views/<v>/keypoints2d.json, the ones the person fit uses) | simulated (the "
+      "ground-truth keypoints with noise_px of Gaussian noise drawn at evaluation)");
+    v("noise_px", noise_px, "keypoints: simulated: the 2D detection noise (px)", NonNegative{});
+  }
+};
+
+// Choices measured on the synthetic data and kept off (their figures are in docs/training.md); not part of the
+// model spec.
+struct Stage3ExperimentalOptions {
+  // Per-scene se(3) corrections of views 2..V learnt during training with the photometric term (loss.lambda_rgb).
+  bool camera_corrections = false;
+  template <class V>
+  void visit(V& v) {
+    v("camera_corrections", camera_corrections,
+      "learn per-scene camera corrections (views 2..V) during training from the photometric term (loss.lambda_rgb)");
   }
 };
 
@@ -82,32 +141,23 @@ struct Stage3Options {
   int stage = 3;
   std::string name = "stage3";
   std::string init_from;  // the stage-2 checkpoint
-  // The stage-2 model (as in its config; frozen here).
   DataOptions data;
-  fusion::AggregateOptions fusion;
-  fusion::GaussianHeadOptions head;
-  SamplingOptions sampling;
-  bool enhance = true;
-  fusion::CrossModalOptions cross_modal;
-  EmbedOptions embed, projection;
+  ModelSpec model;  // part 3 (pooling, smpl_head) from the config; parts 1 and 2 from init_from when the stage runs
+                    // (inference: the whole spec from the stage-3 checkpoint)
   contrastive::ClusterOptions cluster;
   InstanceMapOptions instance_maps;
-  // Stage 3.
-  bool unified = true;                 // false: the ablation "w/o unified 3D feature space"
-  std::string instances = "clusters";  // or "no_scl": the ablation "w/o SCL" at inference
-  smpl::PersonPoolingOptions pooling;
-  smpl::SmplHeadOptions smpl_head;
+  Stage3Ablation ablation = Stage3Ablation::kFull;
   Stage3LossOptions loss;
-  CameraRefineOptions refine;
-  PersonFitOptions person_fit;
+  TestTimeOptions test_time;
+  BaselineOptions baseline;
+  Stage3ExperimentalOptions experimental;
   TrainOptions train;
   HumanEvalOptions eval;
   std::string eval_split = "test";
   double clip_grad_norm = 1.0;
-  // The triangulation baseline's 2D detections: "detections", the views' keypoints2d.json (what person_fit fits
-  // to), or "simulated", the ground-truth keypoints with keypoint_noise_px of Gaussian noise drawn at evaluation.
-  std::string baseline_keypoints = "detections";
-  double keypoint_noise_px = 3.0;
+  InstanceOptions instances() const { return {cluster, instance_maps}; }
+  // The sections of stages 1 and 2 are frozen in init_from's model spec.
+  static void check_tree(const ConfigTree& tree) { check_frozen_keys(tree, 3); }
   template <class V>
   void visit(V& v) {
     v("stage", stage, "which training stage this config runs", InRange{3, 3});
@@ -117,40 +167,25 @@ struct Stage3Options {
     v("init_from", init_from, "stage-2 checkpoint to start from",
       Satisfies{[](const std::string& s) { return !s.empty(); }, "is not empty"});
     v.section("data", data, "the dataset");
-    v.section("fusion", fusion, "lifting and soft aggregation (as in stage 2)");
-    v.section("head", head, "the GaussianHead g_θ (as in stage 2; frozen)");
-    v.section("sampling", sampling, "reprojection and map sampling (as in stage 2)");
-    v("enhance", enhance, "the stage-2 model has fuse_mlp");
-    v.section("cross_modal", cross_modal, "fuse_mlp φ (as in stage 2; frozen)");
-    v.section("embed", embed, "embed_mlp (as in stage 2; frozen)");
-    v.section("projection", projection, "projection head (as in stage 2; unused here)");
     v.section("cluster", cluster, "instances from embeddings (evaluation)");
     v.section("instance_maps", instance_maps, "per-view instance maps from the clusters (evaluation)");
-    v("instances", instances,
-      "persons at inference: clusters (of the instance embeddings) | no_scl (the ablation w/o SCL: each view's "
-      "2D instance masks, ids shuffled per view, linked across views by the tokens they share)",
-      OneOf{"clusters", "no_scl"});
-    v("unified", unified,
-      "false: the ablation without the unified 3D feature space (each view's own tokens, joints averaged across "
-      "views; persons by the 3D labels)");
-    v.section("pooling", pooling, "PersonPooling (pool_mlp)");
-    v.section("smpl_head", smpl_head, "SmplHead (smpl_mlp and the linear heads)");
+    v("ablation", ablation,
+      "full (the method) | no_unified (w/o the unified 3D feature space: each view's own tokens, joints averaged "
+      "across views, persons by the 3D labels; evaluated inside stage 3, no feed-forward inference) | no_scl (w/o "
+      "SCL: persons from each view's 2D instance masks, ids shuffled per view, linked across views by the tokens they "
+      "share, instead of the clusters of the embeddings)");
+    model.visit_part(3, v);
     v.section("loss", loss, "stage-3 loss weights");
-    v.section("refine", refine, "camera refinement");
-    v.section("person_fit", person_fit,
-              "test-time fit of each person's rotation, translation and scale to the 2D keypoint detections");
+    v.section("test_time", test_time, "the steps after the feed-forward pass (evaluation and inference)");
+    v.section("baseline", baseline, "the triangulation baseline");
+    v.section("experimental", experimental, "choices measured and kept off (docs/training.md)");
     v.section("train", train, "optimisation");
     v.section("eval", eval, "ground-truth labels for reporting");
     v("eval_split", eval_split, "split of the final evaluation", OneOf{"train", "val", "test"});
     v("clip_grad_norm", clip_grad_norm, "global gradient-norm clip, 0 = off", NonNegative{});
-    v("baseline_keypoints", baseline_keypoints,
-      "the triangulation baseline's 2D joints: detections (views/<v>/keypoints2d.json, the ones person_fit uses) | "
-      "simulated (the ground-truth keypoints with keypoint_noise_px of noise)",
-      OneOf{"detections", "simulated"});
-    v("keypoint_noise_px", keypoint_noise_px, "baseline_keypoints simulated: 2D detection noise (px)", NonNegative{});
   }
-  // The stage-2 options these sections describe.
-  Stage2Options stage2() const;
+  // Cross-field rules ("" when fine).
+  std::string validate() const;
 };
 
 struct Stage3Result : RunOutcome {
@@ -159,10 +194,6 @@ struct Stage3Result : RunOutcome {
   std::optional<double> ae_before, ae_after, ste_before, ste_after;
 };
 
-// The network-defining sections of a stage-3 config, flattened ("pooling.token_dim" → "64"): saved in stage-3
-// checkpoints as meta "model" and compared by run_inference.
-std::map<std::string, std::string> model_config(const Stage3Options& options);
-
 struct InferResult {
   std::string out_dir;
   int scenes = 0;
@@ -170,8 +201,8 @@ struct InferResult {
   double mean_feedforward_s = 0;  // without the test-time refinement
 };
 
-// `mvhr infer`: the model of `options` with the parameters of `checkpoint` (a stage-3 checkpoint whose "model"
-// must equal model_config(options), else std::runtime_error listing the differing keys) on each bundle:
+// `mvhr infer`: the model the stage-3 `checkpoint`'s spec describes, with its parameters, on each bundle (the
+// options give everything but the model: instances, test-time steps, data.registration):
 // out_dir/<scene>/ predictions.json, views/<v>/instances.png, meshes/person_<id>.obj, gaussians.ply,
 // overlays/<v>.png and timing.json. Reads nothing under gt/.
 InferResult run_inference(const Stage3Options& options, const std::string& checkpoint,

@@ -10,6 +10,7 @@
 
 #include "scene/synth.h"
 #include "train/config.h"
+#include "train/pipeline.h"
 #include "train/stage1.h"
 #include "train/stage2.h"
 #include "train/stage3.h"
@@ -62,15 +63,13 @@ std::vector<std::string> with_prefix(const std::vector<std::string>& overrides, 
 
 std::string short_hash(const std::string& h) { return h.substr(0, 12); }
 
-// Binds a stage tree, sets the sweep's keys, and returns {hash, resolved yaml, name}.
-template <class O>
-std::pair<std::string, std::string> resolve_stage(const ConfigTree& tree, int k) {
-  O o;
-  bind(tree, o);
-  o.name = "sweep";
-  const std::string h = short_hash(config_hash(o));
-  o.name = "s" + std::to_string(k) + "_" + h;
-  return {h, to_yaml(o)};
+// Binds a stage tree named by its hash (taken with the name "sweep", so that the name does not change it) and
+// returns {hash, resolved yaml}.
+std::pair<std::string, std::string> resolve_stage(ConfigTree tree, int k) {
+  apply_overrides(tree, {"name=sweep"});
+  const std::string h = short_hash(stage_info(k).resolve(tree).hash);
+  apply_overrides(tree, {"name=s" + std::to_string(k) + "_" + h});
+  return {h, stage_info(k).resolve(tree).yaml};
 }
 
 nlohmann::json read_json_file(const std::string& path) {
@@ -149,7 +148,8 @@ SweepSpec load_sweep(const std::string& path) {
       throw ConfigError(at + ": variant '" + v.name + "': a name must not end in _seed<k> (run folders do)");
     const YAML::Node ov = kv.second;
     if (ov && !ov.IsNull() && !ov.IsMap())
-      throw ConfigError(at + ": variant '" + v.name + "': expected a map of overrides such as {stage3.unified: false}");
+      throw ConfigError(at + ": variant '" + v.name +
+                        "': expected a map of overrides such as {stage3.ablation: no_unified}");
     if (ov && ov.IsMap())
       for (const auto& o : ov) {
         const std::string key = o.first.Scalar();
@@ -279,17 +279,12 @@ SweepPlan plan_sweep(const SweepSpec& spec) {
         const std::string key = "stage" + std::to_string(k);
         ConfigTree t = section_tree(base, key);
         t.override_source = spec.source + " (variant " + v.name + ", " + key + ")";
-        if (t.root["stage"] && t.root["stage"].Scalar() != std::to_string(k))
-          throw ConfigError(t.source + ": stage: " + t.root["stage"].Scalar() + " under " + key);
-        std::vector<std::string> ov = {"stage=" + std::to_string(k), "data.dir=" + run.data,
-                                       "train.seed=" + std::to_string(seed), "train.threads=" + threads,
-                                       "train.out_dir=" + cache + "/stages"};
-        if (!previous.empty()) ov.push_back("init_from=" + previous + "/checkpoint.ckpt");
+        chain_stage(t, k, previous.empty() ? "" : previous + "/checkpoint.ckpt", /*replace_init_from=*/true);
+        std::vector<std::string> ov = {"data.dir=" + run.data, "train.seed=" + std::to_string(seed),
+                                       "train.threads=" + threads, "train.out_dir=" + cache + "/stages"};
         for (const std::string& o : with_prefix(v.overrides, key + ".", true)) ov.push_back(o);
         apply_overrides(t, ov);
-        auto [h, yaml] = k == 1   ? resolve_stage<Stage1Options>(t, k)
-                         : k == 2 ? resolve_stage<Stage2Options>(t, k)
-                                  : resolve_stage<Stage3Options>(t, k);
+        auto [h, yaml] = resolve_stage(t, k);
         SweepTask task;
         task.id = key + ":" + h;
         task.kind = SweepTaskKind::kStage;
@@ -302,10 +297,10 @@ SweepPlan plan_sweep(const SweepSpec& spec) {
         if (k == 3) {
           Stage3Options o3;
           bind(t, o3);
-          run.stage3_metrics = !o3.unified;
+          run.stage3_metrics = o3.ablation == Stage3Ablation::kNoUnified;
           if (run.stage3_metrics && !v.eval_overrides.empty())
             throw ConfigError(spec.source + ": variant '" + v.name +
-                              "': eval.synth overrides need feed-forward inference, which stage3.unified: false "
+                              "': eval.synth overrides need feed-forward inference, which stage3.ablation: no_unified "
                               "(evaluated inside stage 3) does not have");
         }
         const SweepTask& kept = add_task(std::move(task), run.name);

@@ -7,6 +7,8 @@
 #include <string_view>
 #include <vector>
 
+#include "util/enum_names.h"
+
 namespace mvhr {
 
 // ---- constraints ------------------------------------------------------------------------------------------------

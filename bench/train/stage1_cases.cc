@@ -26,9 +26,10 @@ struct Stage1Case {
     const std::string dir = (std::filesystem::temp_directory_path() / "mvhr_bench_stage1_scene").string();
     std::filesystem::remove_all(dir);
     scene::write_bundle(dir, scene::generate_scene(so, smpl::make_test_body(), 0));
-    scene = train::make_stage1_scene(train::load_scene_sample(dir, options.data, options.fusion));
+    scene = train::make_stage1_scene(train::load_scene_sample(dir, options.data, options.model.fusion));
     std::filesystem::remove_all(dir);
-    head = fusion::GaussianHead<float>(store, "gaussian_head", scene.f.cols(), options.head, options.fusion.sigma, 0);
+    head = fusion::GaussianHead<float>(store, "gaussian_head", scene.f.cols(), options.model.head,
+                                       options.model.fusion.sigma, 0);
   }
   void step() { train::stage1_step(tape, head, scene, options, backward); }
 };

@@ -5,11 +5,6 @@ init_from: runs/demo/checkpoint.ckpt
 data:
   dir: data/demo
   max_val_scenes: 8
-fusion:
-  sigma: 0.02
-  min_weight: 0.3
-head:
-  hidden: [64, 64]
 loss:
   pixels_per_view: 256
   ramp_steps: 100

@@ -5,11 +5,6 @@ name: demo_stage3
 init_from: runs/demo_stage2/checkpoint.ckpt
 data:
   dir: data/demo
-fusion:
-  sigma: 0.02
-  min_weight: 0.3
-head:
-  hidden: [64, 64]
 train:
   steps: 600
   lr: 2.0e-3

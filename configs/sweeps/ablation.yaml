@@ -10,15 +10,14 @@ variants:
   full: {}
   # w/o unified 3D feature space: pool_mlp/smpl_mlp on each view's own lifted tokens, joints averaged across views
   no_unified:
-    stage3.unified: false
-  # w/o reprojection enhancement: no fuse_mlp (the stage-3 model sections must say so too)
+    stage3.ablation: no_unified
+  # w/o reprojection enhancement: no fuse_mlp (stage 3 takes the model from the stage-2 checkpoint)
   no_reprojection:
     stage2.enhance: false
-    stage3.enhance: false
   # w/o SCL: persons from each view's 2D instance masks (ids shuffled per view, as a per-image segmenter gives),
   # linked across views by the tokens they share, instead of the clusters of the contrastive embeddings
   no_scl:
-    stage3.instances: no_scl
+    stage3.ablation: no_scl
   # the human mask rendered the paper's literal way: opacity α·h rasterised on its own
   literal_mask:
     stage1.loss.mask: literal

@@ -1,4 +1,4 @@
-# Registering the backbone's views before fusion (fusion.registration: depth and colour consistency of the lifted
+# Registering the backbone's views before fusion (data.registration: depth and colour consistency of the lifted
 # pixels, no ground truth) in every stage, against the same chain without it:
 # mvhr sweep --config configs/sweeps/registration.yaml
 base: configs/sweeps/base.yaml
@@ -9,6 +9,6 @@ seeds: [0]
 variants:
   unregistered: {}
   registered:
-    stage1.fusion.registration.enabled: true
-    stage2.fusion.registration.enabled: true
-    stage3.fusion.registration.enabled: true
+    stage1.data.registration.enabled: true
+    stage2.data.registration.enabled: true
+    stage3.data.registration.enabled: true

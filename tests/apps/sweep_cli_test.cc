@@ -14,20 +14,20 @@ TEST_F(CliTest, SweepSharesStagesResumesAndReports) {
                                   "synth:\n  scenes: 4\n  width: 64\n  height: 64\n  stride: 4\n  max_persons: 2\n"
                                   "  geo_channels: 4\n  pose_channels: 4\n  app_channels: 4\n"
                                   "  split: [0.5, 0.25, 0.25]\n");
-  const std::string common =
-      "  fusion:\n    sigma: 0.04\n    min_weight: 0.05\n  head:\n    hidden: [8]\n  train:\n    steps: 3\n";
+  const std::string common = "  train:\n    steps: 3\n";
+  const std::string model1 = "  fusion:\n    sigma: 0.04\n    min_weight: 0.05\n  head:\n    hidden: [8]\n";
   const std::string small =
       "  sampling:\n    tau_h: 0.3\n  embed:\n    hidden: [8]\n  projection:\n    hidden: [8]\n"
       "  cross_modal:\n    hidden: [8]\n";
   const std::string base = write("base.yaml", "synth: " + synth + "\nstages: [1, 2, 3]\nstage1:\n  val_every: 0\n" +
-                                                  common + "stage2:\n  loss:\n    pixels_per_view: 16\n" + common +
-                                                  small + "stage3:\n" + common + small +
+                                                  common + model1 + "stage2:\n  loss:\n    pixels_per_view: 16\n" + common +
+                                                  small + "stage3:\n" + common +
                                                   "  pooling:\n    hidden: [8]\n    token_dim: 8\n    s_min: 0.1\n"
                                                   "  smpl_head:\n    hidden: [8]\n");
   const std::string out = (dir_ / "sw").string();
   const std::string sweep = write("sweep.yaml", "base: " + base + "\nout: " + out +
                                                     "\nthreads: 1\nvariants:\n  full: {}\n"
-                                                    "  no_unified: {stage3.unified: false}\n");
+                                                    "  no_unified: {stage3.ablation: no_unified}\n");
   Result r = run({"sweep", "--config", sweep, "--jobs", "2"});
   ASSERT_EQ(r.status, 0) << r.out << r.err;
   EXPECT_THAT(r.out, HasSubstr("2 runs, 7 tasks"));  // data, stage 1, stage 2, 2 × stage 3, 2 runs

@@ -64,24 +64,22 @@ TEST_F(CliTest, PipelineRunsTheStagesInARowThenInferAndEval) {
                   "synth.split=[0.5, 0.25, 0.25]"});
   ASSERT_EQ(r.status, 0) << r.err;
   const std::string runs = (dir_ / "runs").string();
-  const std::string common = "data:\n    dir: " + data +
-                             "\n  fusion:\n    sigma: 0.04\n    min_weight: 0.05\n  head:\n    hidden: [8]\n"
-                             "  train:\n    steps: 3\n    threads: 2\n    out_dir: " +
-                             runs + "\n";
+  const std::string common =
+      "data:\n    dir: " + data + "\n  train:\n    steps: 3\n    threads: 2\n    out_dir: " + runs + "\n";
+  const std::string model1 = "  fusion:\n    sigma: 0.04\n    min_weight: 0.05\n  head:\n    hidden: [8]\n";
   const std::string small =
       "  sampling:\n    tau_h: 0.3\n  embed:\n    hidden: [8]\n  projection:\n    hidden: [8]\n"
       "  cross_modal:\n    hidden: [8]\n";
   // Stage 3 from a file path, stages 1 and 2 inline.
+  // Each stage's config names its own model sections only.
   const std::string s3 = write("s3.yaml", "name: p3\n" + std::string("data:\n  dir: ") + data +
-                                              "\nfusion:\n  sigma: 0.04\n  min_weight: 0.05\nhead:\n  hidden: [8]\n"
-                                              "sampling:\n  tau_h: 0.3\nembed:\n  hidden: [8]\nprojection:\n"
-                                              "  hidden: [8]\ncross_modal:\n  hidden: [8]\npooling:\n  hidden: [8]\n"
-                                              "  token_dim: 8\n  s_min: 0.1\nsmpl_head:\n  hidden: [8]\n"
-                                              "train:\n  steps: 3\n  threads: 2\n  out_dir: " +
+                                              "\npooling:\n  hidden: [8]\n  token_dim: 8\n  s_min: 0.1\n"
+                                              "smpl_head:\n  hidden: [8]\ntrain:\n  steps: 3\n  threads: 2\n"
+                                              "  out_dir: " +
                                               runs + "\n");
   const std::string cfg = write("pipe.yaml", "stages: [1, 2, 3]\nstage1:\n  name: p1\n  val_every: 0\n  " + common +
-                                                 "stage2:\n  name: p2\n  loss:\n    pixels_per_view: 16\n  " + common +
-                                                 small + "stage3: " + s3 + "\n");
+                                                 model1 + "stage2:\n  name: p2\n  loss:\n    pixels_per_view: 16\n  " +
+                                                 common + small + "stage3: " + s3 + "\n");
   r = run({"train", "--config", cfg, "stage3.train.steps=4"});
   ASSERT_EQ(r.status, 0) << r.err;
   EXPECT_THAT(r.out, HasSubstr("stage 3: 4 steps"));
@@ -110,6 +108,35 @@ TEST_F(CliTest, PipelineRunsTheStagesInARowThenInferAndEval) {
            data, "--out", pred, "pooling.token_dim=4"});
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, HasSubstr("pooling.token_dim"));
+  // A later stage that sets a frozen key (part of an earlier stage's model spec) is refused before anything runs,
+  // naming the key, the checkpoint and its value there.
+  const std::string frozen = write("frozen.yaml", "stage: 3\ninit_from: " + runs +
+                                                      "/p2/checkpoint.ckpt\nfusion:\n  sigma: 0.05\n");
+  r = run({"config", "--schema", "stage3", "--config", frozen});
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, HasSubstr("frozen.yaml:4: fusion.sigma is part of the model spec of stage 1"));
+  EXPECT_THAT(r.err, HasSubstr(runs + "/p2/checkpoint.ckpt (there: fusion.sigma = 0.04)"));
+  r = run({"train", "--config", write("frozen2.yaml", "stage: 2\ninit_from: " + runs +
+                                                          "/p1/checkpoint.ckpt\nhead:\n  hidden: [8]\n")});
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, HasSubstr("head.hidden is part of the model spec of stage 1"));
+  EXPECT_THAT(r.err, HasSubstr("(there: head.hidden = [8])"));
+  // The stage-3 checkpoint stores the whole spec (mvhr ckpt info shows it).
+  r = run({"ckpt", "info", runs + "/p3/checkpoint.ckpt"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("\"model_spec\""));
+}
+
+TEST_F(CliTest, ConfigSchemaPrintsTheStageDefaults) {
+  for (const char* s : {"stage1", "stage2", "stage3"}) {
+    const Result r = run({"config", "--schema", s, "--comments"});
+    EXPECT_EQ(r.status, 0) << s << ": " << r.err;
+    EXPECT_THAT(r.out, HasSubstr("init_from")) << s;
+    EXPECT_THAT(r.out, HasSubstr("train:")) << s;
+  }
+  EXPECT_THAT(run({"config", "--schema", "stage1"}).out, HasSubstr("fusion:"));
+  EXPECT_THAT(run({"config", "--schema", "stage3"}).out, HasSubstr("smpl_head:"));
+  EXPECT_THAT(run({"config", "--schema", "stage3"}).out, ::testing::Not(HasSubstr("cross_modal:")));
 }
 
 }  // namespace

@@ -107,19 +107,19 @@ TEST(Registration, OneViewIsReturnedAsGivenAndBadSizesNameTheView) {
 }
 
 TEST(Registration, IsAnInputStepNotAModelKey) {
-  train::Stage3Options o;
-  const auto off = train::model_config(o);
-  o.fusion.registration.enabled = true;
-  o.fusion.registration.iterations = 3;
-  EXPECT_EQ(train::model_config(o), off);  // a checkpoint trained without it runs with it
-  for (const auto& [k, v] : off) EXPECT_FALSE(k.starts_with("fusion.registration")) << k;
+  // A data key: not in the model spec, so a checkpoint trained without it runs with it.
+  train::ModelSpec spec;
+  spec.stages = 3;
+  for (const std::string& k : config_keys(spec)) EXPECT_EQ(k.find("registration"), std::string::npos) << k;
+  EXPECT_THAT(config_keys(train::DataOptions{}), ::testing::Contains("registration.enabled"));
   // Enabled in the data path, it changes the cameras the stages see (view 0 fixed).
   static const smpl::SmplModelData body = smpl::make_test_body();
   const scene::SceneBundle b = scene::generate_scene(four_views(), body, 2);
-  fusion::AggregateOptions fo;
-  const train::SceneSample plain = train::sample_from_bundle(b, "mem", train::DataOptions{}, fo);
-  fo.registration.enabled = true;
-  const train::SceneSample reg = train::sample_from_bundle(b, "mem", train::DataOptions{}, fo);
+  const fusion::AggregateOptions fo;
+  train::DataOptions data;
+  const train::SceneSample plain = train::sample_from_bundle(b, "mem", data, fo);
+  data.registration.enabled = true;
+  const train::SceneSample reg = train::sample_from_bundle(b, "mem", data, fo);
   EXPECT_EQ(reg.views[0].camera.R, plain.views[0].camera.R);
   EXPECT_GT((reg.views[1].camera.R - plain.views[1].camera.R).norm(), 1e-6);
   EXPECT_GT(reg.registration.iterations, 0);
@@ -141,9 +141,9 @@ TEST(Registration, InferenceTimesItAsRefinement) {
   const scene::SceneBundle b = train::Pipeline::read(dir);
   train::Stage3Options o;
   o.data.dir = d.string();
-  o.refine.test_time = false;
+  o.test_time.refine.enabled = false;
   const nlohmann::json off = train::Pipeline(o, "").run(b, dir, "").timing;
-  o.fusion.registration.enabled = true;
+  o.data.registration.enabled = true;
   const nlohmann::json on = train::Pipeline(o, "").run(b, dir, "").timing;
   fs::remove_all(d);
   const double refine_off = off["stages_s"]["refinement"].get<double>();

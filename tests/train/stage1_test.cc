@@ -51,9 +51,9 @@ Stage1Options tiny_options(const std::string& out, const std::string& name) {
   Stage1Options o;
   o.name = name;
   o.data.dir = dataset();
-  o.fusion.sigma = 0.04;
-  o.fusion.min_weight = 0.05;
-  o.head.hidden = {16};
+  o.model.fusion.sigma = 0.04;
+  o.model.fusion.min_weight = 0.05;
+  o.model.head.hidden = {16};
   o.train.steps = 12;
   o.train.lr = 1e-2;
   o.train.threads = 2;
@@ -82,8 +82,8 @@ TEST(Stage1, ResumedRunEndsWithTheSameParametersAsAnUnbrokenOne) {
   const ad::Checkpoint ca = ad::Checkpoint::load(out + "/unbroken/checkpoint.ckpt");
   const ad::Checkpoint cb = ad::Checkpoint::load(out + "/broken/checkpoint.ckpt");
   ad::ParameterStore<float> sa, sb;
-  fusion::GaussianHead<float> ha(sa, "gaussian_head", 9, a.head, a.fusion.sigma, 0),
-      hb(sb, "gaussian_head", 9, b.head, b.fusion.sigma, 0);
+  fusion::GaussianHead<float> ha(sa, "gaussian_head", 9, a.model.head, a.model.fusion.sigma, 0),
+      hb(sb, "gaussian_head", 9, b.model.head, b.model.fusion.sigma, 0);
   ad::load_parameters_strict(ca, sa);
   ad::load_parameters_strict(cb, sb);
   ASSERT_EQ(sa.size(), sb.size());
@@ -95,7 +95,8 @@ TEST(Stage1, ResumedRunEndsWithTheSameParametersAsAnUnbrokenOne) {
   }
   // The optimiser really moved the parameters.
   ad::ParameterStore<float> s0;
-  fusion::GaussianHead<float> h0(s0, "gaussian_head", 9, a.head, a.fusion.sigma, std::uint64_t(a.train.seed));
+  fusion::GaussianHead<float> h0(s0, "gaussian_head", 9, a.model.head, a.model.fusion.sigma,
+                                 std::uint64_t(a.train.seed));
   double moved = 0;
   for (std::size_t k = 0; k < s0.all().size(); ++k)
     for (ad::Index i = 0; i < s0.all()[k]->value.numel(); ++i)

@@ -52,8 +52,8 @@ const Fixture& fixture() {
     o.pose_channels = o.app_channels = 4;
     o.split = {0.5, 0.25, 0.25};
     o.stride = 4;
-    o.orient_maps = true;  // read only by smpl_head.root_from_maps; every other channel is the same without them
-    o.centre_maps = true;  // read only by smpl_head.centre_from_maps (likewise)
+    o.orient_maps = true;  // read only by smpl_head.root: maps; every other channel is the same without them
+    o.centre_maps = true;  // read only by smpl_head.pelvis: maps (likewise)
     const smpl::SmplModelData body = smpl::make_test_body();
     smpl::write_smpl_model(x.data + "/test_body.npz", body, false);
     scene::generate_dataset(o, body, x.data, "test", "h");
@@ -62,9 +62,9 @@ const Fixture& fixture() {
     Stage1Options s1;
     s1.name = "s1";
     s1.data.dir = x.data;
-    s1.fusion.sigma = 0.04;
-    s1.fusion.min_weight = 0.05;
-    s1.head.hidden = {16};
+    s1.model.fusion.sigma = 0.04;
+    s1.model.fusion.min_weight = 0.05;
+    s1.model.head.hidden = {16};
     s1.train.steps = 6;
     s1.train.threads = 2;
     s1.train.checkpoint_every = 0;
@@ -76,12 +76,10 @@ const Fixture& fixture() {
     s2.name = "s2";
     s2.init_from = out + "/s1/checkpoint.ckpt";
     s2.data = s1.data;
-    s2.fusion = s1.fusion;
-    s2.head = s1.head;
-    s2.sampling.tau_h = 0.3;
-    s2.embed.hidden = {16};
-    s2.projection.hidden = {16};
-    s2.cross_modal.hidden = {16};
+    s2.model.sampling.tau_h = 0.3;
+    s2.model.embed.hidden = {16};
+    s2.model.projection.hidden = {16};
+    s2.model.cross_modal.hidden = {16};
     s2.loss.pixels_per_view = 32;
     s2.loss.ramp_steps = 0;
     s2.train = s1.train;
@@ -98,20 +96,13 @@ Stage3Options tiny_options(const std::string& out, const std::string& name) {
   o.name = name;
   o.init_from = f.stage2_ckpt;
   o.data.dir = f.data;
-  o.fusion.sigma = 0.04;
-  o.fusion.min_weight = 0.05;
-  o.head.hidden = {16};
-  o.sampling.tau_h = 0.3;
-  o.embed.hidden = {16};
-  o.projection.hidden = {16};
-  o.cross_modal.hidden = {16};
-  o.pooling.hidden = {16};
-  o.pooling.token_dim = 16;
-  o.pooling.s_min = 0.1;
-  o.smpl_head.hidden = {32};
-  o.refine.train = true;  // the corrections are part of the checkpoint and of exact resume
-  o.refine.test_time = true;
-  o.refine.test_steps = 3;
+  o.model.pooling.hidden = {16};
+  o.model.pooling.token_dim = 16;
+  o.model.pooling.s_min = 0.1;
+  o.model.smpl_head.hidden = {32};
+  o.experimental.camera_corrections = true;  // the corrections are part of the checkpoint and of exact resume
+  o.test_time.refine.enabled = true;
+  o.test_time.refine.steps = 3;
   o.train.steps = 10;
   o.train.lr = 1e-3;
   o.train.threads = 2;
@@ -137,8 +128,8 @@ void expect_inference_error(const Stage3Options& o, const std::string& checkpoin
 // fit (the persons as regressed).
 Stage3Options untrained_options(const std::string& out, const std::string& name) {
   Stage3Options o = tiny_options(out, name);
-  o.refine.train = o.refine.test_time = false;
-  o.person_fit.enabled = false;
+  o.experimental.camera_corrections = o.test_time.refine.enabled = false;
+  o.test_time.person_fit.enabled = false;
   o.train.steps = 1;
   o.train.lr = 1e-12;
   return o;
@@ -244,31 +235,39 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
     EXPECT_GE(eval::read_predictions(out + "/split/" + name + "/predictions.json").persons->size(), 2u) << name;
     EXPECT_EQ(eval::read_predictions(out + "/merged/" + name + "/predictions.json").persons->size(), 1u) << name;
   }
-  // A config whose model differs from the checkpoint's is rejected with the key named.
+  // A config whose model sections differ from the checkpoint's spec is rejected with the key and both values.
   Stage3Options other = o;
-  other.pooling.token_dim = 8;
+  other.model.pooling.token_dim = 8;
   try {
     run_inference(other, run + "/checkpoint.ckpt", dirs, out + "/pred2");
     ADD_FAILURE() << "expected an error";
   } catch (const std::runtime_error& e) {
-    EXPECT_THAT(e.what(), HasSubstr("pooling.token_dim"));
+    EXPECT_THAT(e.what(), HasSubstr("pooling.token_dim (config 8, checkpoint 16)"));
   }
-  // A checkpoint that predates a model key (written before the option existed) is read while the config leaves the
-  // key at its default, and rejected, naming the key, when the config sets it.
+  // The model is the checkpoint's spec: the stage-3 checkpoint stores all three parts, the ones of stages 1 and 2
+  // as the stage-2 checkpoint has them.
+  const ModelSpec spec = read_model_spec(run + "/checkpoint.ckpt");
+  EXPECT_EQ(spec.stages, 3);
+  EXPECT_EQ(to_yaml(spec), to_yaml(stage_model_spec(o.model, 3, o.init_from)));
+  EXPECT_EQ(spec.fusion.sigma, 0.04);
+  EXPECT_EQ(spec.sampling.tau_h, 0.3);
+  EXPECT_EQ(spec.pooling.token_dim, 16);
+  // A checkpoint of the layout before model specs is an error naming the file and the converter; `mvhr ckpt
+  // upgrade`'s conversion (from the older config layout, every stage's sections repeated) gives the same model.
   ad::Checkpoint older = ad::Checkpoint::load(run + "/checkpoint.ckpt");
-  ASSERT_TRUE(older.meta["model"].contains("smpl_head.root_from_maps"));
-  older.meta["model"].erase("smpl_head.root_from_maps");
+  older.meta.erase("model_spec");
+  older.meta["model"] = nlohmann::json::object();
   older.save(out + "/older.ckpt");
-  run_inference(o, out + "/older.ckpt", dirs, out + "/pred_older");
-  expect_same_persons(preds, out + "/pred_older", false);
-  Stage3Options newer = o;
-  newer.smpl_head.root_from_maps = true;
   try {
-    run_inference(newer, out + "/older.ckpt", dirs, out + "/pred_newer");
+    run_inference(o, out + "/older.ckpt", dirs, out + "/pred_older");
     ADD_FAILURE() << "expected an error";
   } catch (const std::runtime_error& e) {
-    EXPECT_THAT(e.what(), HasSubstr("smpl_head.root_from_maps (config true, not in the checkpoint, which predates it"));
+    EXPECT_THAT(e.what(), HasSubstr(out + "/older.ckpt: no \"model_spec\""));
+    EXPECT_THAT(e.what(), HasSubstr("mvhr ckpt upgrade"));
   }
+  const ModelSpec legacy = legacy_model_spec(
+      parse_config_string("stage: 3\nname: old\n" + to_yaml(spec) + "cluster: {}\n", "old/config.yaml"));
+  EXPECT_EQ(to_yaml(legacy), to_yaml(spec));
   // A stage-2 checkpoint is not a stage-3 one.
   EXPECT_THROW(run_inference(o, fixture().stage2_ckpt, dirs, out + "/pred3"), std::runtime_error);
   // instance_maps.source "masks" (the default): every predicted instance pixel lies on a person of the view's input
@@ -310,10 +309,10 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
       no_detections + "/views/" + eval::read_predictions(preds[0]).cameras[1].name + "/keypoints2d.json";
   ASSERT_TRUE(fs::exists(det0));
   fs::remove(det0);
-  ASSERT_TRUE(o.person_fit.enabled);
+  ASSERT_TRUE(o.test_time.person_fit.enabled);
   expect_inference_error(o, run + "/checkpoint.ckpt", no_detections, out + "/pred_no_det", {det0, "person_fit"});
   Stage3Options unfitted = o;
-  unfitted.person_fit.enabled = false;
+  unfitted.test_time.person_fit.enabled = false;
   EXPECT_EQ(run_inference(unfitted, run + "/checkpoint.ckpt", {no_detections}, out + "/pred_unfitted").scenes, 1);
   // Detections of another joint set cannot be fitted to the body's joints: an error naming the file and the field.
   scene::ViewDetections coco;
@@ -387,7 +386,7 @@ TEST(Stage3, PersonFitMovesTheBodiesOntoTheDetections) {
   run_stage3(plain, to_yaml(plain), false);
   Stage3Options fitted = plain;
   fitted.name = "fitted";
-  fitted.person_fit.enabled = true;
+  fitted.test_time.person_fit.enabled = true;
   run_stage3(fitted, to_yaml(fitted), false);
   // Persons by the 3D labels (ids = instance ids): the same regressed bodies, fitted and not.
   const double before = reprojection_px(out + "/plain/baselines/gt_labels", data);
@@ -431,9 +430,9 @@ TEST(Stage3, SampledMapsMomentsAndTheGroundTruthTermsTrainAndInfer) {
   const std::string out = tmp("large_options");
   fs::remove_all(out);
   Stage3Options o = tiny_options(out, "run");
-  o.refine.train = o.refine.test_time = false;
-  o.pooling.sampled_maps = o.pooling.moments = true;
-  o.pooling.position_scale = 5;
+  o.experimental.camera_corrections = o.test_time.refine.enabled = false;
+  o.model.pooling.sampled_maps = o.model.pooling.moments = true;
+  o.model.pooling.position_scale = 5;
   o.loss.lambda_j3d_local = 1;
   o.loss.lambda_root = 1;
   o.loss.lambda_pose = o.loss.lambda_shape = 1;
@@ -451,7 +450,7 @@ TEST(Stage3, SampledMapsMomentsAndTheGroundTruthTermsTrainAndInfer) {
   run_inference(o, run + "/checkpoint.ckpt", dirs, out + "/pred");
   expect_same_persons(eval::find_predictions(run + "/predictions"), out + "/pred", false);
   Stage3Options other = o;
-  other.pooling.sampled_maps = false;
+  other.model.pooling.sampled_maps = false;
   try {
     run_inference(other, run + "/checkpoint.ckpt", dirs, out + "/pred2");
     ADD_FAILURE() << "expected an error";
@@ -492,7 +491,7 @@ double first_j3d(const std::string& run) {
   return nlohmann::json::parse(log.substr(0, log.find('\n'))).at("j3d").get<double>();
 }
 
-// loss.align_by_cameras: the 3D targets go into the estimated frame by the camera alignment instead of
+// loss.targets_frame camera_alignment: the 3D targets go into the estimated frame by the camera alignment instead of
 // gt/frame.json. On the fixture's noisy cameras the two frames differ, so the first step's j3d term differs (the
 // same scenes, untrained); with exact cameras they agree (CentreFromMapsAndUprightRootsStartAtTheirMeasurements).
 TEST(Stage3, AlignByCamerasMovesTheTargetsWhereTheCamerasAreOff) {
@@ -502,13 +501,13 @@ TEST(Stage3, AlignByCamerasMovesTheTargetsWhereTheCamerasAreOff) {
   run_stage3(o, to_yaml(o), false);
   Stage3Options a = o;
   a.name = "cameras";
-  a.loss.align_by_cameras = true;
+  a.loss.targets_frame = TargetsFrame::kCameraAlignment;
   run_stage3(a, to_yaml(a), false);
   const double by_frame = first_j3d(out + "/frame"), by_cameras = first_j3d(out + "/cameras");
   EXPECT_GT(std::abs(by_cameras - by_frame), 1e-3 * by_frame) << by_frame << " " << by_cameras;
 }
 
-// smpl_head.root_from_maps: before any training (lr ≈ 0) each person's root is its measurement from the orient
+// smpl_head.root: maps: before any training (lr ≈ 0) each person's root is its measurement from the orient
 // maps (0.15 rad per axis and view, averaged over the visible views) — far closer to the truth than the training
 // bodies' mean orientation the root otherwise starts at; inference from the checkpoint gives the run's
 // predictions; a bundle without the orient channels is an error naming its file and the channels.
@@ -516,11 +515,11 @@ TEST(Stage3, RootFromMapsStartsAtTheMeasuredOrientation) {
   const std::string out = tmp("root_maps");
   fs::remove_all(out);
   Stage3Options o = untrained_options(out, "maps");
-  o.smpl_head.root_from_maps = true;
+  o.model.smpl_head.root = smpl::RootSource::kMaps;
   run_stage3(o, to_yaml(o), false);
   Stage3Options plain = o;
   plain.name = "plain";
-  plain.smpl_head.root_from_maps = false;
+  plain.model.smpl_head.root = smpl::RootSource::kRegressed;
   run_stage3(plain, to_yaml(plain), false);
   const double with_maps = median_root_error_deg(out + "/maps", o.data.dir);
   const double without = median_root_error_deg(out + "/plain", o.data.dir);
@@ -582,12 +581,12 @@ PelvisAndTilt median_pelvis_and_tilt(const std::string& run, const std::string& 
   return out;
 }
 
-// smpl_head.centre_from_maps and upright_roots, untrained (lr ≈ 0), on a set made with exact cameras and exact
+// smpl_head.pelvis: maps and root: maps_upright, untrained (lr ≈ 0), on a set made with exact cameras and exact
 // centre maps (the depth keeps its noise): each person's pelvis starts at its centre triangulated from the maps,
 // which is then the true pelvis up to float rounding, against several centimetres from the tokens' centroid; and
 // each measured root is turned upright by the ground plane fitted to the non-human tokens, against the per-view
 // measurements' tilt of several degrees. Inference agrees with the run; a bundle without the centre channels is an
-// error naming its file and the channels; upright_roots without root_from_maps is an error.
+// error naming its file and the channels.
 TEST(Stage3, CentreFromMapsAndUprightRootsStartAtTheirMeasurements) {
   const std::string out = tmp("centre_maps");
   fs::remove_all(out);
@@ -599,16 +598,17 @@ TEST(Stage3, CentreFromMapsAndUprightRootsStartAtTheirMeasurements) {
   Stage3Options o = untrained_options(out, "centred");
   o.data.dir = data;
   o.eval_split = "train";  // more persons
-  o.smpl_head.root_from_maps = true;
-  o.smpl_head.centre_from_maps = o.smpl_head.upright_roots = true;
+  o.model.smpl_head.root = smpl::RootSource::kMapsUpright;
+  o.model.smpl_head.pelvis = smpl::PelvisSource::kMaps;
   run_stage3(o, to_yaml(o), false);
   Stage3Options plain = o;
   plain.name = "plain";
-  plain.smpl_head.centre_from_maps = plain.smpl_head.upright_roots = false;
+  plain.model.smpl_head.root = smpl::RootSource::kMaps;
+  plain.model.smpl_head.pelvis = smpl::PelvisSource::kCentroid;
   run_stage3(plain, to_yaml(plain), false);
   Stage3Options aligned = o;  // exact cameras: the camera alignment is the exact frame, so the targets agree
   aligned.name = "aligned";
-  aligned.loss.align_by_cameras = true;
+  aligned.loss.targets_frame = TargetsFrame::kCameraAlignment;
   run_stage3(aligned, to_yaml(aligned), false);
   EXPECT_NEAR(first_j3d(out + "/aligned"), first_j3d(out + "/centred"), 1e-4 * first_j3d(out + "/centred"));
   const PelvisAndTilt with = median_pelvis_and_tilt(out + "/centred", data);
@@ -635,11 +635,6 @@ TEST(Stage3, CentreFromMapsAndUprightRootsStartAtTheirMeasurements) {
   scene::write_exr(view0, bb);
   expect_inference_error(o, out + "/centred/checkpoint.ckpt", bare, out + "/pred_short",
                          {view0, "2 centre.NNN channels; expected 3"});
-  Stage3Options bad = o;
-  bad.name = "bad";
-  bad.smpl_head.root_from_maps = false;
-  EXPECT_THAT([&] { run_stage3(bad, to_yaml(bad), false); },
-              ::testing::ThrowsMessage<std::runtime_error>(HasSubstr("needs smpl_head.root_from_maps")));
 }
 
 // A dataset whose persons have joints but no SMPL fits: the terms against SMPL parameters are an error naming the
@@ -661,7 +656,7 @@ TEST(Stage3, SmplTermsOnDataWithoutSmplFitsAreAnErrorNamingTheWeights) {
   Stage3Options o = tiny_options(out, "run");
   o.data.dir = data;
   o.data.body_model = fixture().data + "/test_body.npz";
-  o.refine.train = o.refine.test_time = false;
+  o.experimental.camera_corrections = o.test_time.refine.enabled = false;
   o.train.steps = 2;
   o.loss.lambda_pose = 1;
   o.loss.lambda_root = 0.5;
@@ -681,8 +676,8 @@ TEST(Stage3, AblationWithoutTheUnifiedSpaceTrainsOnPerViewTokens) {
   const std::string out = tmp("ablation");
   fs::remove_all(out);
   Stage3Options o = tiny_options(out, "perview");
-  o.unified = false;
-  o.refine.test_time = false;
+  o.ablation = Stage3Ablation::kNoUnified;
+  o.test_time.refine.enabled = false;
   const Stage3Result r = run_stage3(o, to_yaml(o), false);
   EXPECT_EQ(r.steps_done, 10);
   const nlohmann::json m = nlohmann::json::parse(read_file(out + "/perview/metrics.json"));
@@ -704,8 +699,8 @@ namespace {
 // follow the ground-truth persons (one label per person, up to renaming), independent of the shuffle's seed.
 TEST(Stage3, NoSclLabelsFollowThePersonsUpToRenaming) {
   const Stage3Options o = tiny_options(tmp("noscl"), "noscl");
-  const Stage2Options o2 = o.stage2();
-  std::vector<Stage2Scene> scenes = load_stage2_scenes(o2, "train", 0, nullptr);
+  const ModelSpec spec = read_model_spec(fixture().stage2_ckpt);
+  std::vector<Stage2Scene> scenes = load_stage2_scenes(spec, o.data, "train", 0, nullptr);
   ASSERT_FALSE(scenes.empty());
   int labelled = 0;
   for (const Stage2Scene& c : scenes) {

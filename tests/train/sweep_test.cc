@@ -59,7 +59,7 @@ class SweepPlanTest : public ::testing::Test {
 
 TEST_F(SweepPlanTest, VariantsShareTheStagesTheyAgreeOn) {
   const SweepPlan p = plan(
-      "  a: {}\n  b: {stage3.unified: false}\n  c: {stage2.enhance: false, stage3.enhance: false}\n"
+      "  a: {}\n  b: {stage3.ablation: no_unified}\n  c: {stage2.enhance: false}\n"
       "  d: {synth.scenes: 5}\n  e: {stage1.loss.mask: literal}\n");
   ASSERT_EQ(p.runs.size(), 5u);
   const auto s1 = stage_of(p, 1), s2 = stage_of(p, 2), s3 = stage_of(p, 3);
@@ -91,7 +91,7 @@ TEST_F(SweepPlanTest, VariantsShareTheStagesTheyAgreeOn) {
   const SweepTask& t2 = p.task(p.task("run:b_seed0").deps[0]);  // b's stage 3
   const std::string& cfg3 = t2.config_yaml;
   EXPECT_THAT(cfg3, HasSubstr(s2.at("b_seed0") + "/checkpoint.ckpt"));
-  EXPECT_THAT(cfg3, HasSubstr("unified: false"));
+  EXPECT_THAT(cfg3, HasSubstr("ablation: no_unified"));
   // Without the unified space there is no feed-forward inference: b's run takes stage 3's own evaluation.
   EXPECT_TRUE(p.task("run:b_seed0").commands.empty());
   EXPECT_TRUE(p.run("b_seed0").stage3_metrics);
@@ -101,7 +101,7 @@ TEST_F(SweepPlanTest, VariantsShareTheStagesTheyAgreeOn) {
 }
 
 TEST_F(SweepPlanTest, SeedsMultiplyRunsAndDoNotShareTraining) {
-  const SweepPlan p = plan("  a: {}\n  b: {stage3.unified: false}\n", "seeds: [3, 7]\n");
+  const SweepPlan p = plan("  a: {}\n  b: {stage3.ablation: no_unified}\n", "seeds: [3, 7]\n");
   ASSERT_EQ(p.runs.size(), 4u);
   EXPECT_EQ(p.runs[0].name, "a_seed3");
   EXPECT_EQ(p.runs[3].name, "b_seed7");
@@ -164,7 +164,7 @@ TEST_F(SweepPlanTest, MarkersDecideWhatIsDoneAndRunsCheckTheirStages) {
 }
 
 TEST_F(SweepPlanTest, TaskConfigsAndEmittedJobs) {
-  const SweepPlan p = plan("  a: {}\n  b: {stage3.unified: false}\n", "seeds: [0, 1]\nthreads: 1\n");
+  const SweepPlan p = plan("  a: {}\n  b: {stage3.ablation: no_unified}\n", "seeds: [0, 1]\nthreads: 1\n");
   write_task_configs(p);
   for (const SweepTask& t : p.tasks)
     if (!t.config_path.empty()) {
@@ -174,7 +174,7 @@ TEST_F(SweepPlanTest, TaskConfigsAndEmittedJobs) {
   const SweepTask& s3 = p.task(p.task("run:b_seed1").deps[0]);
   Stage3Options o;
   bind(load_config_file(s3.config_path), o);
-  EXPECT_FALSE(o.unified);
+  EXPECT_EQ(o.ablation, Stage3Ablation::kNoUnified);
   EXPECT_EQ(o.train.seed, 1);
   EXPECT_EQ(o.train.threads, 1);
   const std::string jobs = path("jobs.txt");
@@ -205,13 +205,16 @@ TEST_F(SweepPlanTest, ErrorsNameTheFileTheVariantAndTheKey) {
   EXPECT_THAT(error_of(head + "variants:\n  a: {stage2.train.steps: -3}\n"),
               ::testing::AllOf(HasSubstr("variant a"), HasSubstr("steps")));
   EXPECT_THAT(error_of(head + "variants:\n  a_seed1: {}\n"), HasSubstr("_seed<k>"));
-  EXPECT_THAT(error_of(head + "variants:\n  a: {stage3.unified: false, eval.synth.scenes: 3}\n"),
+  EXPECT_THAT(error_of(head + "variants:\n  a: {stage3.ablation: no_unified, eval.synth.scenes: 3}\n"),
               ::testing::AllOf(HasSubstr("variant 'a'"), HasSubstr("feed-forward inference")));
   EXPECT_THAT(error_of(head + "varients:\n  a: {}\n"), HasSubstr("unknown key 'varients'"));
   EXPECT_THAT(error_of(head + "seeds: [1, 1]\nvariants:\n  a: {}\n"), HasSubstr("listed twice"));
   EXPECT_THAT(error_of("out: x\nvariants:\n  a: {}\n"), HasSubstr("base: missing"));
   EXPECT_THAT(error_of(head + "variants:\n  a: {synth.scenes: 0}\n"),
               ::testing::AllOf(HasSubstr("variant a"), HasSubstr("scenes")));
+  // stage 3 takes the model of stages 1 and 2 from its init_from: a variant cannot set it there.
+  EXPECT_THAT(error_of(head + "variants:\n  a: {stage3.enhance: false}\n"),
+              ::testing::AllOf(HasSubstr("variant a"), HasSubstr("enhance is part of the model spec of stage 2")));
 }
 
 }  // namespace

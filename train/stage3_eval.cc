@@ -1,0 +1,292 @@
+#include "train/stage3_eval.h"
+
+#include <omp.h>
+
+#include <Eigen/Core>
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
+#include <Eigen/LU>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <memory>
+#include <random>
+#include <set>
+#include <sstream>
+
+#include <yaml-cpp/yaml.h>
+#include <opencv2/imgproc.hpp>
+#include <optional>
+#include "autodiff/checkpoint.h"
+#include "autodiff/ops.h"
+#include "autodiff/optim.h"
+#include "eval/alignment.h"
+#include "eval/evaluate.h"
+#include "eval/triangulate.h"
+#include "geom/camera_io.h"
+#include "geom/projection.h"
+#include "geom/rotation.h"
+#include "scene/exr.h"
+#include "smpl/mesh_io.h"
+#include "smpl/model_io.h"
+#include "splat/ply.h"
+#include "splat/rasterize.h"
+#include "train/config.h"
+#include "train/run_dir.h"
+#include "train/stage2_model.h"
+#include "train/trainer.h"
+#include "util/atomic_file.h"
+#include "util/log.h"
+#include "util/memory.h"
+
+#include "train/stage3_infer.h"
+#include "train/stage3_loss.h"
+
+namespace mvhr::train {
+
+using ad::Index;
+using ad::Tensorf;
+using ad::Varf;
+
+// Baseline (a): DLT per joint over the estimated cameras of 2D detections, dropped where occluded (confidence
+// below 1/2); joints seen in fewer than two views take the mean of the triangulated ones. The detections are the
+// views' keypoints2d.json (`simulated` false: the instance id of a ground-truth person is its id) or the
+// ground-truth keypoints with Gaussian noise of noise_px drawn here.
+nlohmann::json triangulation_persons(const Stage3Scene& s, bool simulated, double noise_px, std::mt19937_64& rng) {
+  std::normal_distribution<double> n01(0, 1);
+  std::vector<geom::Camera> cams;
+  for (const ViewData& v : s.views) cams.push_back(v.camera);
+  nlohmann::json persons = nlohmann::json::array();
+  for (const auto& [id, gtj] : s.joints) {
+    const Index J = gtj.rows();
+    std::vector<Eigen::MatrixX2d> kps;
+    std::vector<Eigen::VectorXd> vis;
+    for (const geom::Camera& c : cams) {
+      Eigen::MatrixX2d k = Eigen::MatrixX2d::Zero(J, 2);
+      Eigen::VectorXd w = Eigen::VectorXd::Zero(J);
+      if (simulated) {
+        const auto kv = s.keypoints2d.find(c.name);
+        if (kv != s.keypoints2d.end()) {
+          const auto kp = kv->second.find(id);
+          if (kp != kv->second.end())
+            for (Index j = 0; j < J && j < Index(kp->second.size()); ++j) {
+              k(j, 0) = kp->second[std::size_t(j)].u + noise_px * n01(rng);
+              k(j, 1) = kp->second[std::size_t(j)].v + noise_px * n01(rng);
+              w[j] = kp->second[std::size_t(j)].visible ? 1 : 0;
+            }
+        }
+      } else {
+        const ViewData& vd = s.views[std::size_t(&c - cams.data())];
+        if (!vd.detections)
+          throw std::runtime_error(s.dir + "/views/" + c.name +
+                                   "/keypoints2d.json: missing; baseline.keypoints: detections triangulates the "
+                                   "views' 2D detections (baseline.keypoints: simulated draws them from gt/)");
+        if (vd.detections->joint_set != "smpl24")
+          throw std::runtime_error(s.dir + "/views/" + c.name + "/keypoints2d.json: \"joint_set\": \"" +
+                                   vd.detections->joint_set + "\"; the triangulation's joints are smpl24");
+        const auto kp = vd.detections->persons.find(id);
+        if (kp != vd.detections->persons.end())
+          for (Index j = 0; j < J && j < Index(kp->second.size()); ++j) {
+            const scene::Detection2d& d = kp->second[std::size_t(j)];
+            k(j, 0) = d.u, k(j, 1) = d.v, w[j] = d.confidence >= 0.5 ? 1 : 0;
+          }
+      }
+      kps.push_back(k);
+      vis.push_back(w);
+    }
+    const eval::TriangulatedJoints t = eval::triangulate_joints(cams, kps, vis);
+    if (t.num_ok() < 2) continue;
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    for (Index j = 0; j < J; ++j)
+      if (t.ok[std::size_t(j)]) mean += t.points.row(j).transpose();
+    mean /= t.num_ok();
+    Eigen::MatrixX3d pts = t.points;
+    for (Index j = 0; j < J; ++j)
+      if (!t.ok[std::size_t(j)]) pts.row(j) = mean.transpose();
+    persons.push_back({{"id", id}, {"joints3d", joints_json(pts)}});
+  }
+  return persons;
+}
+
+namespace {
+
+std::optional<double> num(const nlohmann::json& m, const char* key) {
+  if (!m.contains(key) || !m[key].is_number()) return std::nullopt;
+  return m[key].get<double>();
+}
+
+std::string cell(const std::optional<double>& v, double scale = 1, int digits = 1) {
+  if (!v) return "–";
+  std::ostringstream os;
+  os.setf(std::ios::fixed);
+  os.precision(digits);
+  os << *v * scale;
+  return os.str();
+}
+
+}  // namespace
+
+void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::BodyModel<float>& body,
+                     const smpl::SmplModelData& body_data, const RunDir& run, std::int64_t steps_done, ad::Tapef& tape,
+                     Stage3Result& res) {
+  const int max_eval = o.eval_split == "test"
+                           ? o.data.max_test_scenes
+                           : (o.eval_split == "val" ? o.data.max_val_scenes : o.data.max_train_scenes);
+  const std::vector<std::string> eval_names = read_split(o.data.dir, o.eval_split, max_eval);
+  const std::string pred_dir = run.file("predictions"), tri_dir = run.file("baselines/triangulation"),
+                    raw_dir = run.file("baselines/no_refinement"), lab_dir = run.file("baselines/gt_labels"),
+                    ff_dir = run.file("baselines/feed_forward");
+  const bool fitted = o.test_time.person_fit.enabled;
+  std::mt19937_64 rng(std::uint64_t(o.train.seed) + 31);
+  if (o.ablation == Stage3Ablation::kNoUnified) {
+    // Each view's own tokens, persons by that view's 3D labels; joints averaged across views per person.
+    std::map<std::string, std::map<int, std::vector<Eigen::MatrixX3d>>> joints;
+    std::map<std::string, std::vector<geom::Camera>> cameras;
+    for (Stage2Scene& c : load_view_scenes(o, eval_names)) {
+      const std::string name = c.s1.sample.name;
+      cameras[name].push_back(c.s1.sample.views[0].camera);
+      Stage3Scene s = make_training_scene(o, std::move(c), m.base, tape);
+      tape.reset();
+      auto guard = tape.no_grad();
+      const Persons pr = predict_persons(tape, m, body, s, s.labels3d, s.num_gt_labels);
+      for (const PersonOut& p : persons_out(pr, body.num_vertices)) joints[name][p.id].push_back(p.joints);
+      tape.reset();
+    }
+    for (const auto& [name, cams] : cameras) {
+      nlohmann::json persons = nlohmann::json::array();
+      for (const auto& [id, js] : joints[name]) {
+        Eigen::MatrixX3d mean = Eigen::MatrixX3d::Zero(js[0].rows(), 3);
+        for (const Eigen::MatrixX3d& j : js) mean += j / double(js.size());
+        persons.push_back({{"id", id}, {"joints3d", joints_json(mean)}});
+      }
+      Stage3Scene s;
+      s.name = name;
+      write_predictions(pred_dir + "/" + name, s, cams, persons, false);
+    }
+    const nlohmann::json ours = eval::evaluate(pred_dir, o.data.dir);
+    write_file_atomic(run.file("metrics.json"), ours.dump(1) + "\n");
+    res.ca_mpjpe = num(ours["mean"], "CA-MPJPE");
+    res.ga_mpjpe = num(ours["mean"], "GA-MPJPE");
+    res.pa_mpjpe = num(ours["mean"], "PA-MPJPE");
+    std::ostringstream md;
+    md << "# " << o.name << ": stage 3 without the unified 3D feature space (ablation)\n\n"
+       << "Split `" << o.eval_split << "` of `" << o.data.dir << "`, " << cameras.size() << " scenes, " << steps_done
+       << " training steps on per-view tokens; persons by the 3D labels, joints averaged across "
+       << "views in the estimated frame. MPJPE in mm.\n\n"
+       << "| method | CA-MPJPE | GA-MPJPE | PA-MPJPE |\n|---|---|---|---|\n"
+       << "| w/o unified 3D feature space | " << cell(res.ca_mpjpe, 1000) << " | " << cell(res.ga_mpjpe, 1000) << " | "
+       << cell(res.pa_mpjpe, 1000) << " |\n";
+    write_file_atomic(run.file("metrics.md"), md.str());
+    return;
+  }
+  nlohmann::json timings = nlohmann::json::array();
+  for (const std::string& name : eval_names) {
+    const std::string dir = o.data.dir + "/" + name;
+    const scene::SceneBundle bundle = scene::read_bundle(dir);
+    auto [c, reconstruction_s] = reconstruct(o, bundle, dir);
+    InferredScene r = infer_scene(m, body, o, std::move(c), reconstruction_s, tape);
+    write_inferred(pred_dir + "/" + r.scene.name, r, bundle, body_data);
+    timings.push_back(r.timing);
+    Stage3Scene& s = r.scene;
+    attach_ground_truth(s, bundle.persons, bundle.keypoints2d, bundle.gt_cameras, bundle.frame,
+                        o.loss.targets_frame == TargetsFrame::kCameraAlignment);
+    std::vector<geom::Camera> est;
+    for (const ViewData& v : s.views) est.push_back(v.camera);
+    // The backbone's cameras as they came (before fusion.registration and test-time refinement; view 0, the
+    // frame, is never moved, so the persons stay where they are).
+    write_predictions(raw_dir + "/" + s.name, s, bundle.cameras, persons_json(r.persons), false);
+    if (fitted) write_predictions(ff_dir + "/" + s.name, s, r.cameras, persons_json(r.feed_forward_persons), false);
+    write_predictions(
+        tri_dir + "/" + s.name, s, est,
+        triangulation_persons(s, o.baseline.keypoints == BaselineKeypoints::kSimulated, o.baseline.noise_px, rng),
+        false);
+    {  // the association oracle: persons pooled over the 3D labels (mask majority), as in training
+      tape.reset();
+      auto guard = tape.no_grad();
+      const Persons pr = predict_persons(tape, m, body, s, s.labels3d, s.num_gt_labels);
+      std::vector<PersonOut> ps = persons_out(pr, body.num_vertices);
+      if (fitted) fit_persons(ps, s, r.cameras, nullptr, o.test_time.person_fit);
+      write_predictions(lab_dir + "/" + s.name, s, r.cameras, persons_json(ps), false);
+      tape.reset();
+    }
+  }
+  const nlohmann::json ours = eval::evaluate(pred_dir, o.data.dir);
+  const nlohmann::json before = eval::evaluate(raw_dir, o.data.dir);
+  const nlohmann::json tri = eval::evaluate(tri_dir, o.data.dir);
+  const nlohmann::json lab = eval::evaluate(lab_dir, o.data.dir);
+  const nlohmann::json ff = fitted ? eval::evaluate(ff_dir, o.data.dir) : nlohmann::json();
+  write_file_atomic(run.file("baselines/gt_labels/metrics.json"), lab.dump(1) + "\n");
+  if (fitted) write_file_atomic(run.file("baselines/feed_forward/metrics.json"), ff.dump(1) + "\n");
+  write_file_atomic(run.file("metrics.json"), ours.dump(1) + "\n");
+  write_file_atomic(run.file("baselines/no_refinement/metrics.json"), before.dump(1) + "\n");
+  write_file_atomic(run.file("baselines/triangulation/metrics.json"), tri.dump(1) + "\n");
+  const nlohmann::json& mo = ours["mean"];
+  const nlohmann::json& mb = before["mean"];
+  const nlohmann::json& mt = tri["mean"];
+  res.ca_mpjpe = num(mo, "CA-MPJPE");
+  res.ga_mpjpe = num(mo, "GA-MPJPE");
+  res.pa_mpjpe = num(mo, "PA-MPJPE");
+  res.tri_ca_mpjpe = num(mt, "CA-MPJPE");
+  res.tri_ga_mpjpe = num(mt, "GA-MPJPE");
+  res.tri_pa_mpjpe = num(mt, "PA-MPJPE");
+  res.ae_before = num(mb, "AE");
+  res.ae_after = num(mo, "AE");
+  res.ste_before = num(mb, "s-TE");
+  res.ste_after = num(mo, "s-TE");
+  std::ostringstream md;
+  md << "# " << o.name << ": stage 3 (SMPL regression from person tokens)\n\n"
+     << "Split `" << o.eval_split << "` of `" << o.data.dir << "`, " << eval_names.size() << " scenes, " << steps_done
+     << " training steps. MPJPE in mm; AE in degrees, s-TE in m.\n\n"
+     << "| method | CA-MPJPE | GA-MPJPE | PA-MPJPE | non-severe CA | severe CA | AE | s-TE | s-CCA@10 | AUC@10 |\n"
+     << "|---|---|---|---|---|---|---|---|---|---|\n";
+  auto row = [&](const char* name, const nlohmann::json& all) {
+    const nlohmann::json& m0 = all["mean"];
+    md << "| " << name << " | " << cell(num(m0, "CA-MPJPE"), 1000) << " | " << cell(num(m0, "GA-MPJPE"), 1000) << " | "
+       << cell(num(m0, "PA-MPJPE"), 1000) << " | " << cell(num(all["mean_non_severe"], "CA-MPJPE"), 1000) << " | "
+       << cell(num(all["mean_severe"], "CA-MPJPE"), 1000) << " | " << cell(num(m0, "AE"), 1, 2) << " | "
+       << cell(num(m0, "s-TE"), 1, 3) << " | " << cell(num(m0, "s-CCA@10"), 1, 2) << " | "
+       << cell(num(m0, "AUC@10"), 1, 2) << " |\n";
+  };
+  const bool registered = o.data.registration.enabled;
+  if (o.test_time.refine.enabled || registered) {
+    row(registered && o.test_time.refine.enabled ? "ours (registered and test-time refined cameras)"
+        : registered                             ? "ours (cameras registered before fusion)"
+                                                 : "ours (test-time refined cameras)",
+        ours);
+    row("ours, backbone cameras", before);
+  } else {
+    row("ours (backbone cameras; test-time camera refinement off)", ours);
+  }
+  if (fitted) row("ours, feed-forward (without the person fit)", ff);
+  row("ours, pooled over the 3D labels (association oracle)", lab);
+  row(registered ? "triangulation of noisy 2D keypoints (DLT, registered cameras)"
+                 : "triangulation of noisy 2D keypoints (DLT, backbone cameras)",
+      tri);
+  {  // feed-forward time per scene, from the timings above (test-time refinement apart)
+    double ff = 0, refine = 0, peak = 0;
+    for (const nlohmann::json& t : timings) {
+      ff += t["total_s"].get<double>() - t["stages_s"]["refinement"].get<double>();
+      refine += t["stages_s"]["refinement"].get<double>();
+      peak = std::max(peak, t["peak_rss_mb"].get<double>());
+    }
+    const double n = double(std::max<std::size_t>(1, timings.size()));
+    md << "\nRuntime per scene (mean over " << timings.size() << "): feed-forward " << cell(ff / n, 1, 3)
+       << " s, test-time refinement " << cell(refine / n, 1, 3) << " s; peak RSS " << cell(peak, 1, 0) << " MB.\n";
+  }
+  if (fitted)
+    md << "\nThe rows of ours but the feed-forward one include the test-time person fit (person_fit): each person "
+          "turned, moved and scaled about its pelvis to the views' 2D keypoint detections, which the triangulation "
+          "triangulates"
+       << (o.baseline.keypoints == BaselineKeypoints::kSimulated
+               ? " (here: its own draw of them, baseline.keypoints: simulated)"
+               : "")
+       << ".\n";
+  md << "\nFolders: `predictions/` (with meshes, Gaussians, overlays, timing.json per scene), "
+        "`baselines/no_refinement/`, "
+     << (fitted ? "`baselines/feed_forward/`, " : "")
+     << "`baselines/gt_labels/`, `baselines/triangulation/` (each with metrics.json).\n";
+  write_file_atomic(run.file("metrics.md"), md.str());
+}
+
+}  // namespace mvhr::train

@@ -1,0 +1,423 @@
+#include "train/stage3_infer.h"
+
+#include <omp.h>
+
+#include <Eigen/Core>
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
+#include <Eigen/LU>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <memory>
+#include <random>
+#include <set>
+#include <sstream>
+
+#include <yaml-cpp/yaml.h>
+#include <opencv2/imgproc.hpp>
+#include <optional>
+#include "autodiff/checkpoint.h"
+#include "autodiff/ops.h"
+#include "autodiff/optim.h"
+#include "eval/alignment.h"
+#include "eval/evaluate.h"
+#include "eval/triangulate.h"
+#include "geom/camera_io.h"
+#include "geom/projection.h"
+#include "geom/rotation.h"
+#include "scene/exr.h"
+#include "smpl/mesh_io.h"
+#include "smpl/model_io.h"
+#include "splat/ply.h"
+#include "splat/rasterize.h"
+#include "train/config.h"
+#include "train/run_dir.h"
+#include "train/stage2_model.h"
+#include "train/trainer.h"
+#include "util/atomic_file.h"
+#include "util/log.h"
+#include "util/memory.h"
+
+namespace mvhr::train {
+
+using ad::Index;
+using ad::Tensorf;
+using ad::Varf;
+
+// Test-time refinement of views 2..V from the photometric term only (reads nothing under gt/).
+std::vector<geom::Camera> refine_cameras(const Stage3Scene& s, const Stage3Options& o) {
+  std::vector<geom::Camera> cams;
+  for (const ViewData& v : s.views) cams.push_back(v.camera);
+  if (!o.test_time.refine.enabled || s.views.size() < 2 || o.test_time.refine.steps == 0) return cams;
+  ad::ParameterStore<float> store;
+  ad::Parameter<float>& corr = store.create("corr", ad::Shape{Index(s.views.size()) - 1, 6});
+  ad::Adam<float> adam(store.all());
+  ad::Tapef tape;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int k = 0; k < o.test_time.refine.steps; ++k) {
+    if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > o.test_time.refine.seconds)
+      break;
+    tape.reset();
+    store.zero_grad();
+    const Varf c = tape.param(corr);
+    tape.backward(photometric(tape, s, c));
+    adam.step(o.test_time.refine.lr);
+  }
+  for (std::size_t v = 1; v < cams.size(); ++v) {
+    geom::Vector6d d;
+    for (int a = 0; a < 6; ++a) d[a] = corr.value[Index(v - 1) * 6 + a];
+    cams[v] = geom::perturb_camera(cams[v], d);
+  }
+  return cams;
+}
+
+nlohmann::json smpl_json(const Persons& pr, Index q) {
+  const Index J = smpl::kNumJoints;
+  std::vector<double> go, bp, betas, tr;
+  for (Index j = 0; j < J; ++j) {
+    geom::Vector6d x;
+    for (int a = 0; a < 6; ++a) x[a] = pr.out.pose6d.value()[q * J * 6 + j * 6 + a];
+    const Eigen::Vector3d aa = geom::matrix_to_axis_angle(geom::rot6d_to_matrix(x));
+    for (int a = 0; a < 3; ++a) (j == 0 ? go : bp).push_back(aa[a]);
+  }
+  const Index B = pr.out.betas.shape()[1];
+  for (Index b = 0; b < B; ++b) betas.push_back(pr.out.betas.value()[q * B + b]);
+  for (int a = 0; a < 3; ++a) tr.push_back(pr.out.transl.value()[q * 3 + a]);
+  return {{"global_orient", go},
+          {"body_pose", bp},
+          {"betas", betas},
+          {"transl", tr},
+          {"scale", double(pr.out.scale.value()[q])}};
+}
+
+nlohmann::json joints_json(const Eigen::MatrixX3d& j) {
+  nlohmann::json a = nlohmann::json::array();
+  for (Index r = 0; r < j.rows(); ++r) a.push_back({j(r, 0), j(r, 1), j(r, 2)});
+  return a;
+}
+
+void write_predictions(const std::string& dir, const Stage3Scene& s, std::span<const geom::Camera> cams,
+                       const nlohmann::json& persons, bool with_instances) {
+  std::filesystem::create_directories(dir);
+  nlohmann::json j = {
+      {"scene", s.name}, {"joint_set", "smpl24"}, {"cameras", geom::cameras_to_json(cams)}, {"persons", persons}};
+  if (with_instances) {
+    nlohmann::json vi = nlohmann::json::object();
+    for (std::size_t v = 0; v < s.views.size(); ++v) {
+      const std::string rel = "views/" + s.views[v].camera.name + "/instances.png";
+      std::filesystem::create_directories(dir + "/views/" + s.views[v].camera.name);
+      scene::write_instance_map(dir + "/" + rel, s.inst.view_maps[v]);
+      vi[s.views[v].camera.name] = rel;
+    }
+    j["view_instances"] = vi;
+  }
+  write_file_atomic(dir + "/predictions.json", j.dump(1) + "\n");
+}
+
+std::vector<PersonOut> persons_out(const Persons& pr, Index num_vertices) {
+  std::vector<PersonOut> out;
+  const Index J = smpl::kNumJoints;
+  for (std::size_t q = 0; q < pr.ids.size(); ++q) {
+    PersonOut p;
+    p.id = pr.ids[q];
+    p.smpl = smpl_json(pr, Index(q));
+    p.joints.resize(J, 3);
+    p.vertices.resize(num_vertices, 3);
+    for (Index r = 0; r < J; ++r)
+      for (int a = 0; a < 3; ++a) p.joints(r, a) = pr.body.joints.value()[Index(q) * J * 3 + r * 3 + a];
+    for (Index r = 0; r < num_vertices; ++r)
+      for (int a = 0; a < 3; ++a) p.vertices(r, a) = pr.body.vertices.value()[Index(q) * num_vertices * 3 + r * 3 + a];
+    out.push_back(std::move(p));
+  }
+  return out;
+}
+
+nlohmann::json persons_json(const std::vector<PersonOut>& ps) {
+  nlohmann::json a = nlohmann::json::array();
+  for (const PersonOut& p : ps) a.push_back({{"id", p.id}, {"smpl", p.smpl}, {"joints3d", joints_json(p.joints)}});
+  return a;
+}
+
+// person_fit: the views' detections a person is fitted to. In each view, the person's region is where the
+// instance map `maps[v]` holds its label (the predicted maps of the clusters), and its detection the one of the
+// instances.png region covering most of it; with maps = nullptr (the association oracle, persons by the 3D labels),
+// the detection of the instance id equal to the label. Throws std::runtime_error naming the file when a view has no
+// keypoints2d.json.
+std::vector<JointObservation> person_observations(const Stage3Scene& s, const std::vector<scene::InstanceMap>* maps,
+                                                  int label) {
+  std::vector<JointObservation> obs;
+  for (std::size_t v = 0; v < s.views.size(); ++v) {
+    const ViewData& vd = s.views[v];
+    if (!vd.detections)
+      throw std::runtime_error(
+          s.dir + "/views/" + vd.camera.name +
+          "/keypoints2d.json: missing; person_fit needs the 2D keypoint detections of every "
+          "view (mvhr synth writes them since synth.detections; test_time.person_fit.enabled: false runs "
+          "without them)");
+    if (vd.detections->joint_set != "smpl24")
+      throw std::runtime_error(s.dir + "/views/" + vd.camera.name + "/keypoints2d.json: \"joint_set\": \"" +
+                               vd.detections->joint_set + "\"; person_fit fits the body's joints, expected smpl24");
+    int id = label;
+    if (maps) {
+      const scene::InstanceMap& mp = (*maps)[v];
+      if (mp.rows() != vd.instances.rows() || mp.cols() != vd.instances.cols())
+        throw std::logic_error("person_observations: " + s.name + ": instance maps of different sizes");
+      std::map<int, std::int64_t> cover;
+      for (Eigen::Index k = 0; k < mp.size(); ++k)
+        if (mp.data()[k] == label && vd.instances.data()[k] > 0) ++cover[vd.instances.data()[k]];
+      id = 0;
+      std::int64_t best = 0;
+      for (const auto& [i, n] : cover)
+        if (n > best) best = n, id = i;
+    }
+    const auto it = vd.detections->persons.find(id);
+    if (id <= 0 || it == vd.detections->persons.end()) continue;
+    for (std::size_t j = 0; j < it->second.size() && Index(j) < smpl::kNumJoints; ++j) {
+      const scene::Detection2d& d = it->second[j];
+      if (d.confidence > 0) obs.push_back({int(v), int(j), Eigen::Vector2d(d.u, d.v), d.confidence});
+    }
+  }
+  return obs;
+}
+
+// Moves a predicted person by a correction about its pelvis: joints, vertices and the SMPL parameters (the root
+// turned, the scale multiplied, the translation so that the pelvis lands where the correction takes it).
+void apply_correction(PersonOut& p, const BodyCorrection& c) {
+  const Eigen::Vector3d pelvis = p.joints.row(0).transpose();
+  const double scale = p.smpl["scale"].get<double>();
+  Eigen::Vector3d transl, go;
+  for (int a = 0; a < 3; ++a)
+    transl[a] = p.smpl["transl"][std::size_t(a)].get<double>(),
+    go[a] = p.smpl["global_orient"][std::size_t(a)].get<double>();
+  const Eigen::Vector3d j0 = (pelvis - transl) / scale;  // the rest pelvis, s·J_0(β) + transl = pelvis
+  const double scale2 = scale * std::exp(c.log_scale);
+  const Eigen::Vector3d transl2 = c.apply(pelvis) - scale2 * j0;
+  const Eigen::Vector3d go2 = geom::matrix_to_axis_angle(c.R * geom::axis_angle_to_matrix(go));
+  p.joints = c.apply(p.joints);
+  p.vertices = c.apply(p.vertices);
+  p.smpl["scale"] = scale2;
+  p.smpl["transl"] = {transl2.x(), transl2.y(), transl2.z()};
+  p.smpl["global_orient"] = {go2.x(), go2.y(), go2.z()};
+}
+
+// person_fit over a scene's predicted persons (labels as in person_observations), through `cameras`.
+void fit_persons(std::vector<PersonOut>& persons, const Stage3Scene& s, std::span<const geom::Camera> cameras,
+                 const std::vector<scene::InstanceMap>* maps, const PersonFitOptions& o) {
+  for (PersonOut& p : persons) {
+    const std::vector<JointObservation> obs = person_observations(s, maps, p.id);
+    const BodyCorrection c = fit_person(p.joints, p.joints.row(0).transpose(), cameras, obs, o);
+    if (c.fitted) apply_correction(p, c);
+  }
+}
+
+// Reconstruction (lifting, aggregation, sampling, the first decode) of a bundle, with its time in seconds (the
+// registration of the views, when on, included: infer_scene moves it to refinement).
+std::pair<Stage2Scene, double> reconstruct(const Stage3Options& o, const scene::SceneBundle& bundle,
+                                           const std::string& dir) {
+  const auto t0 = std::chrono::steady_clock::now();
+  Stage2Scene c = make_stage2_scene(o.model, sample_from_bundle(bundle, dir, o.data, o.model.fusion), nullptr);
+  return {std::move(c), std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count()};
+}
+
+// The rest of feed-forward inference on a reconstructed scene (`reconstruction_s`: the time reconstruct took).
+InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& body, const Stage3Options& o,
+                          Stage2Scene c, double reconstruction_s, ad::Tapef& tape) {
+  using clock = std::chrono::steady_clock;
+  auto secs = [](clock::time_point a, clock::time_point b) { return std::chrono::duration<double>(b - a).count(); };
+  InferredScene r;
+  // Registering the views (fusion.registration) refines the cameras: timed as refinement, not reconstruction.
+  const double registration_s = c.s1.sample.registration.seconds;
+  reconstruction_s -= registration_s;
+  const auto t1 = clock::now();
+  r.scene = make_stage3_scene(o, std::move(c), m.base, tape);
+  const auto t2 = clock::now();
+  {
+    tape.reset();
+    auto guard = tape.no_grad();
+    const Persons pr = predict_persons(tape, m, body, r.scene, r.scene.inst.labels, r.scene.num_clusters);
+    r.persons = persons_out(pr, body.num_vertices);
+    tape.reset();
+  }
+  const auto t3 = clock::now();
+  r.cameras = refine_cameras(r.scene, o);
+  r.feed_forward_persons = r.persons;
+  if (o.test_time.person_fit.enabled)
+    fit_persons(r.persons, r.scene, r.cameras, &r.scene.inst.view_maps, o.test_time.person_fit);
+  const auto t4 = clock::now();
+  // make_stage3_scene holds the second decode (with the enhanced features) and the instances: it is counted as
+  // segmentation; lifting, aggregation, sampling and the first decode are reconstruction.
+  Index human = 0;
+  for (Index t = 0; t < r.scene.h.numel(); ++t) human += r.scene.h[t] > float(o.model.sampling.tau_h);
+  r.timing = {{"views", r.scene.views.size()},
+              {"tokens", r.scene.h.numel()},
+              {"human_tokens", human},
+              {"stages_s",
+               {{"reconstruction", reconstruction_s},
+                {"segmentation", secs(t1, t2)},
+                {"regression", secs(t2, t3)},
+                {"refinement", registration_s + secs(t3, t4)}}},
+              {"total_s", reconstruction_s + registration_s + secs(t1, t4)},
+              {"peak_rss_mb", peak_rss_mb()}};
+  return r;
+}
+
+// Every file of a scene's prediction folder: predictions.json, instance maps, meshes (OBJ), Gaussians (PLY),
+// overlays (PNG) and timing.json.
+void write_inferred(const std::string& dir, const InferredScene& r, const scene::SceneBundle& bundle,
+                    const smpl::SmplModelData& body) {
+  write_predictions(dir, r.scene, r.cameras, persons_json(r.persons), true);
+  std::filesystem::create_directories(dir + "/meshes");
+  for (const PersonOut& p : r.persons) {
+    const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> v = p.vertices;
+    smpl::write_obj(dir + "/meshes/person_" + std::to_string(p.id) + ".obj",
+                    std::span<const double>(v.data(), std::size_t(v.size())), body.faces);
+  }
+  splat::GaussianCloud cloud;
+  cloud.means = r.scene.means;
+  cloud.log_scales = r.scene.log_scales;
+  cloud.quats = r.scene.quats;
+  cloud.opacity_logits =
+      Tensorf(ad::Shape{r.scene.opacity_logits.numel()},
+              std::span<const float>(r.scene.opacity_logits.data(), std::size_t(r.scene.opacity_logits.numel())));
+  cloud.sh = r.scene.sh;
+  cloud.sh_degree = int(std::lround(std::sqrt(double(r.scene.sh.shape()[1])))) - 1;
+  std::vector<std::int32_t> label = r.scene.inst.labels;
+  cloud.extra_names = {"human_confidence", "instance"};
+  cloud.extra = Tensorf(ad::Shape{r.scene.h.numel(), 2});
+  for (Index t = 0; t < r.scene.h.numel(); ++t) {
+    cloud.extra[t * 2] = r.scene.h[t];
+    cloud.extra[t * 2 + 1] = float(label[std::size_t(t)]);
+  }
+  splat::write_gaussians_ply(dir + "/gaussians.ply", cloud);
+  // Overlays: each person's mesh vertices (dots, tinted) and joints over every view, with the refined cameras.
+  std::filesystem::create_directories(dir + "/overlays");
+  static const cv::Scalar kColours[] = {{66, 135, 245}, {245, 96, 66},  {80, 200, 120},
+                                        {230, 200, 40}, {180, 90, 220}, {40, 210, 220}};
+  for (std::size_t v = 0; v < bundle.views.size() && v < r.cameras.size(); ++v) {
+    cv::Mat img;
+    cv::cvtColor(bundle.views[v].image, img, cv::COLOR_RGB2BGR);
+    const geom::Camera& cam = r.cameras[v];
+    for (std::size_t q = 0; q < r.persons.size(); ++q) {
+      const cv::Scalar col = kColours[q % 6];
+      for (Index k = 0; k < r.persons[q].vertices.rows(); k += 2) {
+        const std::optional<Eigen::Vector2d> uv = cam.project(r.persons[q].vertices.row(k).transpose());
+        if (uv) cv::circle(img, cv::Point(int(uv->x()), int(uv->y())), 0, col, -1);
+      }
+      for (Index j = 0; j < r.persons[q].joints.rows(); ++j) {
+        const std::optional<Eigen::Vector2d> uv = cam.project(r.persons[q].joints.row(j).transpose());
+        if (uv) cv::circle(img, cv::Point(int(uv->x()), int(uv->y())), 2, cv::Scalar(255, 255, 255), -1);
+      }
+    }
+    scene::write_png(dir + "/overlays/" + bundle.views[v].name + ".png", img);
+  }
+  write_file_atomic(dir + "/timing.json", r.timing.dump(1) + "\n");
+}
+
+// The model of `o` (whose spec is the checkpoint's) with the stage-3 checkpoint's parameters.
+Stage3Model load_for_inference(const Stage3Options& o, const std::string& checkpoint, Index F, Index G) {
+  const ad::Checkpoint ck = ad::Checkpoint::load(checkpoint);
+  Stage3Model m(o, F, G);
+  const ad::InitFromReport r = ad::init_from(ck, m.base.store);
+  check_checkpoint_parts(o.model, 3, r.new_in_model, checkpoint);
+  if (!r.new_in_model.empty())
+    throw std::runtime_error(checkpoint + ": the checkpoint lacks parameter '" + r.new_in_model.front() + "'");
+  return m;
+}
+
+struct Pipeline::Impl {
+  Stage3Options o;
+  std::string checkpoint;
+  smpl::SmplModelData body_data;
+  smpl::BodyModel<float> body;
+  std::optional<Stage3Model> m;
+  ad::Tapef tape;
+  Impl(const Stage3Options& options, const std::string& ck)
+      : o(with_spec(options, ck)),
+        checkpoint(ck),
+        body_data(smpl::load_smpl_model(options.data.body_model_path())),
+        body(body_data) {}
+  // The options with the model the checkpoint's spec describes (every part of the spec, stage 3's included); with
+  // no checkpoint (untrained networks, for the runtime study) the options' own spec with every part.
+  static Stage3Options with_spec(Stage3Options o, const std::string& ck) {
+    if (ck.empty()) {
+      o.model.stages = 3;
+      return o;
+    }
+    const ModelSpec spec = read_model_spec(ck);
+    if (spec.stages != 3)
+      throw std::runtime_error(ck + ": its model spec holds " + std::to_string(spec.stages) +
+                               " stage part(s); inference needs a stage-3 checkpoint");
+    // The config's own part (stage 3's sections) must be the checkpoint's: the model is built from the checkpoint.
+    const std::vector<std::string> diffs = model_part_differences(o.model, spec, 3);
+    if (!diffs.empty()) {
+      std::string msg = ck +
+                        ": the config's model sections differ from the checkpoint's model spec (inference "
+                        "builds the model from the checkpoint; use its run's config.yaml or drop the keys):";
+      for (const std::string& d : diffs) msg += "\n  " + d;
+      throw std::runtime_error(msg);
+    }
+    o.model = spec;
+    return o;
+  }
+};
+
+Pipeline::Pipeline(const Stage3Options& o, const std::string& checkpoint) : impl_(new Impl(o, checkpoint)) {}
+Pipeline::~Pipeline() = default;
+
+scene::SceneBundle Pipeline::read(const std::string& dir) {
+  scene::ValidateOptions vo;
+  vo.require_instances = false;  // checked by run() when instance_maps.source is "masks"
+  vo.require_ground_truth = false;
+  return scene::read_bundle(dir, vo);
+}
+
+PipelineOutput Pipeline::run(const scene::SceneBundle& bundle, const std::string& dir, const std::string& out_dir) {
+  Impl& x = *impl_;
+  if (x.o.instance_maps.source == "masks")
+    for (const scene::BundleView& v : bundle.views)
+      if (!std::filesystem::exists(dir + "/views/" + v.name + "/instances.png"))
+        throw std::runtime_error(dir + "/views/" + v.name +
+                                 "/instances.png: missing, but instance_maps.source is masks (the view's 2D instance "
+                                 "masks, which the clusters label); give the masks (mvhr masks) or set "
+                                 "instance_maps.source: rendered");
+  auto [c, reconstruction_s] = reconstruct(x.o, bundle, dir);
+  if (!x.m) {  // the feature widths come from the first scene
+    if (x.checkpoint.empty())
+      x.m.emplace(x.o, c.s1.f.cols(), c.samples.g.cols());
+    else
+      x.m.emplace(load_for_inference(x.o, x.checkpoint, c.s1.f.cols(), c.samples.g.cols()));
+  }
+  const InferredScene r = infer_scene(*x.m, x.body, x.o, std::move(c), reconstruction_s, x.tape);
+  if (!out_dir.empty()) write_inferred(out_dir + "/" + r.scene.name, r, bundle, x.body_data);
+  return {r.scene.name, int(r.persons.size()), r.timing};
+}
+
+InferResult run_inference(const Stage3Options& o, const std::string& checkpoint,
+                          const std::vector<std::string>& bundle_dirs, const std::string& out_dir) {
+  if (bundle_dirs.empty()) throw std::runtime_error("mvhr infer: no scenes to run");
+  if (checkpoint.empty()) throw std::runtime_error("mvhr infer: no checkpoint given");
+  if (o.ablation == Stage3Ablation::kNoUnified)
+    throw std::invalid_argument(
+        "mvhr infer: unified: false (the ablation without the unified 3D feature space) has no feed-forward "
+        "inference: it pools per view over the 3D labels; its evaluation is stage 3's own (the run's metrics.json)");
+  if (o.train.threads > 0) omp_set_num_threads(o.train.threads);
+  Pipeline pipe(o, checkpoint);
+  InferResult res;
+  res.out_dir = out_dir;
+  for (std::size_t k = 0; k < bundle_dirs.size(); ++k) {
+    const PipelineOutput r = pipe.run(Pipeline::read(bundle_dirs[k]), bundle_dirs[k], out_dir);
+    const double total = r.timing["total_s"].get<double>();
+    res.mean_total_s += total;
+    res.mean_feedforward_s += total - r.timing["stages_s"]["refinement"].get<double>();
+    ++res.scenes;
+    MVHR_LOG(INFO) << "infer " << k + 1 << "/" << bundle_dirs.size() << " " << r.scene << ": " << r.persons
+                   << " persons, " << total << " s";
+  }
+  res.mean_total_s /= res.scenes;
+  res.mean_feedforward_s /= res.scenes;
+  return res;
+}
+
+}  // namespace mvhr::train
