@@ -15,107 +15,11 @@ namespace fs = std::filesystem;
 
 namespace {
 
-[[noreturn]] void field_error(const std::string& path, const std::string& field, const std::string& what) {
-  throw std::runtime_error(path + ": \"" + field + "\": " + what);
-}
-
 nlohmann::json opt(const std::optional<double>& v) { return v ? nlohmann::json(*v) : nlohmann::json(nullptr); }
 
 }  // namespace
 
-Predictions read_predictions(const std::string& path) {
-  if (!fs::exists(path)) throw std::runtime_error(path + ": file not found");
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(read_file(path));
-  } catch (const nlohmann::json::exception& e) {
-    throw std::runtime_error(path + ": not valid JSON: " + e.what());
-  }
-  Predictions p;
-  p.path = path;
-  if (!j.is_object() || !j.contains("scene") || !j["scene"].is_string())
-    field_error(path, "scene", "expected a string");
-  p.scene = j["scene"].get<std::string>();
-  if (j.contains("joint_set")) {
-    if (!j["joint_set"].is_string()) field_error(path, "joint_set", "expected a string");
-    p.joint_set = j["joint_set"].get<std::string>();
-  }
-  const int J = scene::joint_set_size(p.joint_set);
-  if (J == 0) field_error(path, "joint_set", "'" + p.joint_set + "' is not one of smpl24, coco17, h36m17");
-  if (!j.contains("cameras")) field_error(path, "cameras", "missing");
-  p.cameras = geom::cameras_from_json(j["cameras"], path);
-  if (j.contains("persons") && !j["persons"].is_null()) {
-    if (!j["persons"].is_array()) field_error(path, "persons", "expected a list");
-    p.persons.emplace();
-    for (std::size_t k = 0; k < j["persons"].size(); ++k) {
-      const auto& e = j["persons"][k];
-      const std::string f = "persons[" + std::to_string(k) + "]";
-      PredictedPerson q;
-      if (!e.is_object() || !e.contains("id") || !e["id"].is_number_integer())
-        field_error(path, f + ".id", "expected an integer");
-      q.id = e["id"].get<int>();
-      if (!e.contains("joints3d") || !e["joints3d"].is_array() || int(e["joints3d"].size()) != J)
-        field_error(path, f + ".joints3d", "expected " + std::to_string(J) + " [x, y, z] joints (" + p.joint_set + ")");
-      q.joints3d.resize(J, 3);
-      for (int r = 0; r < J; ++r) {
-        const auto& v = e["joints3d"][std::size_t(r)];
-        if (!v.is_array() || v.size() != 3)
-          field_error(path, f + ".joints3d[" + std::to_string(r) + "]", "expected [x, y, z]");
-        for (int c = 0; c < 3; ++c) {
-          if (!v[std::size_t(c)].is_number())
-            field_error(path, f + ".joints3d[" + std::to_string(r) + "]", "not a number");
-          q.joints3d(r, c) = v[std::size_t(c)].get<double>();
-        }
-      }
-      if (!q.joints3d.allFinite()) field_error(path, f + ".joints3d", "has non-finite values");
-      p.persons->push_back(std::move(q));
-    }
-  }
-  if (j.contains("view_identities")) {
-    const auto& vi = j["view_identities"];
-    if (!vi.is_object()) field_error(path, "view_identities", "expected {view: {gt id: predicted id}}");
-    p.view_identities.emplace();
-    for (const auto& [view, m] : vi.items()) {
-      if (!m.is_object()) field_error(path, "view_identities." + view, "expected {gt id: predicted id}");
-      auto& dst = (*p.view_identities)[view];
-      for (const auto& [gid, pid] : m.items()) {
-        int g = 0;
-        try {
-          std::size_t used = 0;
-          g = std::stoi(gid, &used);
-          if (used != gid.size()) throw std::invalid_argument(gid);
-        } catch (const std::exception&) {
-          field_error(path, "view_identities." + view, "key '" + gid + "' is not an integer person id");
-        }
-        if (!pid.is_number_integer())
-          field_error(path, "view_identities." + view + "." + gid, "expected an integer (or -1)");
-        dst[g] = pid.get<int>();
-      }
-    }
-  }
-  if (j.contains("view_instances")) {
-    const auto& vi = j["view_instances"];
-    if (!vi.is_object()) field_error(path, "view_instances", "expected {view: relative/path.png}");
-    for (const auto& [view, rel] : vi.items()) {
-      if (!rel.is_string()) field_error(path, "view_instances." + view, "expected a path");
-      p.view_instances[view] = (fs::path(path).parent_path() / rel.get<std::string>()).string();
-    }
-  }
-  return p;
-}
-
-std::vector<std::string> find_predictions(const std::string& path) {
-  if (!fs::exists(path)) throw std::runtime_error(path + ": not found");
-  if (fs::is_regular_file(path)) return {path};
-  std::vector<std::string> out;
-  for (const auto& e : fs::recursive_directory_iterator(path))
-    if (e.is_regular_file() && e.path().filename() == "predictions.json") out.push_back(e.path().string());
-  if (out.empty()) throw std::runtime_error(path + ": no predictions.json found");
-  std::sort(out.begin(), out.end());
-  return out;
-}
-
-nlohmann::json evaluate_scene(const Predictions& pred, const std::string& bundle_dir) {
+nlohmann::json evaluate_scene(const scene::Predictions& pred, const std::string& bundle_dir) {
   const scene::SceneGroundTruth gt = scene::read_scene_ground_truth(bundle_dir);
   if (gt.joint_set != pred.joint_set)
     throw std::runtime_error(pred.path + ": joint_set '" + pred.joint_set + "' differs from " + bundle_dir +
@@ -178,9 +82,9 @@ nlohmann::json evaluate_scene(const Predictions& pred, const std::string& bundle
 }
 
 nlohmann::json evaluate(const std::string& pred_path, const std::string& gt_path) {
-  std::map<std::string, Predictions> preds;
-  for (const std::string& f : find_predictions(pred_path)) {
-    Predictions p = read_predictions(f);
+  std::map<std::string, scene::Predictions> preds;
+  for (const std::string& f : scene::find_predictions(pred_path)) {
+    scene::Predictions p = scene::read_predictions(f);
     const std::string scene = p.scene;
     if (!preds.emplace(scene, std::move(p)).second)
       throw std::runtime_error(f + ": a second predictions.json for scene '" + scene + "'");

@@ -2,6 +2,8 @@
 // association (AIDP, id coverage), and token-level human-confidence scores. Each formula is in a comment.
 #pragma once
 
+#include "scene/predictions.h"
+
 #include <Eigen/Core>
 #include <map>
 #include <optional>
@@ -44,7 +46,7 @@ PersonMetrics person_metrics(std::span<const Joints> pred, std::span<const Joint
 
 // Per view: ground-truth person id → predicted id (−1 = visible but not found). Persons absent from a view's map
 // are not visible in it.
-using ViewIdentities = std::map<std::string, std::map<int, int>>;
+using ViewIdentities = scene::ViewIdentities;  // view → gt id → predicted id (−1 none)
 
 struct AssociationMetrics {
   std::optional<double> AIDP;         // %, nullopt when no person has an id in two views

@@ -53,11 +53,12 @@ using ad::Varf;
 // below 1/2); joints seen in fewer than two views take the mean of the triangulated ones. The detections are the
 // views' keypoints2d.json (`simulated` false: the instance id of a ground-truth person is its id) or the
 // ground-truth keypoints with Gaussian noise of noise_px drawn here.
-nlohmann::json triangulation_persons(const Stage3Scene& s, bool simulated, double noise_px, std::mt19937_64& rng) {
+std::vector<scene::PredictedPerson> triangulation_persons(const Stage3Scene& s, bool simulated, double noise_px,
+                                                          std::mt19937_64& rng) {
   std::normal_distribution<double> n01(0, 1);
   std::vector<geom::Camera> cams;
   for (const ViewData& v : s.views) cams.push_back(v.camera);
-  nlohmann::json persons = nlohmann::json::array();
+  std::vector<scene::PredictedPerson> persons;
   for (const auto& [id, gtj] : s.joints) {
     const Index J = gtj.rows();
     std::vector<Eigen::MatrixX2d> kps;
@@ -104,7 +105,7 @@ nlohmann::json triangulation_persons(const Stage3Scene& s, bool simulated, doubl
     Eigen::MatrixX3d pts = t.points;
     for (Index j = 0; j < J; ++j)
       if (!t.ok[std::size_t(j)]) pts.row(j) = mean.transpose();
-    persons.push_back({{"id", id}, {"joints3d", joints_json(pts)}});
+    persons.push_back({id, std::nullopt, pts});
   }
   return persons;
 }
@@ -154,11 +155,11 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
       tape.reset();
     }
     for (const auto& [name, cams] : cameras) {
-      nlohmann::json persons = nlohmann::json::array();
+      std::vector<scene::PredictedPerson> persons;
       for (const auto& [id, js] : joints[name]) {
         Eigen::MatrixX3d mean = Eigen::MatrixX3d::Zero(js[0].rows(), 3);
         for (const Eigen::MatrixX3d& j : js) mean += j / double(js.size());
-        persons.push_back({{"id", id}, {"joints3d", joints_json(mean)}});
+        persons.push_back({id, std::nullopt, mean});
       }
       Stage3Scene s;
       s.name = name;
@@ -195,8 +196,9 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
     for (const ViewData& v : s.views) est.push_back(v.camera);
     // The backbone's cameras as they came (before fusion.registration and test-time refinement; view 0, the
     // frame, is never moved, so the persons stay where they are).
-    write_predictions(raw_dir + "/" + s.name, s, bundle.cameras, persons_json(r.persons), false);
-    if (fitted) write_predictions(ff_dir + "/" + s.name, s, r.cameras, persons_json(r.feed_forward_persons), false);
+    write_predictions(raw_dir + "/" + s.name, s, bundle.cameras, predicted_persons(r.persons), false);
+    if (fitted)
+      write_predictions(ff_dir + "/" + s.name, s, r.cameras, predicted_persons(r.feed_forward_persons), false);
     write_predictions(
         tri_dir + "/" + s.name, s, est,
         triangulation_persons(s, o.baseline.keypoints == BaselineKeypoints::kSimulated, o.baseline.noise_px, rng),
@@ -207,7 +209,7 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
       const Persons pr = predict_persons(tape, m, body, s, s.labels3d, s.num_gt_labels);
       std::vector<PersonOut> ps = persons_out(pr, body.num_vertices);
       if (fitted) fit_persons(ps, s, r.cameras, nullptr, o.test_time.person_fit);
-      write_predictions(lab_dir + "/" + s.name, s, r.cameras, persons_json(ps), false);
+      write_predictions(lab_dir + "/" + s.name, s, r.cameras, predicted_persons(ps), false);
       tape.reset();
     }
   }

@@ -28,7 +28,8 @@ using ad::Varf;
 // below 1/2); joints seen in fewer than two views take the mean of the triangulated ones. The detections are the
 // views' keypoints2d.json (`simulated` false: the instance id of a ground-truth person is its id) or the
 // ground-truth keypoints with Gaussian noise of noise_px drawn here.
-nlohmann::json triangulation_persons(const Stage3Scene& s, bool simulated, double noise_px, std::mt19937_64& rng);
+std::vector<scene::PredictedPerson> triangulation_persons(const Stage3Scene& s, bool simulated, double noise_px,
+                                                          std::mt19937_64& rng);
 
 // After training: writes predictions/ and baselines/<name>/ (each with metrics.json), metrics.json and metrics.md in
 // the run folder and fills res's figures. The ablation without the unified space is evaluated on per-view tokens.

@@ -1,4 +1,5 @@
 #include "train/stage3_infer.h"
+#include "train/stage3_loss.h"
 
 #include <omp.h>
 
@@ -73,7 +74,7 @@ std::vector<geom::Camera> refine_cameras(const Stage3Scene& s, const Stage3Optio
   return cams;
 }
 
-nlohmann::json smpl_json(const Persons& pr, Index q) {
+scene::PredictedSmpl predicted_smpl(const Persons& pr, Index q) {
   const Index J = smpl::kNumJoints;
   std::vector<double> go, bp, betas, tr;
   for (Index j = 0; j < J; ++j) {
@@ -85,35 +86,23 @@ nlohmann::json smpl_json(const Persons& pr, Index q) {
   const Index B = pr.out.betas.shape()[1];
   for (Index b = 0; b < B; ++b) betas.push_back(pr.out.betas.value()[q * B + b]);
   for (int a = 0; a < 3; ++a) tr.push_back(pr.out.transl.value()[q * 3 + a]);
-  return {{"global_orient", go},
-          {"body_pose", bp},
-          {"betas", betas},
-          {"transl", tr},
-          {"scale", double(pr.out.scale.value()[q])}};
-}
-
-nlohmann::json joints_json(const Eigen::MatrixX3d& j) {
-  nlohmann::json a = nlohmann::json::array();
-  for (Index r = 0; r < j.rows(); ++r) a.push_back({j(r, 0), j(r, 1), j(r, 2)});
-  return a;
+  return {go, bp, betas, tr, double(pr.out.scale.value()[q])};
 }
 
 void write_predictions(const std::string& dir, const Stage3Scene& s, std::span<const geom::Camera> cams,
-                       const nlohmann::json& persons, bool with_instances) {
-  std::filesystem::create_directories(dir);
-  nlohmann::json j = {
-      {"scene", s.name}, {"joint_set", "smpl24"}, {"cameras", geom::cameras_to_json(cams)}, {"persons", persons}};
-  if (with_instances) {
-    nlohmann::json vi = nlohmann::json::object();
+                       std::vector<scene::PredictedPerson> persons, bool with_instances) {
+  scene::Predictions p;
+  p.scene = s.name;
+  p.cameras.assign(cams.begin(), cams.end());
+  p.persons = std::move(persons);
+  if (with_instances)
     for (std::size_t v = 0; v < s.views.size(); ++v) {
       const std::string rel = "views/" + s.views[v].camera.name + "/instances.png";
       std::filesystem::create_directories(dir + "/views/" + s.views[v].camera.name);
       scene::write_instance_map(dir + "/" + rel, s.inst.view_maps[v]);
-      vi[s.views[v].camera.name] = rel;
+      p.view_instances[s.views[v].camera.name] = rel;
     }
-    j["view_instances"] = vi;
-  }
-  write_file_atomic(dir + "/predictions.json", j.dump(1) + "\n");
+  scene::write_predictions(dir + "/predictions.json", p);
 }
 
 std::vector<PersonOut> persons_out(const Persons& pr, Index num_vertices) {
@@ -122,7 +111,7 @@ std::vector<PersonOut> persons_out(const Persons& pr, Index num_vertices) {
   for (std::size_t q = 0; q < pr.ids.size(); ++q) {
     PersonOut p;
     p.id = pr.ids[q];
-    p.smpl = smpl_json(pr, Index(q));
+    p.smpl = predicted_smpl(pr, Index(q));
     p.joints.resize(J, 3);
     p.vertices.resize(num_vertices, 3);
     for (Index r = 0; r < J; ++r)
@@ -134,9 +123,9 @@ std::vector<PersonOut> persons_out(const Persons& pr, Index num_vertices) {
   return out;
 }
 
-nlohmann::json persons_json(const std::vector<PersonOut>& ps) {
-  nlohmann::json a = nlohmann::json::array();
-  for (const PersonOut& p : ps) a.push_back({{"id", p.id}, {"smpl", p.smpl}, {"joints3d", joints_json(p.joints)}});
+std::vector<scene::PredictedPerson> predicted_persons(const std::vector<PersonOut>& ps) {
+  std::vector<scene::PredictedPerson> a;
+  for (const PersonOut& p : ps) a.push_back({p.id, p.smpl, p.joints});
   return a;
 }
 
@@ -186,20 +175,18 @@ std::vector<JointObservation> person_observations(const Stage3Scene& s, const st
 // turned, the scale multiplied, the translation so that the pelvis lands where the correction takes it).
 void apply_correction(PersonOut& p, const BodyCorrection& c) {
   const Eigen::Vector3d pelvis = p.joints.row(0).transpose();
-  const double scale = p.smpl["scale"].get<double>();
+  const double scale = p.smpl.scale;
   Eigen::Vector3d transl, go;
-  for (int a = 0; a < 3; ++a)
-    transl[a] = p.smpl["transl"][std::size_t(a)].get<double>(),
-    go[a] = p.smpl["global_orient"][std::size_t(a)].get<double>();
+  for (int a = 0; a < 3; ++a) transl[a] = p.smpl.transl[std::size_t(a)], go[a] = p.smpl.global_orient[std::size_t(a)];
   const Eigen::Vector3d j0 = (pelvis - transl) / scale;  // the rest pelvis, s·J_0(β) + transl = pelvis
   const double scale2 = scale * std::exp(c.log_scale);
   const Eigen::Vector3d transl2 = c.apply(pelvis) - scale2 * j0;
   const Eigen::Vector3d go2 = geom::matrix_to_axis_angle(c.R * geom::axis_angle_to_matrix(go));
   p.joints = c.apply(p.joints);
   p.vertices = c.apply(p.vertices);
-  p.smpl["scale"] = scale2;
-  p.smpl["transl"] = {transl2.x(), transl2.y(), transl2.z()};
-  p.smpl["global_orient"] = {go2.x(), go2.y(), go2.z()};
+  p.smpl.scale = scale2;
+  p.smpl.transl = {transl2.x(), transl2.y(), transl2.z()};
+  p.smpl.global_orient = {go2.x(), go2.y(), go2.z()};
 }
 
 // person_fit over a scene's predicted persons (labels as in person_observations), through `cameras`.
@@ -267,7 +254,7 @@ InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& bo
 // overlays (PNG) and timing.json.
 void write_inferred(const std::string& dir, const InferredScene& r, const scene::SceneBundle& bundle,
                     const smpl::SmplModelData& body) {
-  write_predictions(dir, r.scene, r.cameras, persons_json(r.persons), true);
+  write_predictions(dir, r.scene, r.cameras, predicted_persons(r.persons), true);
   std::filesystem::create_directories(dir + "/meshes");
   for (const PersonOut& p : r.persons) {
     const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> v = p.vertices;

@@ -15,6 +15,7 @@
 #include <Eigen/Core>
 #include <nlohmann/json.hpp>
 
+#include "scene/predictions.h"
 #include "smpl/model_io.h"
 #include "train/person_fit.h"
 #include "train/stage3_model.h"
@@ -28,23 +29,21 @@ using ad::Varf;
 // Test-time refinement of views 2..V from the photometric term only (reads nothing under gt/).
 std::vector<geom::Camera> refine_cameras(const Stage3Scene& s, const Stage3Options& o);
 
-nlohmann::json smpl_json(const Persons& pr, Index q);
-
-nlohmann::json joints_json(const Eigen::MatrixX3d& j);
+scene::PredictedSmpl predicted_smpl(const Persons& pr, Index q);
 
 void write_predictions(const std::string& dir, const Stage3Scene& s, std::span<const geom::Camera> cams,
-                       const nlohmann::json& persons, bool with_instances);
+                       std::vector<scene::PredictedPerson> persons, bool with_instances);
 
 // A predicted person in plain values (the tape is reset between scenes).
 struct PersonOut {
   int id = 0;
-  nlohmann::json smpl;
+  scene::PredictedSmpl smpl;
   Eigen::MatrixX3d joints, vertices;  // estimated frame
 };
 
 std::vector<PersonOut> persons_out(const Persons& pr, Index num_vertices);
 
-nlohmann::json persons_json(const std::vector<PersonOut>& ps);
+std::vector<scene::PredictedPerson> predicted_persons(const std::vector<PersonOut>& ps);
 
 // person_fit: the views' detections a person is fitted to. In each view, the person's region is where the
 // instance map `maps[v]` holds its label (the predicted maps of the clusters), and its detection the one of the

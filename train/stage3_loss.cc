@@ -185,9 +185,9 @@ Varf term_j2d(const TermInputs& x) {
     const Varf pred = ad::slice(ad::gather_rows(proj, idx), 1, 0, 2) * (1.f / S);
     const float delta = float(x.o.loss.j2d_delta);
     const Varf l =
-        ad::huber_loss(
-            pred, x.tape.constant_copy(Tensorf(ad::Shape{Index(idx.size()), 2}, std::span<const float>(uv)).ref()),
-            delta) *
+        ad::huber_loss(pred,
+                       x.tape.constant_copy(Tensorf(ad::Shape{Index(idx.size()), 2}, std::span<const float>(uv)).ref()),
+                       delta) *
         float(1.0 / x.o.loss.j2d_delta);
     j2d = j2d.valid() ? j2d + l : l;
     ++nviews;

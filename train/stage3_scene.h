@@ -29,7 +29,7 @@ using ad::Varf;
 Tensorf copy_of(const ad::TensorRef<float>& r);
 
 // The w/o-SCL ablation's shuffles, as stage 2's baseline seeds them.
-std::uint64_t no_scl_seed(const Stage3Options& o) { return std::uint64_t(o.train.seed) + 17; }
+std::uint64_t no_scl_seed(const Stage3Options& o);
 
 // One scene as stage 3 sees it: the frozen stage-2 outputs and the ground truth its losses read.
 struct Stage3Scene {

@@ -82,8 +82,8 @@ TEST(PersonEvidence, MeasuredCentresTriangulateTheMedianCentrePerView) {
   for (int v = 0; v < 3; ++v) {
     ViewData vd;
     vd.camera = geom::look_at("cam" + std::to_string(v), 256, 256, 300,
-                              Eigen::Vector3d(3 * std::cos(2.0 * v), -1, 3 * std::sin(2.0 * v)), Eigen::Vector3d::Zero(),
-                              -Eigen::Vector3d::UnitY());
+                              Eigen::Vector3d(3 * std::cos(2.0 * v), -1, 3 * std::sin(2.0 * v)),
+                              Eigen::Vector3d::Zero(), -Eigen::Vector3d::UnitY());
     s.views.push_back(vd);
   }
   // Person 1: tokens 0..2, every view sees its centre X, with one outlier token in view 0 (the median ignores it).
@@ -118,7 +118,8 @@ TEST(PersonEvidence, GroundUpIsTheNormalOfTheNonHumanTokensPlaneTowardsTheCamera
   std::vector<Eigen::Vector3d> pts;
   std::vector<float> h;
   for (int k = 0; k < 200; ++k) pts.push_back(o + 2 * u(rng) * a + 2 * u(rng) * b), h.push_back(0.1f);
-  for (int k = 0; k < 60; ++k) pts.push_back(o + u(rng) * a + u(rng) * b + (0.3 + std::abs(u(rng))) * n), h.push_back(0.2f);
+  for (int k = 0; k < 60; ++k)
+    pts.push_back(o + u(rng) * a + u(rng) * b + (0.3 + std::abs(u(rng))) * n), h.push_back(0.2f);
   for (int k = 0; k < 100; ++k) pts.push_back(o + 0.1 * u(rng) * a + (0.2 + std::abs(u(rng))) * n), h.push_back(0.9f);
   s.p = ad::Tensorf(ad::Shape{Index(pts.size()), 3});
   s.h = ad::Tensorf(ad::Shape{Index(pts.size()), 1});

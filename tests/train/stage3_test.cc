@@ -140,8 +140,8 @@ Stage3Options untrained_options(const std::string& out, const std::string& name)
 void expect_same_persons(const std::vector<std::string>& run_predictions, const std::string& infer_dir, bool cameras) {
   for (const std::string& p : run_predictions) {
     const std::string name = fs::path(p).parent_path().filename().string();
-    const eval::Predictions a = eval::read_predictions(p);
-    const eval::Predictions b = eval::read_predictions(infer_dir + "/" + name + "/predictions.json");
+    const scene::Predictions a = scene::read_predictions(p);
+    const scene::Predictions b = scene::read_predictions(infer_dir + "/" + name + "/predictions.json");
     ASSERT_EQ(a.persons->size(), b.persons->size()) << name;
     for (std::size_t k = 0; k < a.persons->size(); ++k)
       EXPECT_LT(((*a.persons)[k].joints3d - (*b.persons)[k].joints3d).cwiseAbs().maxCoeff(), 1e-6) << name;
@@ -192,10 +192,10 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
     EXPECT_TRUE(fs::exists(run + "/" + f)) << f;
   EXPECT_THAT(read_file(run + "/metrics.md"), HasSubstr("feed-forward (without the person fit)"));
   EXPECT_THAT(read_file(run + "/metrics.md"), HasSubstr("triangulation"));
-  const std::vector<std::string> preds = eval::find_predictions(run + "/predictions");
+  const std::vector<std::string> preds = scene::find_predictions(run + "/predictions");
   ASSERT_EQ(preds.size(), read_split(o.data.dir, "test").size()) << "the test split's scenes";
   for (const std::string& p : preds) {
-    const eval::Predictions pr = eval::read_predictions(p);
+    const scene::Predictions pr = scene::read_predictions(p);
     EXPECT_EQ(pr.cameras.size(), 4u);
     EXPECT_TRUE(pr.persons.has_value());
     EXPECT_EQ(pr.view_instances.size(), 4u);
@@ -232,8 +232,8 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
   run_inference(merged, run + "/checkpoint.ckpt", dirs, out + "/merged");
   for (const std::string& p : preds) {
     const std::string name = fs::path(p).parent_path().filename().string();
-    EXPECT_GE(eval::read_predictions(out + "/split/" + name + "/predictions.json").persons->size(), 2u) << name;
-    EXPECT_EQ(eval::read_predictions(out + "/merged/" + name + "/predictions.json").persons->size(), 1u) << name;
+    EXPECT_GE(scene::read_predictions(out + "/split/" + name + "/predictions.json").persons->size(), 2u) << name;
+    EXPECT_EQ(scene::read_predictions(out + "/merged/" + name + "/predictions.json").persons->size(), 1u) << name;
   }
   // A config whose model sections differ from the checkpoint's spec is rejected with the key and both values.
   Stage3Options other = o;
@@ -275,7 +275,7 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
   ASSERT_EQ(o.instance_maps.source, "masks");
   int labelled = 0;
   for (const std::string& p : preds) {
-    const eval::Predictions pr = eval::read_predictions(p);
+    const scene::Predictions pr = scene::read_predictions(p);
     const std::string name = fs::path(p).parent_path().filename().string();
     for (const auto& [view, rel] : pr.view_instances) {
       const scene::InstanceMap pred = scene::read_instance_map(rel);  // read_predictions resolves the paths
@@ -289,7 +289,8 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
   EXPECT_GT(labelled, 0);
   const std::string no_masks = out + "/no_masks";
   fs::copy(dirs[0], no_masks, fs::copy_options::recursive);
-  const std::string masks0 = no_masks + "/views/" + eval::read_predictions(preds[0]).cameras[0].name + "/instances.png";
+  const std::string masks0 =
+      no_masks + "/views/" + scene::read_predictions(preds[0]).cameras[0].name + "/instances.png";
   fs::remove(masks0);
   try {
     run_inference(o, run + "/checkpoint.ckpt", {no_masks}, out + "/pred_no_masks");
@@ -306,7 +307,7 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
   const std::string no_detections = out + "/no_detections";
   fs::copy(dirs[0], no_detections, fs::copy_options::recursive);
   const std::string det0 =
-      no_detections + "/views/" + eval::read_predictions(preds[0]).cameras[1].name + "/keypoints2d.json";
+      no_detections + "/views/" + scene::read_predictions(preds[0]).cameras[1].name + "/keypoints2d.json";
   ASSERT_TRUE(fs::exists(det0));
   fs::remove(det0);
   ASSERT_TRUE(o.test_time.person_fit.enabled);
@@ -348,8 +349,8 @@ void make_exact_camera_set(const std::string& data, const std::function<void(sce
 double reprojection_px(const std::string& folder, const std::string& data, int min_views = 1) {
   double sum = 0;
   int n = 0;
-  for (const std::string& p : eval::find_predictions(folder)) {
-    const eval::Predictions pr = eval::read_predictions(p);
+  for (const std::string& p : scene::find_predictions(folder)) {
+    const scene::Predictions pr = scene::read_predictions(p);
     const scene::SceneBundle b = scene::read_bundle(data + "/" + pr.scene);
     for (const eval::PredictedPerson& q : *pr.persons)
       for (int j = 0; j < int(q.joints3d.rows()); ++j) {
@@ -397,7 +398,7 @@ TEST(Stage3, PersonFitMovesTheBodiesOntoTheDetections) {
   // The fitted parameters are the fitted body.
   const smpl::BodyModel<double> model(smpl::load_smpl_model(data + "/test_body.npz"));
   int checked = 0;
-  for (const std::string& p : eval::find_predictions(out + "/fitted/baselines/gt_labels")) {
+  for (const std::string& p : scene::find_predictions(out + "/fitted/baselines/gt_labels")) {
     const nlohmann::json j = nlohmann::json::parse(read_file(p));
     for (const nlohmann::json& q : j["persons"]) {
       smpl::SmplParams sp;
@@ -448,7 +449,7 @@ TEST(Stage3, SampledMapsMomentsAndTheGroundTruthTermsTrainAndInfer) {
   std::vector<std::string> dirs;
   for (const std::string& name : read_split(o.data.dir, "test")) dirs.push_back(o.data.dir + "/" + name);
   run_inference(o, run + "/checkpoint.ckpt", dirs, out + "/pred");
-  expect_same_persons(eval::find_predictions(run + "/predictions"), out + "/pred", false);
+  expect_same_persons(scene::find_predictions(run + "/predictions"), out + "/pred", false);
   Stage3Options other = o;
   other.model.pooling.sampled_maps = false;
   try {
@@ -463,7 +464,7 @@ TEST(Stage3, SampledMapsMomentsAndTheGroundTruthTermsTrainAndInfer) {
 // (baselines/gt_labels: person id = ground-truth id) of a run's evaluated scenes.
 double median_root_error_deg(const std::string& run, const std::string& data) {
   std::vector<double> angles;
-  for (const std::string& p : eval::find_predictions(run + "/baselines/gt_labels")) {
+  for (const std::string& p : scene::find_predictions(run + "/baselines/gt_labels")) {
     const std::string name = fs::path(p).parent_path().filename().string();
     const nlohmann::json pred = nlohmann::json::parse(read_file(p));
     const nlohmann::json gt = nlohmann::json::parse(read_file(data + "/" + name + "/gt/persons.json"));
@@ -528,7 +529,7 @@ TEST(Stage3, RootFromMapsStartsAtTheMeasuredOrientation) {
   std::vector<std::string> dirs;
   for (const std::string& name : read_split(o.data.dir, "test")) dirs.push_back(o.data.dir + "/" + name);
   run_inference(o, out + "/maps/checkpoint.ckpt", dirs, out + "/pred");
-  expect_same_persons(eval::find_predictions(out + "/maps/predictions"), out + "/pred", false);
+  expect_same_persons(scene::find_predictions(out + "/maps/predictions"), out + "/pred", false);
   // The first test scene without its orient channels in view 0.
   const std::string bare = out + "/bare";
   fs::copy(dirs[0], bare, fs::copy_options::recursive);
@@ -548,7 +549,7 @@ struct PelvisAndTilt {
 };
 PelvisAndTilt median_pelvis_and_tilt(const std::string& run, const std::string& data) {
   std::vector<double> d, tilt;
-  for (const std::string& p : eval::find_predictions(run + "/baselines/gt_labels")) {
+  for (const std::string& p : scene::find_predictions(run + "/baselines/gt_labels")) {
     const std::string name = fs::path(p).parent_path().filename().string();
     const nlohmann::json pred = nlohmann::json::parse(read_file(p));
     const nlohmann::json gt = nlohmann::json::parse(read_file(data + "/" + name + "/gt/persons.json"));
@@ -621,7 +622,7 @@ TEST(Stage3, CentreFromMapsAndUprightRootsStartAtTheirMeasurements) {
   std::vector<std::string> dirs;
   for (const std::string& name : read_split(data, "train")) dirs.push_back(data + "/" + name);
   run_inference(o, out + "/centred/checkpoint.ckpt", dirs, out + "/pred");
-  expect_same_persons(eval::find_predictions(out + "/centred/predictions"), out + "/pred", false);
+  expect_same_persons(scene::find_predictions(out + "/centred/predictions"), out + "/pred", false);
   const std::string bare = out + "/bare";
   fs::copy(dirs[0], bare, fs::copy_options::recursive);
   const std::string view0 = bare + "/views/" + scene::read_bundle(bare).views[0].name + "/backbone.exr";
