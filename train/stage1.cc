@@ -7,7 +7,6 @@
 #include <cmath>
 #include <filesystem>
 #include <opencv2/core.hpp>
-#include <sstream>
 
 #include "autodiff/ops.h"
 #include "scene/exr.h"
@@ -18,6 +17,7 @@
 #include "train/trainer.h"
 #include "util/atomic_file.h"
 #include "util/log.h"
+#include "util/text.h"
 
 namespace mvhr::train {
 
@@ -189,13 +189,7 @@ std::vector<std::string> write_previews(ad::Tapef& tape, const fusion::GaussianH
   return files;
 }
 
-std::string fmt(double v) {
-  std::ostringstream s;
-  s.setf(std::ios::fixed);
-  s.precision(3);
-  s << v;
-  return s.str();
-}
+std::string fmt(double v) { return table_cell(v, 1, 3); }
 
 }  // namespace
 

@@ -12,7 +12,6 @@
 #include <numeric>
 #include <random>
 #include <set>
-#include <sstream>
 
 #include "autodiff/checkpoint.h"
 #include "autodiff/ops.h"
@@ -26,6 +25,7 @@
 #include "train/trainer.h"
 #include "util/atomic_file.h"
 #include "util/log.h"
+#include "util/text.h"
 
 namespace mvhr::train {
 
@@ -618,14 +618,7 @@ eval::ViewIdentities no_scl(const Stage2Scene& c, std::uint64_t seed) {
   return out;
 }
 
-std::string pct(const std::optional<double>& v) {
-  if (!v) return "–";
-  std::ostringstream s;
-  s.setf(std::ios::fixed);
-  s.precision(2);
-  s << *v;
-  return s.str();
-}
+std::string pct(const std::optional<double>& v) { return table_cell(v, 1, 2); }
 
 nlohmann::json assoc_json(const AssociationResult& r) {
   nlohmann::json j = {{"purity", r.purity}};

@@ -39,6 +39,7 @@
 #include "util/atomic_file.h"
 #include "util/log.h"
 #include "util/memory.h"
+#include "util/text.h"
 
 namespace mvhr::train {
 
@@ -757,12 +758,7 @@ std::optional<double> num(const nlohmann::json& m, const char* key) {
 }
 
 std::string cell(const std::optional<double>& v, double scale = 1, int digits = 1) {
-  if (!v) return "–";
-  std::ostringstream os;
-  os.setf(std::ios::fixed);
-  os.precision(digits);
-  os << *v * scale;
-  return os.str();
+  return table_cell(v, scale, digits);
 }
 
 // A predicted person in plain values (the tape is reset between scenes).

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <sstream>
 
 namespace mvhr {
 
@@ -39,6 +40,15 @@ std::string closest_name(std::string_view word, const std::vector<std::string>& 
     }
   }
   return best;
+}
+
+std::string table_cell(const std::optional<double>& v, double scale, int digits) {
+  if (!v) return "–";
+  std::ostringstream os;
+  os.setf(std::ios::fixed);
+  os.precision(digits);
+  os << *v * scale;
+  return os.str();
 }
 
 }  // namespace mvhr
