@@ -25,6 +25,7 @@
 #include "eval/evaluate.h"
 #include "eval/triangulate.h"
 #include "geom/camera_io.h"
+#include "geom/plane.h"
 #include "geom/projection.h"
 #include "geom/rotation.h"
 #include "scene/exr.h"
@@ -107,38 +108,20 @@ struct Stage3Scene {
 // viewing distances, then least squares on the inliers), turned towards the cameras' centres. nullopt when fewer
 // than 20 tokens qualify or the best plane holds fewer than a fifth of them.
 std::optional<Eigen::Vector3d> ground_up(const Stage3Scene& s) {
-  constexpr double kTol = 0.01;
+  geom::PlaneFitOptions po;
+  po.tolerance = 0.01;
+  po.min_points = 20;
+  po.min_inlier_fraction = 0.2;
+  po.iterations = 300;
+  po.seed = 0x5eed;
   std::vector<Eigen::Vector3d> x;
   for (Index t = 0; t < s.h.numel(); ++t)
     if (s.h[t] < 0.5f) x.emplace_back(double(s.p[t * 3]), double(s.p[t * 3 + 1]), double(s.p[t * 3 + 2]));
-  if (x.size() < 20) return std::nullopt;
-  std::mt19937_64 rng(0x5eed);
-  std::uniform_int_distribution<std::size_t> pick(0, x.size() - 1);
-  Eigen::Vector3d best_n = Eigen::Vector3d::Zero();
-  double best_d = 0;
-  std::size_t best = 0;
-  for (int it = 0; it < 300; ++it) {
-    const Eigen::Vector3d& a = x[pick(rng)];
-    const Eigen::Vector3d n = (x[pick(rng)] - a).cross(x[pick(rng)] - a);
-    if (n.norm() < 1e-12) continue;
-    const Eigen::Vector3d u = n.normalized();
-    const double d = u.dot(a);
-    std::size_t in = 0;
-    for (const Eigen::Vector3d& q : x) in += std::abs(u.dot(q) - d) < kTol;
-    if (in > best) best = in, best_n = u, best_d = d;
-  }
-  if (best * 5 < x.size()) return std::nullopt;
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  std::vector<Eigen::Vector3d> in;
-  for (const Eigen::Vector3d& q : x)
-    if (std::abs(best_n.dot(q) - best_d) < kTol) in.push_back(q), mean += q;
-  mean /= double(in.size());
-  Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
-  for (const Eigen::Vector3d& q : in) C += (q - mean) * (q - mean).transpose();
-  Eigen::Vector3d n = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(C).eigenvectors().col(0);
+  const std::optional<geom::Plane> g = geom::fit_plane_ransac(x, po);
+  if (!g) return std::nullopt;
   double side = 0;
-  for (const ViewData& v : s.views) side += n.dot(v.camera.center() - mean);
-  return side < 0 ? Eigen::Vector3d(-n) : n;
+  for (const ViewData& v : s.views) side += g->normal.dot(v.camera.center() - g->centroid);
+  return side < 0 ? Eigen::Vector3d(-g->normal) : g->normal;
 }
 
 // The smallest rotation taking R's column 1 (the body's up) to `up` (unit), applied on the left.
