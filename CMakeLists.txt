@@ -63,7 +63,7 @@ endfunction()
 
 # Dependency direction (STYLE.md): util <- autodiff <- geom <- (splat, fusion, contrastive, smpl) <- scene <- eval
 # <- train <- apps.
-mvhr_module(util DEPS nlohmann_json::nlohmann_json ZLIB::ZLIB Threads::Threads OpenMP::OpenMP_CXX)
+mvhr_module(util DEPS nlohmann_json::nlohmann_json ZLIB::ZLIB Threads::Threads OpenMP::OpenMP_CXX Eigen3::Eigen)
 mvhr_module(autodiff DEPS mvhr_util Eigen3::Eigen)
 mvhr_module(geom DEPS mvhr_autodiff)
 mvhr_module(splat DEPS mvhr_geom)

@@ -6,9 +6,9 @@
 #include <set>
 #include <stdexcept>
 
-#include "eval/hungarian.h"
 #include "geom/rotation.h"
 #include "geom/se3.h"
+#include "util/hungarian.h"
 
 namespace mvhr::eval {
 

@@ -16,7 +16,6 @@
 #include "autodiff/checkpoint.h"
 #include "autodiff/ops.h"
 #include "contrastive/prototype_loss.h"
-#include "eval/hungarian.h"
 #include "eval/metrics.h"
 #include "fusion/reproject.h"
 #include "smpl/model_io.h"
@@ -24,6 +23,7 @@
 #include "train/run_dir.h"
 #include "train/trainer.h"
 #include "util/atomic_file.h"
+#include "util/hungarian.h"
 #include "util/log.h"
 #include "util/text.h"
 
@@ -229,7 +229,7 @@ scene::InstanceMap label_mask_regions(const scene::InstanceMap& regions,
       const double d = (it->second - zk) / (depths.tolerance * it->second);
       iou(r, k) *= std::exp(-0.5 * d * d);
     }
-  const std::vector<int> match = eval::hungarian(-iou);
+  const std::vector<int> match = hungarian(-iou);
   std::map<int, std::uint16_t> label;  // mask id → cluster
   for (int r = 0; r < R; ++r) {
     const int k = match[std::size_t(r)];
@@ -555,7 +555,7 @@ eval::ViewIdentities pose_reid(const Stage2Scene& c) {
     for (std::size_t i = 0; i < a.size(); ++i)
       for (std::size_t j = 0; j < b.size(); ++j)
         cost(Index(i), Index(j)) = 1.0 - double(desc[v].at(a[i]).dot(desc[ref].at(b[j])));
-    const std::vector<int> match = a.empty() || b.empty() ? std::vector<int>(a.size(), -1) : eval::hungarian(cost);
+    const std::vector<int> match = a.empty() || b.empty() ? std::vector<int>(a.size(), -1) : hungarian(cost);
     for (std::size_t i = 0; i < a.size(); ++i) out[a[i]] = match[i] >= 0 ? b[std::size_t(match[i])] : next++;
   }
   return ids;
@@ -682,7 +682,7 @@ std::vector<std::map<int, int>> link_by_shared_tokens(const std::vector<std::vec
           const auto it = shared[a[i]].find(b[j]);
           cost(Index(i), Index(j)) = -(it != shared[a[i]].end() ? it->second : 0);
         }
-      const std::vector<int> match = eval::hungarian(cost);
+      const std::vector<int> match = hungarian(cost);
       for (std::size_t i = 0; i < a.size(); ++i)
         if (match[i] >= 0 && cost(Index(i), match[i]) < 0)
           parent[std::size_t(find(node.at({v, a[i]})))] = find(node.at({w, b[std::size_t(match[i])]}));

@@ -4,10 +4,10 @@
 #include <Eigen/Core>
 #include <vector>
 
-namespace mvhr::eval {
+namespace mvhr {
 
 // cost [R, C] (finite). Returns for each row the assigned column or −1; min(R, C) pairs are assigned and the sum
 // of their costs is minimal. O(n³) for n = max(R, C).
 std::vector<int> hungarian(const Eigen::MatrixXd& cost);
 
-}  // namespace mvhr::eval
+}  // namespace mvhr

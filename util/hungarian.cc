@@ -1,9 +1,9 @@
-#include "eval/hungarian.h"
+#include "util/hungarian.h"
 
 #include <limits>
 #include <stdexcept>
 
-namespace mvhr::eval {
+namespace mvhr {
 
 std::vector<int> hungarian(const Eigen::MatrixXd& cost) {
   const int R = int(cost.rows()), C = int(cost.cols());
@@ -61,4 +61,4 @@ std::vector<int> hungarian(const Eigen::MatrixXd& cost) {
   return row_to_col;
 }
 
-}  // namespace mvhr::eval
+}  // namespace mvhr
