@@ -146,9 +146,4 @@ struct Stage2Result : RunOutcome {
 Stage2Result run_stage2(const Stage2Options& options, const std::string& resolved_yaml, bool resume,
                         std::int64_t stop_after = -1);
 
-// The "w/o SCL" baseline's linking, exposed for tests: per view, instance ids (already shuffled) seen by each
-// token; view pairs matched by the number of tokens they share (Hungarian); returns per view: shuffled id →
-// global id.
-std::vector<std::map<int, int>> link_by_shared_tokens(const std::vector<std::vector<int>>& token_view_ids);
-
 }  // namespace mvhr::train
