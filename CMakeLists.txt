@@ -67,7 +67,7 @@ mvhr_module(util DEPS nlohmann_json::nlohmann_json ZLIB::ZLIB Threads::Threads O
 mvhr_module(autodiff DEPS mvhr_util Eigen3::Eigen)
 mvhr_module(geom DEPS mvhr_autodiff)
 mvhr_module(splat DEPS mvhr_geom)
-mvhr_module(smpl DEPS mvhr_geom)
+mvhr_module(smpl DEPS mvhr_geom Ceres::ceres)
 mvhr_module(fusion DEPS mvhr_geom Ceres::ceres)
 mvhr_module(contrastive DEPS mvhr_autodiff)
 mvhr_module(scene DEPS mvhr_geom mvhr_smpl ${OpenCV_LIBS} OpenEXR::OpenEXR)

@@ -780,9 +780,9 @@ nlohmann::json persons_json(const std::vector<PersonOut>& ps) {
 // instances.png region covering most of it; with maps = nullptr (the association oracle, persons by the 3D labels),
 // the detection of the instance id equal to the label. Throws std::runtime_error naming the file when a view has no
 // keypoints2d.json.
-std::vector<JointObservation> person_observations(const Stage3Scene& s, const std::vector<scene::InstanceMap>* maps,
-                                                  int label) {
-  std::vector<JointObservation> obs;
+std::vector<smpl::JointObservation> person_observations(const Stage3Scene& s,
+                                                        const std::vector<scene::InstanceMap>* maps, int label) {
+  std::vector<smpl::JointObservation> obs;
   for (std::size_t v = 0; v < s.views.size(); ++v) {
     const ViewData& vd = s.views[v];
     if (!vd.detections)
@@ -818,7 +818,7 @@ std::vector<JointObservation> person_observations(const Stage3Scene& s, const st
 
 // Moves a predicted person by a correction about its pelvis: joints, vertices and the SMPL parameters (the root
 // turned, the scale multiplied, the translation so that the pelvis lands where the correction takes it).
-void apply_correction(PersonOut& p, const BodyCorrection& c) {
+void apply_correction(PersonOut& p, const smpl::BodyCorrection& c) {
   const Eigen::Vector3d pelvis = p.joints.row(0).transpose();
   const double scale = p.smpl["scale"].get<double>();
   Eigen::Vector3d transl, go;
@@ -838,10 +838,10 @@ void apply_correction(PersonOut& p, const BodyCorrection& c) {
 
 // person_fit over a scene's predicted persons (labels as in person_observations), through `cameras`.
 void fit_persons(std::vector<PersonOut>& persons, const Stage3Scene& s, std::span<const geom::Camera> cameras,
-                 const std::vector<scene::InstanceMap>* maps, const PersonFitOptions& o) {
+                 const std::vector<scene::InstanceMap>* maps, const smpl::PersonFitOptions& o) {
   for (PersonOut& p : persons) {
-    const std::vector<JointObservation> obs = person_observations(s, maps, p.id);
-    const BodyCorrection c = fit_person(p.joints, p.joints.row(0).transpose(), cameras, obs, o);
+    const std::vector<smpl::JointObservation> obs = person_observations(s, maps, p.id);
+    const smpl::BodyCorrection c = smpl::fit_person(p.joints, p.joints.row(0).transpose(), cameras, obs, o);
     if (c.fitted) apply_correction(p, c);
   }
 }

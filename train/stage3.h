@@ -13,8 +13,8 @@
 #include <vector>
 
 #include "scene/bundle.h"
+#include "smpl/person_fit.h"
 #include "smpl/regression.h"
-#include "train/person_fit.h"
 #include "train/stage2.h"
 #include "train/trainer.h"
 
@@ -99,7 +99,7 @@ struct Stage3Options {
   smpl::SmplHeadOptions smpl_head;
   Stage3LossOptions loss;
   CameraRefineOptions refine;
-  PersonFitOptions person_fit;
+  smpl::PersonFitOptions person_fit;
   TrainOptions train;
   HumanEvalOptions eval;
   std::string eval_split = "test";

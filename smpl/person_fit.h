@@ -12,7 +12,7 @@
 #include "geom/camera.h"
 #include "util/options.h"
 
-namespace mvhr::train {
+namespace mvhr::smpl {
 
 struct PersonFitOptions {
   bool enabled = true;
@@ -72,4 +72,4 @@ BodyCorrection fit_person(const Eigen::MatrixX3d& joints, const Eigen::Vector3d&
                           std::span<const geom::Camera> cameras, std::span<const JointObservation> observations,
                           const PersonFitOptions& options);
 
-}  // namespace mvhr::train
+}  // namespace mvhr::smpl

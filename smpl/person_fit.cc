@@ -1,4 +1,4 @@
-#include "train/person_fit.h"
+#include "smpl/person_fit.h"
 
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
@@ -8,7 +8,7 @@
 #include <stdexcept>
 #include <string>
 
-namespace mvhr::train {
+namespace mvhr::smpl {
 
 namespace {
 
@@ -139,4 +139,4 @@ BodyCorrection fit_person(const Eigen::MatrixX3d& joints, const Eigen::Vector3d&
   return res;
 }
 
-}  // namespace mvhr::train
+}  // namespace mvhr::smpl

@@ -1,7 +1,7 @@
 // fit_person: a known rotation, translation and scale about the pelvis is recovered from exact detections (also
 // through distorted cameras); too little evidence leaves the body as it is; one wild detection moves the robust fit
 // far less than a least-squares one; the priors hold the correction where the detections say nothing.
-#include "train/person_fit.h"
+#include "smpl/person_fit.h"
 
 #include <gtest/gtest.h>
 
@@ -9,7 +9,7 @@
 
 #include "geom/rotation.h"
 
-namespace mvhr::train {
+namespace mvhr::smpl {
 namespace {
 
 // 24 joints spread like a body (about 0.3 around a pelvis near the origin, 1.7 tall).
@@ -164,4 +164,4 @@ TEST(PersonFit, ThePriorsHoldWhatTheDetectionsDoNotSay) {
 }
 
 }  // namespace
-}  // namespace mvhr::train
+}  // namespace mvhr::smpl
