@@ -23,11 +23,11 @@
 #include "autodiff/optim.h"
 #include "eval/alignment.h"
 #include "eval/evaluate.h"
-#include "eval/triangulate.h"
 #include "geom/camera_io.h"
 #include "geom/plane.h"
 #include "geom/projection.h"
 #include "geom/rotation.h"
+#include "geom/triangulate.h"
 #include "scene/exr.h"
 #include "smpl/mesh_io.h"
 #include "smpl/model_io.h"
@@ -374,7 +374,7 @@ Tensorf measured_centres(const Stage3Scene& s, const std::vector<std::int32_t>& 
     for (std::size_t v = 0; v < V; ++v)
       if (!us[std::size_t(p)][v].empty())
         px[v] = {weighted_median(us[std::size_t(p)][v]), weighted_median(vs[std::size_t(p)][v])};
-    const std::optional<eval::TriangulatedPoint> X = eval::triangulate_point(cams, px);
+    const std::optional<geom::TriangulatedPoint> X = geom::triangulate_point(cams, px);
     if (!X) continue;
     has[std::size_t(p)] = 1;
     for (int a = 0; a < 3; ++a) out[Index(p) * 3 + a] = float(X->point[a]);
@@ -703,7 +703,7 @@ nlohmann::json triangulation_persons(const Stage3Scene& s, bool simulated, doubl
       kps.push_back(k);
       vis.push_back(w);
     }
-    const eval::TriangulatedJoints t = eval::triangulate_joints(cams, kps, vis);
+    const geom::TriangulatedJoints t = geom::triangulate_joints(cams, kps, vis);
     if (t.num_ok() < 2) continue;
     Eigen::Vector3d mean = Eigen::Vector3d::Zero();
     for (Index j = 0; j < J; ++j)

@@ -20,12 +20,12 @@
 #include "geom/camera.h"
 #include "util/options.h"
 
-namespace mvhr::eval {
+namespace mvhr::geom {
 
 struct TriangulationOptions {
-  double near = geom::kNearPlane;  // the point must lie at camera-space z > near in every used view
-  double rank_tol = 1e-9;          // degenerate when σ₃/σ₁ of the normalised system is below this
-  int reweight_iterations = 1;     // depth/focal reweighting passes after the plain DLT
+  double near = kNearPlane;     // the point must lie at camera-space z > near in every used view
+  double rank_tol = 1e-9;       // degenerate when σ₃/σ₁ of the normalised system is below this
+  int reweight_iterations = 1;  // depth/focal reweighting passes after the plain DLT
   // triangulate_joints: a joint is ok only when its RMS reprojection error is at most this (pixels).
   double max_reprojection_px = std::numeric_limits<double>::infinity();
   template <class V>
@@ -48,7 +48,7 @@ struct TriangulatedPoint {
 // degenerate (coincident rays, e.g. cameras sharing a centre; rays parallel, point at infinity) or when the
 // point lies at z ≤ near in any used view (behind a camera). Throws std::invalid_argument when the sizes differ,
 // a weight is negative or not finite, or a used camera fails Camera::validate().
-std::optional<TriangulatedPoint> triangulate_point(std::span<const geom::Camera> cameras,
+std::optional<TriangulatedPoint> triangulate_point(std::span<const Camera> cameras,
                                                    std::span<const Eigen::Vector2d> pixels,
                                                    std::span<const double> weights = {},
                                                    const TriangulationOptions& options = {});
@@ -64,9 +64,8 @@ struct TriangulatedJoints {
 // keypoints [V] of [J, 2] pixel coordinates per view; visibility [V] of [J] weights (0 = not visible, 1 =
 // visible, or a confidence ≥ 0), or empty for all visible. Throws std::invalid_argument naming the view for
 // mismatched sizes.
-TriangulatedJoints triangulate_joints(std::span<const geom::Camera> cameras,
-                                      std::span<const Eigen::MatrixX2d> keypoints,
+TriangulatedJoints triangulate_joints(std::span<const Camera> cameras, std::span<const Eigen::MatrixX2d> keypoints,
                                       std::span<const Eigen::VectorXd> visibility = {},
                                       const TriangulationOptions& options = {});
 
-}  // namespace mvhr::eval
+}  // namespace mvhr::geom

@@ -1,6 +1,6 @@
 // DLT triangulation: exact recovery from noiseless projections (random rigs, also far from the origin), a noise
 // bound, weights and visibility, too few views, degenerate rigs, points behind cameras, and whole skeletons.
-#include "eval/triangulate.h"
+#include "geom/triangulate.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -11,7 +11,7 @@
 
 #include "geom/testing.h"
 
-namespace mvhr::eval {
+namespace mvhr::geom {
 namespace {
 
 using geom::Camera;
@@ -255,4 +255,4 @@ TEST(TriangulateJoints, MismatchedSizesThrowNamingTheView) {
 }
 
 }  // namespace
-}  // namespace mvhr::eval
+}  // namespace mvhr::geom

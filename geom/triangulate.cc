@@ -1,11 +1,11 @@
-#include "eval/triangulate.h"
+#include "geom/triangulate.h"
 
 #include <Eigen/SVD>
 #include <cmath>
 #include <stdexcept>
 #include <string>
 
-namespace mvhr::eval {
+namespace mvhr::geom {
 
 namespace {
 
@@ -18,13 +18,13 @@ struct View {
   double fx, fy, w;    // focal lengths (for the pixel reweighting) and the observation weight
 };
 
-std::string camera_label(std::size_t v, const geom::Camera& c) {
+std::string camera_label(std::size_t v, const Camera& c) {
   return "camera " + std::to_string(v) + (c.name.empty() ? "" : " (\"" + c.name + "\")");
 }
 
 }  // namespace
 
-std::optional<TriangulatedPoint> triangulate_point(std::span<const geom::Camera> cameras,
+std::optional<TriangulatedPoint> triangulate_point(std::span<const Camera> cameras,
                                                    std::span<const Eigen::Vector2d> pixels,
                                                    std::span<const double> weights, const TriangulationOptions& o) {
   if (pixels.size() != cameras.size())
@@ -57,7 +57,7 @@ std::optional<TriangulatedPoint> triangulate_point(std::span<const geom::Camera>
 
   std::vector<View> views;
   for (std::size_t v : used) {
-    const geom::Camera& c = cameras[v];
+    const Camera& c = cameras[v];
     View view;
     view.P.leftCols<3>() = s * c.R;
     view.P.col(3) = c.R * m + c.t;
@@ -114,8 +114,7 @@ int TriangulatedJoints::num_ok() const {
   return k;
 }
 
-TriangulatedJoints triangulate_joints(std::span<const geom::Camera> cameras,
-                                      std::span<const Eigen::MatrixX2d> keypoints,
+TriangulatedJoints triangulate_joints(std::span<const Camera> cameras, std::span<const Eigen::MatrixX2d> keypoints,
                                       std::span<const Eigen::VectorXd> visibility, const TriangulationOptions& o) {
   const std::size_t V = cameras.size();
   if (keypoints.size() != V)
@@ -161,4 +160,4 @@ TriangulatedJoints triangulate_joints(std::span<const geom::Camera> cameras,
   return out;
 }
 
-}  // namespace mvhr::eval
+}  // namespace mvhr::geom
