@@ -1,21 +1,15 @@
 // mvhr render: renders a 3DGS .ply from one camera of a cameras.json into an EXR (float R, G, B, A [, Z]) or an
 // 8-bit PNG (RGB with --background, else RGBA).
-#include <ImfChannelList.h>
-#include <ImfFrameBuffer.h>
-#include <ImfHeader.h>
-#include <ImfOutputFile.h>
-
-#include <unistd.h>
 #include <algorithm>
 #include <cmath>
-#include <filesystem>
 #include <iostream>
-#include <opencv2/imgcodecs.hpp>
+#include <opencv2/core.hpp>
 #include <sstream>
 
 #include "apps/args.h"
 #include "apps/commands.h"
 #include "geom/camera_io.h"
+#include "scene/exr.h"
 #include "splat/ply.h"
 #include "splat/rasterize.h"
 #include "util/log.h"
@@ -29,22 +23,6 @@ bool ends_with(const std::string& s, const std::string& suffix) {
   std::string tail = s.substr(s.size() - suffix.size());
   std::transform(tail.begin(), tail.end(), tail.begin(), [](unsigned char c) { return char(std::tolower(c)); });
   return tail == suffix;
-}
-
-// Writes via a temporary file in the same folder and renames it over `path`.
-template <class F>
-void write_atomically(const std::string& path, F&& write) {
-  const std::filesystem::path target(path);
-  if (target.has_parent_path()) std::filesystem::create_directories(target.parent_path());
-  const std::string tmp = path + ".tmp" + std::to_string(::getpid());
-  try {
-    write(tmp);
-    std::filesystem::rename(tmp, target);
-  } catch (...) {
-    std::error_code ec;
-    std::filesystem::remove(tmp, ec);
-    throw;
-  }
 }
 
 }  // namespace
@@ -123,26 +101,20 @@ int cmd_render(std::span<const std::string> args) {
 
   if (exr) {
     const bool depth = a.flag("depth");
-    std::vector<float> planes(std::size_t(W) * H * (depth ? 5 : 4));
+    scene::FloatImage im;
+    im.width = W;
+    im.height = H;
     const std::size_t np = std::size_t(W) * H;
+    const char* names[5] = {"R", "G", "B", "A", "Z"};
+    std::vector<float>* plane[5] = {};
+    for (int c = 0; c < (depth ? 5 : 4); ++c) (plane[c] = &im.channels[names[c]])->resize(np);
     for (std::size_t i = 0; i < np; ++i) {
-      for (int c = 0; c < 3; ++c) planes[c * np + i] = v[i * C + c];
+      for (int c = 0; c < 3; ++c) (*plane[c])[i] = v[i * C + c];
       const float alpha = v[i * C + L.alpha()];
-      planes[3 * np + i] = alpha;
-      if (depth) planes[4 * np + i] = alpha > 0 ? v[i * C + L.depth()] / alpha : 0.f;
+      (*plane[3])[i] = alpha;
+      if (depth) (*plane[4])[i] = alpha > 0 ? v[i * C + L.depth()] / alpha : 0.f;
     }
-    write_atomically(out, [&](const std::string& path) {
-      Imf::Header header(W, H);
-      const char* chans[5] = {"R", "G", "B", "A", "Z"};
-      for (int c = 0; c < (depth ? 5 : 4); ++c) header.channels().insert(chans[c], Imf::Channel(Imf::FLOAT));
-      Imf::OutputFile file(path.c_str(), header);
-      Imf::FrameBuffer fb;
-      for (int c = 0; c < (depth ? 5 : 4); ++c)
-        fb.insert(chans[c], Imf::Slice(Imf::FLOAT, reinterpret_cast<char*>(&planes[c * np]), sizeof(float),
-                                       sizeof(float) * std::size_t(W)));
-      file.setFrameBuffer(fb);
-      file.writePixels(H);
-    });
+    scene::write_exr(out, im);
   } else {
     const int ch = has_bg ? 3 : 4;
     cv::Mat m(H, W, ch == 3 ? CV_8UC3 : CV_8UC4);
@@ -156,14 +128,7 @@ int cmd_render(std::span<const std::string> args) {
         o[2] = to8(px[0]);
         if (ch == 4) o[3] = to8(px[L.alpha()]);
       }
-    write_atomically(out, [&](const std::string& path) {
-      std::vector<std::uint8_t> buf;
-      if (!cv::imencode(".png", m, buf)) throw std::runtime_error(out + ": PNG encoding failed");
-      std::FILE* f = std::fopen(path.c_str(), "wb");
-      if (!f) throw std::runtime_error(out + ": cannot open for writing");
-      const bool ok = std::fwrite(buf.data(), 1, buf.size(), f) == buf.size();
-      if (std::fclose(f) != 0 || !ok) throw std::runtime_error(out + ": write failed");
-    });
+    scene::write_png(out, m);
   }
   std::cout << out << std::endl;
   return 0;

@@ -26,7 +26,7 @@ FloatImage read_exr(const std::string& path);
 // is not width·height.
 void write_exr(const std::string& path, const FloatImage& image);
 
-// Encodes any 8/16-bit 1- or 3-channel cv::Mat (3 channels in OpenCV's BGR order) as PNG and writes it atomically.
+// Encodes any 8/16-bit 1-, 3- or 4-channel cv::Mat (OpenCV's BGR / BGRA order) as PNG and writes it atomically.
 // Throws std::runtime_error naming the file.
 void write_png(const std::string& path, const cv::Mat& image);
 
