@@ -6,6 +6,7 @@
 
 #include "apps/args.h"
 #include "apps/commands.h"
+#include "scene/ground_truth.h"
 #include "smpl/lbs.h"
 #include "smpl/mesh_io.h"
 #include "smpl/model_io.h"
@@ -52,33 +53,35 @@ smpl::SmplParams read_params(const std::string& file, int num_betas) {
         key != "scale")
       throw std::invalid_argument(file + ": unknown field '" + key +
                                   "'; expected global_orient, body_pose | pose6d, betas, transl, scale");
-  smpl::SmplParams p;
-  if (j.contains("pose6d")) {
-    if (j.contains("body_pose") || j.contains("global_orient"))
-      throw std::invalid_argument(file + ": give either 'pose6d' [144] or 'global_orient' [3] + 'body_pose' [69]");
-    p.pose = numbers(j, "pose6d", 144, false, file);
-  } else {
-    if (!j.contains("body_pose")) throw std::invalid_argument(file + ": missing field 'body_pose' (or 'pose6d')");
-    p.pose = j.contains("global_orient") ? numbers(j, "global_orient", 3, false, file) : std::vector<double>(3, 0.0);
-    const std::vector<double> body = numbers(j, "body_pose", 69, false, file);
-    p.pose.insert(p.pose.end(), body.begin(), body.end());
-  }
+  if (j.contains("pose6d") && (j.contains("body_pose") || j.contains("global_orient")))
+    throw std::invalid_argument(file + ": give either 'pose6d' [144] or 'global_orient' [3] + 'body_pose' [69]");
+  if (!j.contains("pose6d") && !j.contains("body_pose"))
+    throw std::invalid_argument(file + ": missing field 'body_pose' (or 'pose6d')");
   if (j.contains("betas")) {
     const std::size_t n = j.at("betas").is_array() ? j.at("betas").size() : 0;
     if (n > std::size_t(num_betas))
       throw std::invalid_argument(file + ": field 'betas' has " + std::to_string(n) + " values but the model has " +
                                   std::to_string(num_betas) + " shape directions");
-    p.betas = numbers(j, "betas", std::size_t(num_betas), true, file);
   }
-  if (j.contains("transl")) {
-    const auto t = numbers(j, "transl", 3, false, file);
-    p.transl = {t[0], t[1], t[2]};
+  // The rest as gt/persons.json's "smpl" entries are read (scene/ground_truth.h), with the fields this command lets
+  // out at their defaults: no root rotation, no shape, no translation (and a placeholder body_pose under pose6d).
+  nlohmann::json k = j;
+  k.erase("pose6d");
+  if (!k.contains("global_orient")) k["global_orient"] = std::vector<double>(3, 0.0);
+  if (!k.contains("body_pose")) k["body_pose"] = std::vector<double>(69, 0.0);
+  if (!k.contains("betas")) k["betas"] = nlohmann::json::array();
+  if (!k.contains("transl")) k["transl"] = std::vector<double>(3, 0.0);
+  const scene::SmplParams aa = scene::smpl_params_from_json(k, file, "smpl");
+  smpl::SmplParams p;
+  if (j.contains("pose6d")) {
+    p.pose = numbers(j, "pose6d", 144, false, file);
+  } else {
+    p.pose = aa.global_orient;
+    p.pose.insert(p.pose.end(), aa.body_pose.begin(), aa.body_pose.end());
   }
-  if (j.contains("scale")) {
-    if (!j["scale"].is_number()) throw std::invalid_argument(file + ": field 'scale' must be a number");
-    p.scale = j["scale"].get<double>();
-    if (!(p.scale > 0)) throw std::invalid_argument(file + ": field 'scale' must be > 0, got " + j["scale"].dump());
-  }
+  p.betas = aa.betas;
+  p.transl = {aa.transl[0], aa.transl[1], aa.transl[2]};
+  p.scale = aa.scale.value_or(1.0);
   return p;
 }
 
