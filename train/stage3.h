@@ -14,8 +14,8 @@
 #include <vector>
 
 #include "scene/bundle.h"
+#include "smpl/person_fit.h"
 #include "smpl/regression.h"
-#include "train/person_fit.h"
 #include "train/stage2.h"
 #include "train/trainer.h"
 
@@ -103,7 +103,7 @@ struct PhotometricRefineOptions {
 // What runs on each scene after the feed-forward pass, at evaluation and inference.
 struct TestTimeOptions {
   PhotometricRefineOptions refine;
-  PersonFitOptions person_fit;
+  smpl::PersonFitOptions person_fit;
   template <class V>
   void visit(V& v) {
     v.section("refine", refine, "photometric camera refinement");

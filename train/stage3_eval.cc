@@ -23,10 +23,11 @@
 #include "autodiff/optim.h"
 #include "eval/alignment.h"
 #include "eval/evaluate.h"
-#include "eval/triangulate.h"
 #include "geom/camera_io.h"
+#include "geom/plane.h"
 #include "geom/projection.h"
 #include "geom/rotation.h"
+#include "geom/triangulate.h"
 #include "scene/exr.h"
 #include "smpl/mesh_io.h"
 #include "smpl/model_io.h"
@@ -39,6 +40,7 @@
 #include "util/atomic_file.h"
 #include "util/log.h"
 #include "util/memory.h"
+#include "util/text.h"
 
 #include "train/stage3_infer.h"
 #include "train/stage3_loss.h"
@@ -96,7 +98,7 @@ std::vector<scene::PredictedPerson> triangulation_persons(const Stage3Scene& s, 
       kps.push_back(k);
       vis.push_back(w);
     }
-    const eval::TriangulatedJoints t = eval::triangulate_joints(cams, kps, vis);
+    const geom::TriangulatedJoints t = geom::triangulate_joints(cams, kps, vis);
     if (t.num_ok() < 2) continue;
     Eigen::Vector3d mean = Eigen::Vector3d::Zero();
     for (Index j = 0; j < J; ++j)
@@ -118,12 +120,7 @@ std::optional<double> num(const nlohmann::json& m, const char* key) {
 }
 
 std::string cell(const std::optional<double>& v, double scale = 1, int digits = 1) {
-  if (!v) return "–";
-  std::ostringstream os;
-  os.setf(std::ios::fixed);
-  os.precision(digits);
-  os << *v * scale;
-  return os.str();
+  return table_cell(v, scale, digits);
 }
 
 }  // namespace

@@ -17,7 +17,7 @@
 
 #include "scene/predictions.h"
 #include "smpl/model_io.h"
-#include "train/person_fit.h"
+#include "smpl/person_fit.h"
 #include "train/stage3_model.h"
 
 namespace mvhr::train {
@@ -50,16 +50,16 @@ std::vector<scene::PredictedPerson> predicted_persons(const std::vector<PersonOu
 // instances.png region covering most of it; with maps = nullptr (the association oracle, persons by the 3D labels),
 // the detection of the instance id equal to the label. Throws std::runtime_error naming the file when a view has no
 // keypoints2d.json.
-std::vector<JointObservation> person_observations(const Stage3Scene& s, const std::vector<scene::InstanceMap>* maps,
-                                                  int label);
+std::vector<smpl::JointObservation> person_observations(const Stage3Scene& s,
+                                                        const std::vector<scene::InstanceMap>* maps, int label);
 
 // Moves a predicted person by a correction about its pelvis: joints, vertices and the SMPL parameters (the root
 // turned, the scale multiplied, the translation so that the pelvis lands where the correction takes it).
-void apply_correction(PersonOut& p, const BodyCorrection& c);
+void apply_correction(PersonOut& p, const smpl::BodyCorrection& c);
 
 // person_fit over a scene's predicted persons (labels as in person_observations), through `cameras`.
 void fit_persons(std::vector<PersonOut>& persons, const Stage3Scene& s, std::span<const geom::Camera> cameras,
-                 const std::vector<scene::InstanceMap>* maps, const PersonFitOptions& o);
+                 const std::vector<scene::InstanceMap>* maps, const smpl::PersonFitOptions& o);
 
 // One scene through the feed-forward pipeline, timed per stage (the bundle is already read).
 struct InferredScene {

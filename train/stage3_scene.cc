@@ -23,10 +23,11 @@
 #include "autodiff/optim.h"
 #include "eval/alignment.h"
 #include "eval/evaluate.h"
-#include "eval/triangulate.h"
 #include "geom/camera_io.h"
+#include "geom/plane.h"
 #include "geom/projection.h"
 #include "geom/rotation.h"
+#include "geom/triangulate.h"
 #include "scene/exr.h"
 #include "smpl/mesh_io.h"
 #include "smpl/model_io.h"
@@ -39,6 +40,7 @@
 #include "util/atomic_file.h"
 #include "util/log.h"
 #include "util/memory.h"
+#include "util/text.h"
 
 #include "train/person_evidence.h"
 
