@@ -62,7 +62,7 @@ function(mvhr_module name)
 endfunction()
 
 # Dependency direction (STYLE.md): util <- autodiff <- geom <- (splat, fusion, contrastive, smpl) <- scene <- eval
-# <- train <- apps.
+# <- train <- report <- apps.
 mvhr_module(util DEPS nlohmann_json::nlohmann_json ZLIB::ZLIB Threads::Threads OpenMP::OpenMP_CXX)
 mvhr_module(autodiff DEPS mvhr_util Eigen3::Eigen)
 mvhr_module(geom DEPS mvhr_autodiff)
@@ -73,6 +73,7 @@ mvhr_module(contrastive DEPS mvhr_autodiff)
 mvhr_module(scene DEPS mvhr_geom mvhr_smpl ${OpenCV_LIBS} OpenEXR::OpenEXR)
 mvhr_module(eval DEPS mvhr_scene Ceres::ceres)
 mvhr_module(train DEPS mvhr_eval mvhr_fusion mvhr_contrastive mvhr_splat yaml-cpp)
+mvhr_module(report DEPS mvhr_train)
 # The source revision, for provenance.json: re-read at every build (cmake/git_revision.cmake), so a binary names
 # the commit it was built from, with "-dirty" when the tracked files had changes.
 set(MVHR_GENERATED_DIR ${CMAKE_BINARY_DIR}/generated)
@@ -97,7 +98,7 @@ file(GLOB app_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/apps/*.cc)
 list(FILTER app_srcs EXCLUDE REGEX ".*/main\\.cc$")
 if(app_srcs AND EXISTS ${PROJECT_SOURCE_DIR}/apps/main.cc)
   add_library(mvhr_apps STATIC ${app_srcs})
-  target_link_libraries(mvhr_apps PUBLIC mvhr_train mvhr_smpl mvhr_splat mvhr_bench_cases ${OpenCV_LIBS}
+  target_link_libraries(mvhr_apps PUBLIC mvhr_report mvhr_train mvhr_smpl mvhr_splat mvhr_bench_cases ${OpenCV_LIBS}
                                          OpenEXR::OpenEXR)
   add_executable(mvhr apps/main.cc)
   target_link_libraries(mvhr PRIVATE mvhr_apps)
@@ -129,6 +130,7 @@ if(MVHR_BUILD_TESTS)
   mvhr_test(scene DEPS mvhr_scene)
   mvhr_test(eval DEPS mvhr_eval)
   mvhr_test(train DEPS mvhr_train)
+  mvhr_test(report DEPS mvhr_report)
   if(TARGET mvhr)
     mvhr_test(apps DEPS mvhr_apps)
   endif()

@@ -3,7 +3,7 @@
 
 #include "apps/args.h"
 #include "apps/commands.h"
-#include "eval/report.h"
+#include "report/report.h"
 
 namespace mvhr::cli {
 
@@ -24,7 +24,7 @@ int cmd_report(std::span<const std::string> args) {
   if (a.help_requested()) return print_help(p);
   const std::vector<std::string> runs = a.all("runs");
   if (runs.empty()) throw UsageError("--runs DIR is required (repeatable)");
-  const eval::ReportFiles r = eval::write_report(runs, a.get("out"), a.all("bench"));
+  const report::ReportFiles r = report::write_report(runs, a.get("out"), a.all("bench"));
   std::cout << "report: " << r.runs << " run folder(s) -> " << a.get("out");
   for (const std::string& c : r.csv) std::cout << ", " << c;
   for (const std::string& c : r.png) std::cout << ", " << c;

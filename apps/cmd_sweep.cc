@@ -19,7 +19,7 @@
 
 #include "apps/args.h"
 #include "apps/commands.h"
-#include "eval/report.h"
+#include "report/report.h"
 #include "train/run_dir.h"
 #include "train/sweep.h"
 #include "util/atomic_file.h"
@@ -318,7 +318,7 @@ int cmd_sweep(std::span<const std::string> args) {
     if (runs.count(r.name) && train::task_done(plan, plan.task("run:" + r.name))) finished.push_back(r.dir);
   if (!a.flag("no-report") && !finished.empty() && !a.has("run")) {
     const std::string md = spec.out + "/report.md";
-    const eval::ReportFiles rf = eval::write_report(finished, md);
+    const report::ReportFiles rf = report::write_report(finished, md);
     std::cout << "sweep: report over " << rf.runs << " runs: " << md << "\n";
   }
   return o.failed > 0 ? 1 : 0;

@@ -1,6 +1,6 @@
 // The report's PNG line charts: round-number ticks, where series land in the image, gaps at non-finite points,
 // log axes, the PNG round trip and errors.
-#include "eval/plot.h"
+#include "report/plot.h"
 
 #include <gtest/gtest.h>
 
@@ -11,7 +11,7 @@
 #include <limits>
 #include <opencv2/imgcodecs.hpp>
 
-namespace mvhr::eval {
+namespace mvhr::report {
 namespace {
 
 namespace fs = std::filesystem;
@@ -188,4 +188,4 @@ TEST(Plot, PngRoundTrip) {
 }
 
 }  // namespace
-}  // namespace mvhr::eval
+}  // namespace mvhr::report

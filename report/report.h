@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-namespace mvhr::eval {
+namespace mvhr::report {
 
 struct ReportFiles {
   std::string markdown;          // the report.md text
@@ -27,4 +27,4 @@ struct ReportFiles {
 ReportFiles write_report(const std::vector<std::string>& paths, const std::string& out_md,
                          const std::vector<std::string>& bench_files = {});
 
-}  // namespace mvhr::eval
+}  // namespace mvhr::report

@@ -1,4 +1,4 @@
-#include "eval/plot.h"
+#include "report/plot.h"
 
 #include <algorithm>
 #include <cmath>
@@ -9,7 +9,7 @@
 
 #include "scene/exr.h"
 
-namespace mvhr::eval {
+namespace mvhr::report {
 
 namespace {
 
@@ -243,4 +243,4 @@ cv::Mat render_plot(const PlotSpec& spec) {
 
 void write_plot_png(const std::string& path, const PlotSpec& spec) { scene::write_png(path, render_plot(spec)); }
 
-}  // namespace mvhr::eval
+}  // namespace mvhr::report

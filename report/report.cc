@@ -1,4 +1,4 @@
-#include "eval/report.h"
+#include "report/report.h"
 
 #include <algorithm>
 #include <cmath>
@@ -12,10 +12,10 @@
 #include <sstream>
 #include <stdexcept>
 
-#include "eval/plot.h"
+#include "report/plot.h"
 #include "util/atomic_file.h"
 
-namespace mvhr::eval {
+namespace mvhr::report {
 
 namespace {
 
@@ -612,4 +612,4 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
   return out;
 }
 
-}  // namespace mvhr::eval
+}  // namespace mvhr::report

@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-namespace mvhr::eval {
+namespace mvhr::report {
 
 struct PlotSeries {
   std::string name;          // legend entry (ASCII; other bytes are drawn as '?')
@@ -41,4 +41,4 @@ cv::Vec3b plot_colour(std::size_t i);
 // render_plot, written atomically as PNG; throws std::runtime_error naming the file on failure.
 void write_plot_png(const std::string& path, const PlotSpec& spec);
 
-}  // namespace mvhr::eval
+}  // namespace mvhr::report

@@ -1,6 +1,6 @@
 // mvhr report's tables from hand-made run folders: values, mean ± std over seeds, footnotes naming the folders,
 // CSV beside the Markdown, and errors naming the path.
-#include "eval/report.h"
+#include "report/report.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -10,10 +10,10 @@
 #include <filesystem>
 #include <opencv2/imgcodecs.hpp>
 
-#include "eval/plot.h"
+#include "report/plot.h"
 #include "util/atomic_file.h"
 
-namespace mvhr::eval {
+namespace mvhr::report {
 namespace {
 
 namespace fs = std::filesystem;
@@ -205,4 +205,4 @@ TEST(Report, ErrorsNameThePath) {
 }
 
 }  // namespace
-}  // namespace mvhr::eval
+}  // namespace mvhr::report
