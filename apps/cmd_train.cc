@@ -6,6 +6,7 @@
 #include "apps/args.h"
 #include "apps/commands.h"
 #include "train/config.h"
+#include "train/run_record.h"
 #include "train/stage1.h"
 #include "train/stage2.h"
 #include "train/stage3.h"
@@ -77,21 +78,21 @@ int stage_of(const ConfigTree& tree) {
   return stage;
 }
 
-// The run folder a stage config trains into, and the file its evaluation writes last (a finished run).
-std::pair<std::string, std::string> run_folder(int stage, const ConfigTree& tree) {
+// The run folder a stage config trains into (finished when it holds run.json, the record written last).
+std::string run_folder(int stage, const ConfigTree& tree) {
   if (stage == 1) {
     train::Stage1Options o;
     bind(tree, o);
-    return {o.train.out_dir + "/" + o.name, "human_confidence.json"};
+    return o.train.out_dir + "/" + o.name;
   }
   if (stage == 2) {
     train::Stage2Options o;
     bind(tree, o);
-    return {o.train.out_dir + "/" + o.name, "association.json"};
+    return o.train.out_dir + "/" + o.name;
   }
   train::Stage3Options o;
   bind(tree, o);
-  return {o.train.out_dir + "/" + o.name, "metrics.json"};
+  return o.train.out_dir + "/" + o.name;
 }
 
 // A pipeline config: `stages: [1, 2, 3]` and a section (or a config file path) per stage, `stage1:`, `stage2:`,
@@ -141,9 +142,9 @@ int run_pipeline(const ConfigTree& tree, std::span<const std::string> overrides,
     for (const std::string& ov : overrides)
       if (ov.rfind(key + ".", 0) == 0) mine.push_back(ov.substr(key.size() + 1));
     apply_overrides(sub, mine);
-    const auto [dir, done] = run_folder(k, sub);
+    const std::string dir = run_folder(k, sub);
     previous_checkpoint = dir + "/checkpoint.ckpt";
-    if (resume && std::filesystem::exists(dir + "/" + done)) {
+    if (resume && std::filesystem::exists(dir + "/" + train::kRunRecordFile)) {  // written last, with the results
       std::cout << "pipeline: stage " << k << " already finished in " << dir << "\n";
       continue;
     }

@@ -15,6 +15,7 @@
 #include "splat/ply.h"
 #include "splat/rasterize.h"
 #include "train/run_dir.h"
+#include "train/run_record.h"
 #include "train/trainer.h"
 #include "util/atomic_file.h"
 #include "util/log.h"
@@ -332,6 +333,10 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
     else
       report += "\nTokens as 3DGS Gaussians (opens in splat viewers; extra property `human_confidence`): `" + f + "`\n";
   write_file_atomic(run.file("report.md"), report);
+  write_stage_record(run, 1, o.name,
+                     {{result::kHumanConfidence, "human_confidence.json"},
+                      {"human_confidence_md", "human_confidence.md"},
+                      {"report_md", "report.md"}});
   return res;
 }
 

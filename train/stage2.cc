@@ -23,6 +23,7 @@
 #include "smpl/model_io.h"
 #include "splat/rasterize.h"
 #include "train/run_dir.h"
+#include "train/run_record.h"
 #include "train/trainer.h"
 #include "util/atomic_file.h"
 #include "util/log.h"
@@ -801,6 +802,10 @@ Stage2Result run_stage2(const Stage2Options& o, const std::string& resolved_yaml
   row("w/o SCL (shuffled per-view masks linked by tokens)", res.no_scl, false);
   row("bound: the 3D labels (mask majority per token) in place of the clusters", res.oracle, false);
   write_file_atomic(run.file("association.md"), table);
+  write_stage_record(run, 2, o.name,
+                     {{result::kAssociation, "association.json"},
+                      {"association_md", "association.md"},
+                      {result::kPredictions, "predictions"}});
   return res;
 }
 

@@ -34,6 +34,7 @@
 #include "splat/rasterize.h"
 #include "train/config.h"
 #include "train/run_dir.h"
+#include "train/run_record.h"
 #include "train/stage2_model.h"
 #include "train/trainer.h"
 #include "util/atomic_file.h"
@@ -1343,6 +1344,9 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
        << "| w/o unified 3D feature space | " << cell(res.ca_mpjpe, 1000) << " | " << cell(res.ga_mpjpe, 1000) << " | "
        << cell(res.pa_mpjpe, 1000) << " |\n";
     write_file_atomic(run.file("metrics.md"), md.str());
+    write_stage_record(
+        run, 3, o.name,
+        {{result::kMetrics, "metrics.json"}, {"metrics_md", "metrics.md"}, {result::kPredictions, "predictions"}});
     return res;
   }
   nlohmann::json timings = nlohmann::json::array();
@@ -1448,6 +1452,14 @@ Stage3Result run_stage3(const Stage3Options& o, const std::string& resolved_yaml
      << (fitted ? "`baselines/feed_forward/`, " : "")
      << "`baselines/gt_labels/`, `baselines/triangulation/` (each with metrics.json).\n";
   write_file_atomic(run.file("metrics.md"), md.str());
+  std::map<std::string, std::string> results = {{result::kMetrics, "metrics.json"},
+                                                {"metrics_md", "metrics.md"},
+                                                {result::kPredictions, "predictions"},
+                                                {"baseline_no_refinement", "baselines/no_refinement/metrics.json"},
+                                                {"baseline_gt_labels", "baselines/gt_labels/metrics.json"},
+                                                {"baseline_triangulation", "baselines/triangulation/metrics.json"}};
+  if (fitted) results["baseline_feed_forward"] = "baselines/feed_forward/metrics.json";
+  write_stage_record(run, 3, o.name, std::move(results));
   return res;
 }
 

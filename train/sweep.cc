@@ -10,6 +10,7 @@
 
 #include "scene/synth.h"
 #include "train/config.h"
+#include "train/run_record.h"
 #include "train/stage1.h"
 #include "train/stage2.h"
 #include "train/stage3.h"
@@ -344,7 +345,7 @@ void write_task_configs(const SweepPlan& plan) {
 bool task_done(const SweepPlan& plan, const SweepTask& task) {
   if (task.kind != SweepTaskKind::kRun) return fs::exists(task.dir + "/" + kMarker);
   const std::string marker = task.dir + "/sweep_run.json";
-  if (!fs::exists(marker)) return false;
+  if (!fs::exists(marker) || !fs::exists(task.dir + "/" + kRunRecordFile)) return false;  // no run.json: gather again
   const SweepRun& run = plan.run(task.id.substr(4));
   try {
     const nlohmann::json j = read_json_file(marker);
@@ -365,6 +366,7 @@ std::vector<std::vector<std::string>> task_commands(const SweepTask& task) {
   }
   if (task.kind == SweepTaskKind::kRun) {
     fs::remove(task.dir + "/sweep_run.json");
+    fs::remove(task.dir + "/" + kRunRecordFile);
     fs::remove_all(task.dir + "/predictions");
     fs::create_directories(task.dir);
   }
@@ -408,6 +410,7 @@ void finish_task(const SweepPlan& plan, const SweepTask& task, double seconds) {
   j["stages"] = run.stages;
   j["stage_dirs"] = run.stage_dirs;
   write_file_atomic(run.dir + "/sweep_run.json", j.dump(1) + "\n");
+  write_sweep_run_record(run);
 }
 
 void emit_jobs(const SweepPlan& plan, const std::string& file, const std::string& program) {

@@ -85,7 +85,8 @@ TEST_F(CliTest, PipelineRunsTheStagesInARowThenInferAndEval) {
   r = run({"train", "--config", cfg, "stage3.train.steps=4"});
   ASSERT_EQ(r.status, 0) << r.err;
   EXPECT_THAT(r.out, HasSubstr("stage 3: 4 steps"));
-  for (const char* f : {"p1/human_confidence.json", "p2/association.json", "p3/metrics.json"})
+  for (const char* f : {"p1/human_confidence.json", "p2/association.json", "p3/metrics.json", "p1/run.json",
+                        "p2/run.json", "p3/run.json"})
     EXPECT_TRUE(fs::exists(dir_ / "runs" / f)) << f;
   const nlohmann::json p3 = nlohmann::json::parse(read_file(runs + "/p3/provenance.json"));
   EXPECT_THAT(p3.dump(), HasSubstr("p2/checkpoint.ckpt")) << "stage 3 started from stage 2";

@@ -17,6 +17,7 @@
 #include "scene/synth.h"
 #include "smpl/test_body.h"
 #include "splat/ply.h"
+#include "train/run_record.h"
 #include "util/atomic_file.h"
 
 namespace mvhr::train {
@@ -127,8 +128,13 @@ TEST(Stage1, WritesTheEvaluationRendersAndTokens) {
   const Stage1Result r = run_stage1(o, yaml_of(o), false);
   const std::string dir = out + "/run";
   for (const char* f : {"config.yaml", "provenance.json", "log.jsonl", "checkpoint.ckpt", "human_confidence.json",
-                        "human_confidence.md", "report.md"})
+                        "human_confidence.md", "report.md", "run.json"})
     EXPECT_TRUE(fs::exists(dir + "/" + f)) << f;
+  const RunRecord rec = read_run_record(dir);  // the typed record of what the run wrote, for mvhr report
+  EXPECT_EQ(rec.kind, RunKind::kStage1);
+  EXPECT_EQ(rec.name, "run");
+  EXPECT_EQ(rec.results.at(result::kHumanConfidence), "human_confidence.json");
+  for (const auto& [key, path] : rec.results) EXPECT_TRUE(fs::exists(dir + "/" + path)) << key;
   const nlohmann::json hc = nlohmann::json::parse(read_file(dir + "/human_confidence.json"));
   for (const char* m : {"learned", "mask_fusion"})
     for (const char* k : {"precision", "recall", "F1", "PR-AUC"}) {

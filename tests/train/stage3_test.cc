@@ -20,6 +20,7 @@
 #include "smpl/lbs.h"
 #include "smpl/model_io.h"
 #include "smpl/test_body.h"
+#include "train/run_record.h"
 #include "train/stage2_model.h"
 #include "util/atomic_file.h"
 
@@ -199,6 +200,11 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
        {"metrics.json", "metrics.md", "baselines/triangulation/metrics.json", "baselines/no_refinement/metrics.json",
         "baselines/gt_labels/metrics.json", "baselines/feed_forward/metrics.json"})
     EXPECT_TRUE(fs::exists(run + "/" + f)) << f;
+  const RunRecord rec = read_run_record(run);  // every file it names exists
+  EXPECT_EQ(rec.kind, RunKind::kStage3);
+  EXPECT_EQ(rec.results.at(result::kMetrics), "metrics.json");
+  EXPECT_EQ(rec.results.at("baseline_feed_forward"), "baselines/feed_forward/metrics.json");
+  for (const auto& [key, path] : rec.results) EXPECT_TRUE(fs::exists(run + "/" + path)) << key;
   EXPECT_THAT(read_file(run + "/metrics.md"), HasSubstr("feed-forward (without the person fit)"));
   EXPECT_THAT(read_file(run + "/metrics.md"), HasSubstr("triangulation"));
   const std::vector<std::string> preds = eval::find_predictions(run + "/predictions");
@@ -689,6 +695,7 @@ TEST(Stage3, AblationWithoutTheUnifiedSpaceTrainsOnPerViewTokens) {
   ASSERT_TRUE(m.contains("scenes"));
   EXPECT_EQ(m["scenes"].size(), read_split(o.data.dir, "test").size());
   EXPECT_THAT(read_file(out + "/perview/metrics.md"), HasSubstr("w/o unified 3D feature space"));
+  EXPECT_EQ(read_run_record(out + "/perview").results.at(result::kMetrics), "metrics.json");
   // The per-view model has no camera corrections (one view per training scene).
   const ad::Checkpoint ck = ad::Checkpoint::load(out + "/perview/checkpoint.ckpt");
   for (const auto& [name, t] : ck.tensors()) EXPECT_EQ(name.find("camera_refine."), std::string::npos) << name;

@@ -12,6 +12,7 @@
 #include <string>
 
 #include "train/config.h"
+#include "train/run_record.h"
 #include "train/stage3.h"
 #include "util/atomic_file.h"
 
@@ -151,6 +152,14 @@ TEST_F(SweepPlanTest, MarkersDecideWhatIsDoneAndRunsCheckTheirStages) {
   EXPECT_TRUE(fs::exists(run.dir + "/human_confidence.json"));
   EXPECT_TRUE(fs::exists(run.dir + "/association.json"));
   EXPECT_THAT(read_file(run.dir + "/sweep_run.json"), HasSubstr("\"variant_index\": 0"));  // report order
+  const RunRecord rec = read_run_record(run.dir);  // names the stage folders and the gathered files
+  EXPECT_EQ(rec.kind, RunKind::kSweepRun);
+  ASSERT_EQ(rec.stages.size(), run.stage_dirs.size());
+  EXPECT_EQ(rec.stages[0].dir, run.stage_dirs[0]);
+  EXPECT_EQ(rec.results.at(result::kHumanConfidence), "human_confidence.json");
+  fs::remove(run.dir + "/run.json");
+  EXPECT_FALSE(task_done(p, rt)) << "a run folder from before run records is gathered again";
+  finish_task(p, rt, 2.0);
   const SweepPlan other = plan("  a: {stage3.train.steps: 4}\n");
   EXPECT_FALSE(task_done(other, other.task("run:a_seed0"))) << "same run name, another stage 3: not done";
   // A stage folder with a checkpoint resumes; one without is started again.
