@@ -10,14 +10,16 @@ namespace mvhr::cli {
 int cmd_report(std::span<const std::string> args) {
   ArgParser p(
       "mvhr report",
-      "Reads metrics.json, association.json, human_confidence.json and predictions/*/timing.json of run\n"
-      "folders and writes the paper's tables as Markdown (and one CSV per table beside it): human\n"
-      "reconstruction (non-severe / severe CA-, GA-, PA-MPJPE), cameras (AE, s-TE, s-CCA@10, AUC@10),\n"
-      "association (AIDP, id_coverage, purity), 3D human confidence vs mask fusion, the ablation (sweep runs),\n"
-      "runtime by number of views, and the runtime study of --bench files. PNG plots beside it: training loss\n"
-      "per stage, PR curves of the human confidence, runtime and peak memory by number of views. Runs named\n"
+      "Finds run folders by their run.json (written by every stage and sweep run) and reads the result\n"
+      "files it names: metrics.json, association.json, human_confidence.json, sweep_run.json,\n"
+      "predictions/*/timing.json (a folder with such files but no run.json is an error). Writes the paper's\n"
+      "tables as Markdown (and one CSV per table beside it): human reconstruction (non-severe / severe CA-,\n"
+      "GA-, PA-MPJPE), cameras (AE, s-TE, s-CCA@10, AUC@10), association (AIDP, id_coverage, purity), 3D\n"
+      "human confidence vs mask fusion, the ablation (sweep runs), runtime by number of views, and the runtime\n"
+      "study of --bench files. PNG plots beside it: training loss per stage (the logs the records name), PR\n"
+      "curves of the human confidence, runtime and peak memory by number of views. Runs named\n"
       "<variant>_seed<k> are averaged (mean ± std). Footnotes name every run folder.");
-  p.repeated_option("runs", "DIR", "a run folder, or a folder searched for run folders (repeatable)")
+  p.repeated_option("runs", "DIR", "a run folder, or a folder searched for run folders (with run.json; repeatable)")
       .repeated_option("bench", "FILE", "JSON of `mvhr bench pipeline --out FILE` (repeatable)")
       .required_option("out", "FILE", "report.md to write");
   const ParsedArgs a = p.parse(args);

@@ -13,6 +13,7 @@
 #include <stdexcept>
 
 #include "report/plot.h"
+#include "train/run_record.h"
 #include "util/atomic_file.h"
 
 namespace mvhr::report {
@@ -21,12 +22,16 @@ namespace {
 
 namespace fs = std::filesystem;
 
-const char* const kRunFiles[] = {"metrics.json", "association.json", "human_confidence.json"};
+namespace result = train::result;
 
-bool is_run(const fs::path& p) {
-  for (const char* f : kRunFiles)
-    if (fs::exists(p / f)) return true;
-  return false;
+// A folder a stage or sweep wrote before run records: one of the result files, but no run.json. An error (the
+// report never guesses a run's kind from file names), naming the folder and the file found.
+void refuse_unrecorded_run(const fs::path& p) {
+  for (const char* f : {"metrics.json", "association.json", "human_confidence.json", "sweep_run.json"})
+    if (fs::exists(p / f))
+      throw std::runtime_error(p.string() + ": holds " + f + " but no " + train::kRunRecordFile +
+                               " (a run folder written before run records; re-run it, `mvhr train --resume` it, or "
+                               "run its sweep again)");
 }
 
 nlohmann::json read_json(const fs::path& p) {
@@ -51,32 +56,21 @@ std::optional<double> number(const nlohmann::json& j, const std::string& a, cons
 
 struct Run {
   std::string path, name, variant;
+  train::RunRecord record;                                 // its run.json
   nlohmann::json metrics, association, confidence, sweep;  // sweep: sweep_run.json
   std::vector<nlohmann::json> timings;                     // predictions/*/timing.json
 };
 
-// The training logs of a run: its own log.jsonl (the stage told by the report it wrote), or those of the stage
-// folders its sweep_run.json names. Stage 0 when unknown.
+// The training logs of a run, by stage, as its record names them: a stage run's own log, or those of the stage
+// folders a sweep run was built from.
 std::vector<std::pair<int, fs::path>> training_logs(const Run& r) {
   std::vector<std::pair<int, fs::path>> logs;
-  if (r.sweep.contains("stage_dirs") && r.sweep["stage_dirs"].is_array()) {
-    const nlohmann::json& dirs = r.sweep["stage_dirs"];
-    const nlohmann::json stages = r.sweep.value("stages", nlohmann::json::array());
-    for (std::size_t k = 0; k < dirs.size(); ++k)
-      if (dirs[k].is_string()) {
-        const int stage = k < stages.size() && stages[k].is_number_integer() ? stages[k].get<int>() : int(k + 1);
-        logs.emplace_back(stage, fs::path(dirs[k].get<std::string>()) / "log.jsonl");
-      }
+  if (r.record.kind == train::RunKind::kSweepRun) {
+    for (const train::RunStage& s : r.record.stages) logs.emplace_back(s.stage, fs::path(s.log));
     return logs;
   }
-  const fs::path own = fs::path(r.path) / "log.jsonl";
-  if (fs::exists(own)) {
-    const int stage = fs::exists(fs::path(r.path) / "human_confidence.json") ? 1
-                      : fs::exists(fs::path(r.path) / "association.json")    ? 2
-                      : fs::exists(fs::path(r.path) / "metrics.json")        ? 3
-                                                                             : 0;
-    logs.emplace_back(stage, own);
-  }
+  if (const auto it = r.record.results.find(result::kLog); it != r.record.results.end())
+    logs.emplace_back(r.record.stage, fs::path(r.path) / it->second);
   return logs;
 }
 
@@ -162,23 +156,40 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
   std::vector<Run> runs;
   std::set<std::string> seen;
   std::function<void(const fs::path&)> visit = [&](const fs::path& p) {
-    if (is_run(p)) {
+    if (fs::exists(p / train::kRunRecordFile)) {
       const std::string key = fs::weakly_canonical(p).string();
       if (!seen.insert(key).second) return;
       Run r;
       r.path = p.string();
       r.name = p.filename().string();
       r.variant = std::regex_replace(r.name, std::regex("_seed[0-9]+$"), "");
-      if (fs::exists(p / "metrics.json")) r.metrics = read_json(p / "metrics.json");
-      if (fs::exists(p / "association.json")) r.association = read_json(p / "association.json");
-      if (fs::exists(p / "human_confidence.json")) r.confidence = read_json(p / "human_confidence.json");
-      if (fs::exists(p / "sweep_run.json")) r.sweep = read_json(p / "sweep_run.json");
-      if (fs::exists(p / "predictions"))
-        for (const auto& e : fs::directory_iterator(p / "predictions"))
+      r.record = train::read_run_record(r.path);
+      // A result file the record names; a missing one is an error naming it and the record.
+      auto named = [&](const char* what) -> std::optional<fs::path> {
+        const auto it = r.record.results.find(what);
+        if (it == r.record.results.end()) return std::nullopt;
+        return p / it->second;
+      };
+      auto load = [&](const char* what, nlohmann::json& into) {
+        const std::optional<fs::path> f = named(what);
+        if (!f) return;
+        if (!fs::exists(*f))
+          throw std::runtime_error(f->string() + ": missing (named by " + (p / train::kRunRecordFile).string() +
+                                   ", field 'results." + what + "')");
+        into = read_json(*f);
+      };
+      load(result::kMetrics, r.metrics);
+      load(result::kAssociation, r.association);
+      load(result::kHumanConfidence, r.confidence);
+      load(result::kSweepRun, r.sweep);
+      // Per-scene prediction folders, with timing.json when the run inferred them (none when no scene was).
+      if (const std::optional<fs::path> pred = named(result::kPredictions); pred && fs::is_directory(*pred))
+        for (const auto& e : fs::directory_iterator(*pred))
           if (fs::exists(e.path() / "timing.json")) r.timings.push_back(read_json(e.path() / "timing.json"));
       runs.push_back(std::move(r));
       return;
     }
+    refuse_unrecorded_run(p);
     if (!fs::is_directory(p)) return;
     std::vector<fs::path> kids;
     for (const auto& e : fs::directory_iterator(p))
@@ -192,9 +203,7 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
     const std::size_t before = runs.size();
     visit(p);
     if (runs.size() == before)
-      throw std::runtime_error(p +
-                               ": no run folder (one holding metrics.json, association.json or "
-                               "human_confidence.json) found there");
+      throw std::runtime_error(p + ": no run folder (one holding " + train::kRunRecordFile + ") found there");
   }
   // Variants in order of first appearance — or, when every run comes from one sweep file, in that file's order
   // (sweep_run.json's variant_index) — with their runs and a footnote number.

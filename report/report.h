@@ -17,13 +17,16 @@ struct ReportFiles {
   int runs = 0;                  // run folders found
 };
 
-// `paths`: run folders, or folders searched (recursively) for run folders — a folder holding metrics.json,
-// association.json or human_confidence.json. Writes out_md (atomic) and <stem>_<table>.csv beside it. Throws
-// std::runtime_error naming the path when none is found or a file does not parse.
+// `paths`: run folders, or folders searched (recursively, but not into predictions/ and baselines/) for run
+// folders — a folder holding run.json (train/run_record.h), whose kind and result files (metrics.json,
+// association.json, human_confidence.json, sweep_run.json, predictions/*/timing.json) are read from it. Writes
+// out_md (atomic) and <stem>_<table>.csv beside it. Throws std::runtime_error naming the path when none is found,
+// when a folder holds result files but no run.json (written before run records), when run.json is malformed
+// (naming the field) or names a file that is missing, or when a file does not parse.
 // `bench_files`: JSON written by `mvhr bench pipeline --out` (the runtime study table and plots); errors name the
-// file and field. Plots (PNG, <stem>_<name>.png, linked from the Markdown): training loss per stage (from each
-// run's log.jsonl or the stage folders its sweep_run.json names), PR curves of the human confidence, runtime and
-// peak memory against the number of views.
+// file and field. Plots (PNG, <stem>_<name>.png, linked from the Markdown): training loss per stage (the log a
+// stage run's record names, or those of the stage folders a sweep run's record names), PR curves of the human
+// confidence, runtime and peak memory against the number of views.
 ReportFiles write_report(const std::vector<std::string>& paths, const std::string& out_md,
                          const std::vector<std::string>& bench_files = {});
 

@@ -1,5 +1,5 @@
-// mvhr report's tables from hand-made run folders: values, mean ± std over seeds, footnotes naming the folders,
-// CSV beside the Markdown, and errors naming the path.
+// mvhr report's tables from hand-made run folders (each with the run.json a stage or sweep run writes): values,
+// mean ± std over seeds, footnotes naming the folders, CSV beside the Markdown, and errors naming the path.
 #include "report/report.h"
 
 #include <gmock/gmock.h>
@@ -11,6 +11,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "report/plot.h"
+#include "train/run_record.h"
 #include "util/atomic_file.h"
 
 namespace mvhr::report {
@@ -27,6 +28,19 @@ std::string tmp(const std::string& what) {
 void put(const std::string& path, const std::string& text) {
   fs::create_directories(fs::path(path).parent_path());
   write_file_atomic(path, text);
+}
+
+// run.json of a stage run in `dir` naming `results` (key → file relative to dir), as run_stage1..3 write it.
+void stage_record(const std::string& dir, int stage, const std::map<std::string, std::string>& results) {
+  train::write_run_record(dir, {train::RunKind(stage - 1), stage, fs::path(dir).filename().string(), results, {}});
+}
+
+// run.json of a sweep run in `dir`, built from `stages` (stage, folder; each folder's log.jsonl).
+void sweep_record(const std::string& dir, const std::map<std::string, std::string>& results,
+                  const std::vector<std::pair<int, std::string>>& stages) {
+  train::RunRecord r{train::RunKind::kSweepRun, stages.back().first, fs::path(dir).filename().string(), results, {}};
+  for (const auto& [k, d] : stages) r.stages.push_back({k, d, d + "/log.jsonl"});
+  train::write_run_record(dir, r);
 }
 
 std::string metrics(double ca) {
@@ -51,6 +65,10 @@ TEST(Report, TablesSeedsFootnotesAndCsv) {
   put(root + "/s1/human_confidence.json",
       R"({"learned": {"precision": 0.9, "recall": 0.8, "F1": 0.85, "PR-AUC": 0.86},
           "mask_fusion": {"precision": 0.9, "recall": 0.7, "F1": 0.8, "PR-AUC": 0.79}})");
+  stage_record(root + "/full_seed0", 3, {{"metrics", "metrics.json"}});
+  stage_record(root + "/full_seed1", 3, {{"metrics", "metrics.json"}, {"predictions", "predictions"}});
+  stage_record(root + "/noscl", 2, {{"association", "association.json"}});
+  stage_record(root + "/s1", 1, {{"human_confidence", "human_confidence.json"}});
   const std::string out = root + "/report.md";
   const ReportFiles r = write_report({root}, out);
   EXPECT_EQ(r.runs, 4);
@@ -72,7 +90,7 @@ TEST(Report, TablesSeedsFootnotesAndCsv) {
 }
 
 // Sweep runs: the ablation table with each variant's overrides and the CA-MPJPE order, the runtime study of a
-// bench file, and the plots — loss curves from the stage folders sweep_run.json names (a shared stage drawn once),
+// bench file, and the plots — loss curves from the stage folders run.json names (a shared stage drawn once),
 // PR curves, runtime and memory by views — written beside the report and linked from it.
 TEST(Report, AblationRuntimeStudyAndPlots) {
   const std::string root = tmp("sweep");
@@ -86,18 +104,22 @@ TEST(Report, AblationRuntimeStudyAndPlots) {
   put(root + "/cache/s1/log.jsonl", log(1.0));
   put(root + "/cache/s3a/log.jsonl", log(2.0));
   put(root + "/cache/s3b/log.jsonl", log(3.0));
-  auto sweep_run = [&](const std::string& s3, const std::string& overrides) {
-    return R"({"stages": [1, 3], "stage_dirs": [")" + root + R"(/cache/s1", ")" + root + "/cache/" + s3 +
-           R"("], "overrides": [)" + overrides + R"(], "eval_overrides": []})";
+  // The stage folders come from run.json only: sweep_run.json's own "stage_dirs" is not read.
+  auto sweep_run = [&](const std::string& run, const std::string& s3, const std::string& overrides) {
+    put(root + "/sweep/" + run + "/sweep_run.json",
+        R"({"stages": [1, 3], "overrides": [)" + overrides + R"(], "eval_overrides": []})");
+    sweep_record(root + "/sweep/" + run,
+                 {{"metrics", "metrics.json"}, {"sweep_run", "sweep_run.json"}, {"human_confidence", "hc.json"}},
+                 {{1, root + "/cache/s1"}, {3, root + "/cache/" + s3}});
   };
   put(root + "/sweep/full_seed0/metrics.json", metrics(0.300));
-  put(root + "/sweep/full_seed0/sweep_run.json", sweep_run("s3a", ""));
+  sweep_run("full_seed0", "s3a", "");
   put(root + "/sweep/no_scl_seed0/metrics.json", metrics(0.250));
-  put(root + "/sweep/no_scl_seed0/sweep_run.json", sweep_run("s3b", R"("stage3.instances=no_scl")"));
+  sweep_run("no_scl_seed0", "s3b", R"("stage3.instances=no_scl")");
   const std::string curve = R"({"precision": 0.9, "recall": 0.8, "F1": 0.85, "PR-AUC": 0.86,
       "pr_curve": {"recall": [0.1, 0.5, 1.0], "precision": [1.0, 0.9, 0.4]}})";
   for (const char* run : {"full_seed0", "no_scl_seed0"})
-    put(root + "/sweep/" + run + "/human_confidence.json",
+    put(root + "/sweep/" + run + "/hc.json",  // whatever name the record gives
         std::string(R"({"learned": )") + curve + R"(, "mask_fusion": )" + curve + "}");
   put(root + "/bench.json", R"({"results": [
       {"views": 1, "stages_s": {"reconstruction": 0.01, "segmentation": 0.02, "regression": 0.001}, "total_s": 0.04,
@@ -166,6 +188,8 @@ TEST(Report, VariantsOfOneSweepFollowItsFile) {
     put(root + "/sweep/" + v + "_seed0/metrics.json", metrics(0.3));
     put(root + "/sweep/" + v + "_seed0/sweep_run.json",
         R"({"variant": ")" + v + R"(", "variant_index": )" + std::to_string(k) + R"(, "sweep": "s.yaml"})");
+    sweep_record(root + "/sweep/" + v + "_seed0", {{"metrics", "metrics.json"}, {"sweep_run", "sweep_run.json"}},
+                 {{3, root + "/cache/s3"}});
   }
   write_report({root + "/sweep"}, root + "/r.md");
   const std::string md = read_file(root + "/r.md");
@@ -195,6 +219,7 @@ TEST(Report, ErrorsNameThePath) {
     EXPECT_THAT(e.what(), HasSubstr(root + "/empty"));
   }
   put(root + "/run/metrics.json", "{not json");
+  stage_record(root + "/run", 3, {{"metrics", "metrics.json"}});
   try {
     write_report({root + "/run"}, root + "/r.md");
     ADD_FAILURE() << "expected an error";
@@ -202,6 +227,65 @@ TEST(Report, ErrorsNameThePath) {
     EXPECT_THAT(e.what(), HasSubstr("metrics.json"));
   }
   EXPECT_FALSE(fs::exists(root + "/r.md")) << "nothing written on error";
+}
+
+// A folder with result files but no run.json (written before run records) is an error naming the folder and what
+// is missing — also when it is found by searching a parent; the report does not guess its kind from the files.
+TEST(Report, RunFolderWithoutRunJsonIsAnErrorNamingIt) {
+  const std::string root = tmp("old");
+  fs::remove_all(root);
+  for (const char* f : {"metrics.json", "association.json", "human_confidence.json", "sweep_run.json"}) {
+    fs::remove_all(root);
+    put(root + "/runs/old/" + f, f == std::string("metrics.json") ? metrics(0.1) : "{}");
+    for (const std::string& given : {root + "/runs/old", root + "/runs"}) try {
+        write_report({given}, root + "/r.md");
+        ADD_FAILURE() << "expected an error for " << f << " in " << given;
+      } catch (const std::runtime_error& e) {
+        EXPECT_THAT(e.what(), HasSubstr(root + "/runs/old: holds " + f + " but no run.json")) << given;
+        EXPECT_THAT(e.what(), HasSubstr("written before run records")) << given;
+      }
+  }
+  EXPECT_FALSE(fs::exists(root + "/r.md"));
+  fs::remove_all(root);
+}
+
+// run.json is read through train::read_run_record (errors name the file and field); a result file it names must
+// exist.
+TEST(Report, BadOrDanglingRunJsonIsAnErrorNamingTheFile) {
+  const std::string root = tmp("record");
+  fs::remove_all(root);
+  put(root + "/run/run.json", R"({"version": 1, "kind": "stage7", "stage": 1, "name": "run", "results": {}})");
+  try {
+    write_report({root + "/run"}, root + "/r.md");
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr(root + "/run/run.json: field 'kind'"));
+  }
+  stage_record(root + "/run", 2, {{"association", "association.json"}});
+  try {
+    write_report({root + "/run"}, root + "/r.md");
+    ADD_FAILURE() << "expected an error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr(root + "/run/association.json: missing"));
+    EXPECT_THAT(e.what(), HasSubstr("results.association"));
+  }
+  EXPECT_FALSE(fs::exists(root + "/r.md"));
+  fs::remove_all(root);
+}
+
+// The loss plot takes a stage run's stage from its record: a folder holding human_confidence.json whose record says
+// stage 3 is drawn as stage 3.
+TEST(Report, LossCurveUnderTheRecordedStage) {
+  const std::string root = tmp("stage");
+  fs::remove_all(root);
+  put(root + "/run/human_confidence.json", "{}");
+  put(root + "/run/log.jsonl", "{\"step\": 1, \"loss\": 2}\n{\"step\": 2, \"loss\": 1}\n");
+  stage_record(root + "/run", 3, {{"log", "log.jsonl"}});
+  const ReportFiles r = write_report({root + "/run"}, root + "/r.md");
+  EXPECT_TRUE(fs::exists(root + "/r_loss_stage3.png"));
+  EXPECT_FALSE(fs::exists(root + "/r_loss_stage1.png"));
+  EXPECT_THAT(r.markdown, HasSubstr("](r_loss_stage3.png)"));
+  fs::remove_all(root);
 }
 
 }  // namespace
