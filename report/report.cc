@@ -27,11 +27,15 @@ namespace result = train::result;
 // A folder a stage or sweep wrote before run records: one of the result files, but no run.json. An error (the
 // report never guesses a run's kind from file names), naming the folder and the file found.
 void refuse_unrecorded_run(const fs::path& p) {
-  for (const char* f : {"metrics.json", "association.json", "human_confidence.json", "sweep_run.json"})
+  const std::string no = " but no " + std::string(train::kRunRecordFile);
+  if (fs::exists(p / "sweep_run.json"))
+    throw std::runtime_error(p.string() + ": holds sweep_run.json" + no +
+                             " (a sweep run written before run records; running its sweep again gathers it again)");
+  for (const char* f : {"metrics.json", "association.json", "human_confidence.json"})
     if (fs::exists(p / f))
-      throw std::runtime_error(p.string() + ": holds " + f + " but no " + train::kRunRecordFile +
-                               " (a run folder written before run records; re-run it, `mvhr train --resume` it, or "
-                               "run its sweep again)");
+      throw std::runtime_error(p.string() + ": holds " + f + no +
+                               " (a run folder written before run records; `mvhr train --config " +
+                               (p / "config.yaml").string() + " --resume` evaluates it again and writes one)");
 }
 
 nlohmann::json read_json(const fs::path& p) {
