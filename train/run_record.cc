@@ -14,14 +14,15 @@ namespace {
 
 constexpr int kVersion = 1;
 
-nlohmann::json to_json(const RunRecord& r) {
-  nlohmann::json j = {{"version", kVersion},
-                      {"kind", std::string(to_string(r.kind))},
-                      {"stage", r.stage},
-                      {"name", r.name},
-                      {"results", r.results}};
+// In the order of the format's description (version, kind, stage, name, results, stages).
+nlohmann::ordered_json to_json(const RunRecord& r) {
+  nlohmann::ordered_json j = {{"version", kVersion},
+                              {"kind", std::string(to_string(r.kind))},
+                              {"stage", r.stage},
+                              {"name", r.name},
+                              {"results", r.results}};
   if (r.kind == RunKind::kSweepRun) {
-    j["stages"] = nlohmann::json::array();
+    j["stages"] = nlohmann::ordered_json::array();
     for (const RunStage& s : r.stages) j["stages"].push_back({{"stage", s.stage}, {"dir", s.dir}, {"log", s.log}});
   }
   return j;
@@ -123,13 +124,13 @@ bool from_string(std::string_view text, RunKind& out) {
 
 void write_run_record(const std::string& dir, const RunRecord& record) {
   const std::string file = dir + "/" + kRunRecordFile;
-  const nlohmann::json j = to_json(record);
+  const std::string text = to_json(record).dump(1) + "\n";
   try {
-    from_json(j, file);  // what the reader would refuse is not written
+    from_json(nlohmann::json::parse(text), file);  // what the reader would refuse is not written
   } catch (const std::runtime_error& e) {
     throw std::invalid_argument(std::string("run record not written: ") + e.what());
   }
-  write_file_atomic(file, j.dump(1) + "\n");
+  write_file_atomic(file, text);
 }
 
 RunRecord read_run_record(const std::string& dir) {
