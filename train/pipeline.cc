@@ -3,6 +3,7 @@
 #include <array>
 #include <sstream>
 
+#include "train/run_record.h"
 #include "train/stage1.h"
 #include "train/stage2.h"
 #include "train/stage3.h"
@@ -67,9 +68,9 @@ StageOutcome run3(const ConfigTree& tree, bool resume, std::int64_t stop_after) 
 }
 
 constexpr std::array kStages = {
-    StageInfo{1, "stage1", "human_confidence.json", &resolve_as<Stage1Options>, &run1},
-    StageInfo{2, "stage2", "association.json", &resolve_as<Stage2Options>, &run2},
-    StageInfo{3, "stage3", "metrics.json", &resolve_as<Stage3Options>, &run3},
+    StageInfo{1, "stage1", kRunRecordFile, &resolve_as<Stage1Options>, &run1},
+    StageInfo{2, "stage2", kRunRecordFile, &resolve_as<Stage2Options>, &run2},
+    StageInfo{3, "stage3", kRunRecordFile, &resolve_as<Stage3Options>, &run3},
 };
 
 bool is_stage_text(const std::string& s) { return s == "1" || s == "2" || s == "3"; }

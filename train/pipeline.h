@@ -30,7 +30,7 @@ struct StageOutcome {
 struct StageInfo {
   int stage = 1;
   std::string_view name;         // "stage1"
-  std::string_view done_marker;  // the file the stage's evaluation writes last: its run is finished when it exists
+  std::string_view done_marker;  // the file a stage run writes last (run.json): its run is finished when it exists
   // Binds `tree` (ConfigError on any problem).
   ResolvedStage (*resolve)(const ConfigTree& tree);
   // Binds and runs; stop_after >= 0 stops after that many steps as Ctrl-C does.

@@ -35,6 +35,7 @@
 #include "splat/rasterize.h"
 #include "train/config.h"
 #include "train/run_dir.h"
+#include "train/run_record.h"
 #include "train/stage2_model.h"
 #include "train/trainer.h"
 #include "util/atomic_file.h"
@@ -176,6 +177,9 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
        << "| w/o unified 3D feature space | " << cell(res.ca_mpjpe, 1000) << " | " << cell(res.ga_mpjpe, 1000) << " | "
        << cell(res.pa_mpjpe, 1000) << " |\n";
     write_file_atomic(run.file("metrics.md"), md.str());
+    write_stage_record(
+        run, 3, o.name,
+        {{result::kMetrics, "metrics.json"}, {"metrics_md", "metrics.md"}, {result::kPredictions, "predictions"}});
     return;
   }
   nlohmann::json timings = nlohmann::json::array();
@@ -286,6 +290,14 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
      << (fitted ? "`baselines/feed_forward/`, " : "")
      << "`baselines/gt_labels/`, `baselines/triangulation/` (each with metrics.json).\n";
   write_file_atomic(run.file("metrics.md"), md.str());
+  std::map<std::string, std::string> results = {{result::kMetrics, "metrics.json"},
+                                                {"metrics_md", "metrics.md"},
+                                                {result::kPredictions, "predictions"},
+                                                {"baseline_no_refinement", "baselines/no_refinement/metrics.json"},
+                                                {"baseline_gt_labels", "baselines/gt_labels/metrics.json"},
+                                                {"baseline_triangulation", "baselines/triangulation/metrics.json"}};
+  if (fitted) results["baseline_feed_forward"] = "baselines/feed_forward/metrics.json";
+  write_stage_record(run, 3, o.name, std::move(results));
 }
 
 }  // namespace mvhr::train

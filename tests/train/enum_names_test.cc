@@ -9,6 +9,7 @@
 #include "smpl/regression.h"
 #include "train/config.h"
 #include "train/options.h"
+#include "train/run_record.h"
 #include "train/stage1.h"
 #include "train/stage3.h"
 
@@ -57,6 +58,7 @@ TEST(EnumNames, EveryConfigEnumNamesEachValueOnce) {
   static_assert(enum_table_is_complete<train::Stage3Ablation>());
   static_assert(enum_table_is_complete<train::TargetsFrame>());
   static_assert(enum_table_is_complete<train::BaselineKeypoints>());
+  static_assert(enum_table_is_complete<train::RunKind>());
   expect_round_trip<Schedule>();
   expect_round_trip<train::MaskMode>();
   expect_round_trip<scene::NoisePreset>();
@@ -65,6 +67,7 @@ TEST(EnumNames, EveryConfigEnumNamesEachValueOnce) {
   expect_round_trip<train::Stage3Ablation>();
   expect_round_trip<train::TargetsFrame>();
   expect_round_trip<train::BaselineKeypoints>();
+  expect_round_trip<train::RunKind>();
   EXPECT_EQ(to_string(smpl::RootSource::kMapsUpright), "maps_upright");
   EXPECT_EQ(to_string(Schedule::kCosine), "cosine");
 }
