@@ -1,0 +1,283 @@
+#include "train/stage2_model.h"
+
+#include <omp.h>
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <limits>
+#include <map>
+#include <numeric>
+#include <random>
+#include <set>
+
+#include "autodiff/checkpoint.h"
+#include "autodiff/ops.h"
+#include "contrastive/association.h"
+#include "contrastive/prototype_loss.h"
+#include "eval/metrics.h"
+#include "fusion/reproject.h"
+#include "smpl/model_io.h"
+#include "splat/rasterize.h"
+#include "train/run_dir.h"
+#include "train/run_record.h"
+#include "train/trainer.h"
+#include "util/atomic_file.h"
+#include "util/hungarian.h"
+#include "util/log.h"
+#include "util/text.h"
+
+namespace mvhr::train {
+
+using ad::Index;
+using ad::Tensorf;
+using ad::Varf;
+
+// For the instance maps, tokens just below τ_h (silhouette borders) take the label of the nearest clustered token
+// within the link radius; the rendered human mask decides where a person is.
+static std::vector<std::int32_t> spread_labels(const Stage2Scene& c, const Stage2Forward& F,
+                                               const std::vector<std::int32_t>& labels,
+                                               const std::vector<std::int32_t>& cl, double link_radius, double tau_h) {
+  std::vector<std::int32_t> out = labels;
+  const Index T = c.s1.f.rows();
+  const float r2 = float(link_radius * link_radius);
+  for (Index t = 0; t < T; ++t) {
+    if (out[std::size_t(t)] > 0 || F.g.human.value()[t] < 0.5f * float(tau_h)) continue;
+    float best = r2;
+    for (std::size_t k = 0; k < F.human.size(); ++k) {
+      if (cl[k] <= 0) continue;
+      const Index u = F.human[k];
+      float d2 = 0;
+      for (int a = 0; a < 3; ++a)
+        d2 += (c.s1.p[t * 3 + a] - c.s1.p[u * 3 + a]) * (c.s1.p[t * 3 + a] - c.s1.p[u * 3 + a]);
+      if (d2 < best) best = d2, out[std::size_t(t)] = cl[k];
+    }
+  }
+  return out;
+}
+
+// The soft IoU Σ_region L_k / (area + Σ_all L_k − Σ_region L_k) rather than the mean of L_k over the region: a
+// small region beside a large person would otherwise take that person's cluster from the blur around it.
+scene::InstanceMap label_mask_regions(const scene::InstanceMap& regions,
+                                      const std::vector<fusion::RowMatrixXf>& weights, double min_iou,
+                                      const MaskDepths& depths) {
+  const Index H = regions.rows(), W = regions.cols();
+  const int P = int(weights.size());
+  for (int k = 0; k < P; ++k)
+    if (weights[std::size_t(k)].rows() != H || weights[std::size_t(k)].cols() != W)
+      throw std::invalid_argument("label_mask_regions: label " + std::to_string(k + 1) + "'s weights are " +
+                                  std::to_string(weights[std::size_t(k)].cols()) + "x" +
+                                  std::to_string(weights[std::size_t(k)].rows()) + ", the instance mask " +
+                                  std::to_string(W) + "x" + std::to_string(H));
+  std::map<int, int> region;  // mask id → row
+  for (Index k = 0; k < regions.size(); ++k)
+    if (regions.data()[k] > 0) region.emplace(int(regions.data()[k]), 0);
+  scene::InstanceMap map = scene::InstanceMap::Zero(H, W);
+  if (region.empty() || P == 0) return map;
+  std::vector<int> ids;
+  for (auto& [id, row] : region) {
+    row = int(ids.size());
+    ids.push_back(id);
+  }
+  const int R = int(ids.size());
+  Eigen::MatrixXd inside = Eigen::MatrixXd::Zero(R, P);
+  Eigen::VectorXd area = Eigen::VectorXd::Zero(R), total = Eigen::VectorXd::Zero(P);
+  for (int k = 0; k < P; ++k) total[k] = weights[std::size_t(k)].cast<double>().sum();
+  for (Index i = 0; i < H; ++i)
+    for (Index j = 0; j < W; ++j) {
+      const int id = regions(i, j);
+      if (id == 0) continue;
+      const int r = region[id];
+      area[r] += 1;
+      for (int k = 0; k < P; ++k) inside(r, k) += weights[std::size_t(k)](i, j);
+    }
+  if (depths.tolerance > 0 && depths.label.size() != std::size_t(P))
+    throw std::invalid_argument("label_mask_regions: " + std::to_string(depths.label.size()) + " label depths for " +
+                                std::to_string(P) + " labels");
+  Eigen::MatrixXd iou(R, P);
+  for (int r = 0; r < R; ++r)
+    for (int k = 0; k < P; ++k) {
+      iou(r, k) = inside(r, k) / (area[r] + total[k] - inside(r, k));
+      if (depths.tolerance <= 0) continue;
+      const auto it = depths.region.find(ids[std::size_t(r)]);
+      const double zk = depths.label[std::size_t(k)];
+      if (it == depths.region.end() || !std::isfinite(it->second) || !std::isfinite(zk)) continue;
+      const double d = (it->second - zk) / (depths.tolerance * it->second);
+      iou(r, k) *= std::exp(-0.5 * d * d);
+    }
+  const std::vector<int> match = hungarian(-iou);
+  std::map<int, std::uint16_t> label;  // mask id → cluster
+  for (int r = 0; r < R; ++r) {
+    const int k = match[std::size_t(r)];
+    if (k >= 0 && iou(r, k) > 0 && iou(r, k) >= min_iou) label[ids[std::size_t(r)]] = std::uint16_t(k + 1);
+  }
+  for (Index i = 0; i < H; ++i)
+    for (Index j = 0; j < W; ++j) {
+      const auto it = label.find(int(regions(i, j)));
+      if (it != label.end()) map(i, j) = it->second;
+    }
+  return map;
+}
+
+// The depths label_mask_regions compares, in view v's estimated camera: per region the median backbone depth Z
+// over the feature pixels whose image point lies in it, per label the median camera depth of its Gaussians' means.
+static MaskDepths mask_depths(const fusion::GaussianParams<float>& g, const std::vector<std::int32_t>& labels, int P,
+                              const ViewData& v, double tolerance) {
+  MaskDepths d;
+  d.tolerance = tolerance;
+  auto median = [](std::vector<double>& x) {
+    if (x.empty()) return std::numeric_limits<double>::quiet_NaN();
+    std::nth_element(x.begin(), x.begin() + std::ptrdiff_t(x.size() / 2), x.end());
+    return x[x.size() / 2];
+  };
+  const int w = v.feature_width, h = v.feature_height;
+  if (w > 0 && h > 0 && v.depth.size() == std::size_t(w) * std::size_t(h)) {
+    std::map<int, std::vector<double>> z;
+    for (int i = 0; i < h; ++i)
+      for (int j = 0; j < w; ++j) {
+        const int y = std::min(v.camera.height - 1, int((i + 0.5) * v.camera.height / h));
+        const int x = std::min(v.camera.width - 1, int((j + 0.5) * v.camera.width / w));
+        const int id = v.instances(y, x);
+        if (id > 0) z[id].push_back(double(v.depth[std::size_t(i) * std::size_t(w) + std::size_t(j)]));
+      }
+    for (auto& [id, zs] : z) d.region[id] = median(zs);
+  }
+  std::vector<std::vector<double>> zl(static_cast<std::size_t>(P));
+  const float* m = g.means.value().data();
+  for (std::size_t t = 0; t < labels.size(); ++t) {
+    if (labels[t] <= 0) continue;
+    const Eigen::Vector3d p(m[3 * t], m[3 * t + 1], m[3 * t + 2]);
+    zl[std::size_t(labels[t] - 1)].push_back((v.camera.R * p + v.camera.t).z());
+  }
+  for (auto& zs : zl) d.label.push_back(median(zs));
+  return d;
+}
+
+// Renders the one-hot of the token labels (0 = none) with the colour pass's weights; per pixel the arg-max where the
+// rendered human mask exceeds the threshold t (source "rendered"), or labels the regions of the view's 2D instance
+// mask (source "masks", label_mask_regions). The mask at a pixel is Σ w_i h_i with Σ w_i ≤ 1, so it cannot pass t
+// in a tile whose Gaussians all have h ≤ t: with `prune`, only tiles some Gaussian with h > t − 1e-4 touches are
+// rendered (the margin covers float rounding); the maps are the same. "masks" reads the labels' weight everywhere,
+// so it renders every tile.
+std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParams<float>& g,
+                                                     const std::vector<std::int32_t>& labels,
+                                                     const std::vector<ViewData>& views, const InstanceMapOptions& io,
+                                                     bool prune) {
+  const Index T = g.human.shape()[0];
+  if (labels.size() != std::size_t(T))
+    throw std::invalid_argument("render_instance_maps: " + std::to_string(labels.size()) + " labels for " +
+                                std::to_string(T) + " tokens");
+  const int P = labels.empty() ? 0 : std::max(0, int(*std::max_element(labels.begin(), labels.end())));
+  const bool from_masks = io.source == "masks";
+  if (!from_masks && io.source != "rendered")
+    throw std::invalid_argument("render_instance_maps: instance_maps.source is '" + io.source +
+                                "', expected rendered or masks");
+  const float threshold = float(io.threshold);
+  Tensorf onehot(ad::Shape{T, P + 1});
+  for (Index t = 0; t < T; ++t) {
+    onehot[t * onehot.cols()] = g.human.value()[t];  // channel 0: the human mask
+    if (labels[std::size_t(t)] > 0) onehot[t * onehot.cols() + labels[std::size_t(t)]] = 1.f;
+  }
+  std::vector<std::uint8_t> active;
+  splat::RasterizeOptions ro;
+  ro.sh_degree = 0;  // the colour is not read: the weights do not depend on it
+  if (prune && !from_masks) {
+    active.resize(std::size_t(T));
+    for (Index t = 0; t < T; ++t) active[std::size_t(t)] = g.human.value()[t] > threshold - 1e-4f;
+    ro.active = active;
+  }
+  std::vector<scene::InstanceMap> maps;
+  // Each view on a tape of its own, reset between views, so the renders reuse one arena.
+  ad::Tapef local;
+  for (const ViewData& v : views) {
+    local.reset();
+    auto guard = local.no_grad();
+    const Varf out = splat::rasterize<float>(
+        {local.constant(g.means.value()), local.constant(g.log_scales.value()), local.constant(g.quats.value()),
+         local.constant(g.opacity_logits.value()), local.constant(g.sh.value()), local.constant(onehot.ref())},
+        v.camera, Varf(), ro);
+    const Index C = out.shape()[2];
+    const int H = v.camera.height, W = v.camera.width;
+    // Pixel (i, j): out[(i·W + j)·C + 3] is the human mask, + 3 + k label k's rendered weight.
+    auto at = [&](int i, int j, int k) { return out.value()[(Index(i) * W + j) * C + 3 + k]; };
+    scene::InstanceMap map = scene::InstanceMap::Zero(H, W);
+    if (from_masks) {
+      if (v.instances.rows() != H || v.instances.cols() != W)
+        throw std::invalid_argument("render_instance_maps: view " + v.camera.name + "'s instance mask is " +
+                                    std::to_string(v.instances.cols()) + "x" + std::to_string(v.instances.rows()) +
+                                    ", the camera " + std::to_string(W) + "x" + std::to_string(H));
+      std::vector<fusion::RowMatrixXf> weights(std::size_t(P), fusion::RowMatrixXf(H, W));
+      for (int k = 1; k <= P; ++k)
+        for (int i = 0; i < H; ++i)
+          for (int j = 0; j < W; ++j) weights[std::size_t(k - 1)](i, j) = at(i, j, k);
+      MaskDepths depths;
+      if (io.depth_tolerance > 0) depths = mask_depths(g, labels, P, v, io.depth_tolerance);
+      map = label_mask_regions(v.instances, weights, io.min_iou, depths);
+    } else if (P > 0) {
+      for (int i = 0; i < H; ++i)
+        for (int j = 0; j < W; ++j) {
+          if (at(i, j, 0) <= threshold) continue;
+          int best = 0;
+          float bv = 0;
+          for (int k = 1; k <= P; ++k)
+            if (at(i, j, k) > bv) bv = at(i, j, k), best = k;
+          map(i, j) = std::uint16_t(best);
+        }
+    }
+    maps.push_back(std::move(map));
+  }
+  return maps;
+}
+
+SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, const InstanceOptions& o,
+                               Stage2Forward* forward_out, const std::vector<std::int32_t>* given) {
+  tape.reset();
+  auto guard = tape.no_grad();
+  const Stage2Forward F = stage2_forward(tape, m, c);
+  if (forward_out) *forward_out = F;
+  const Index T = c.s1.f.rows(), D = F.e.shape()[1];
+  SceneInstances r;
+  if (given) {
+    if (given->size() != std::size_t(T))
+      throw std::invalid_argument("scene_instances: " + std::to_string(given->size()) + " given labels for " +
+                                  std::to_string(T) + " tokens");
+    r.labels = *given;
+    r.view_maps = render_instance_maps(F.g, r.labels, c.s1.sample.views, o.instance_maps);
+    return r;
+  }
+  r.labels.assign(std::size_t(T), 0);
+  Eigen::MatrixXf e(Index(F.human.size()), D);
+  Eigen::MatrixX3f x(Index(F.human.size()), 3);
+  Eigen::VectorXf w(Index(F.human.size()));
+  for (std::size_t k = 0; k < F.human.size(); ++k) {
+    const Index t = F.human[k];
+    for (Index d = 0; d < D; ++d) e(Index(k), d) = F.e.value()[t * D + d];
+    for (int a = 0; a < 3; ++a) x(Index(k), a) = c.s1.p[t * 3 + a];
+    w[Index(k)] = F.g.human.value()[t];
+  }
+  std::vector<std::int32_t> cl = contrastive::cluster_embeddings(e, x, w, o.cluster);
+  if (o.cluster.merge_radius > 0) {
+    std::vector<Eigen::Matrix3d> rotations;
+    for (const ViewData& v : c.s1.sample.views) rotations.push_back(v.camera.R);
+    Eigen::Vector3d up;
+    try {
+      up = contrastive::up_from_cameras(rotations);
+    } catch (const std::invalid_argument& e) {
+      throw std::runtime_error(c.s1.sample.dir + ": cluster.merge_radius needs the cameras' up direction: " + e.what() +
+                               "; set cluster.merge_radius: 0 for this capture");
+    }
+    cl = contrastive::merge_stacked_clusters(cl, x, w, up, o.cluster.merge_radius);
+  }
+  int P = 0;
+  for (std::size_t k = 0; k < F.human.size(); ++k) {
+    r.labels[std::size_t(F.human[k])] = cl[k];
+    P = std::max(P, int(cl[k]));
+  }
+  r.view_maps =
+      render_instance_maps(F.g, spread_labels(c, F, r.labels, cl, o.cluster.link_radius, m.spec.sampling.tau_h),
+                           c.s1.sample.views, o.instance_maps);
+  return r;
+}
+
+}  // namespace mvhr::train
