@@ -28,35 +28,26 @@ std::string show(const std::optional<double>& v) {
 
 std::string mm(const std::optional<double>& v) { return v ? show(1000 * *v) + " mm" : std::string("n/a"); }
 
-StageOutcome run1(const ConfigTree& tree, bool resume, std::int64_t stop_after) {
-  Stage1Options o;
-  bind(tree, o);
-  const Stage1Result r = run_stage1(o, to_yaml(o), resume, stop_after);
+std::string summary1(const Stage1Options& o, const Stage1Result& r) {
   std::ostringstream s;
   s << "stage 1: " << r.steps_done << " steps in " << r.seconds << " s, " << r.mean_tokens << " tokens per scene\n"
     << "human awareness (" << o.eval_split << "): learned PR-AUC " << r.learned.PR_AUC << " F1 " << r.learned.F1
     << "; mask fusion PR-AUC " << r.mask_fusion.PR_AUC << " F1 " << r.mask_fusion.F1 << "\n"
     << "run folder: " << r.run_dir << " (report.md)\n";
-  return {r, s.str()};
+  return s.str();
 }
 
-StageOutcome run2(const ConfigTree& tree, bool resume, std::int64_t stop_after) {
-  Stage2Options o;
-  bind(tree, o);
-  const Stage2Result r = run_stage2(o, to_yaml(o), resume, stop_after);
+std::string summary2(const Stage2Options& o, const Stage2Result& r) {
   std::ostringstream s;
   s << "stage 2: " << r.steps_done << " steps in " << r.seconds << " s\n"
     << "association (" << o.eval_split << "): ours AIDP " << show(r.ours.AIDP) << " id_coverage "
     << show(r.ours.id_coverage) << " purity " << r.ours.purity << "; pose-ReID AIDP " << show(r.pose_reid.AIDP)
     << "; w/o SCL AIDP " << show(r.no_scl.AIDP) << "\n"
     << "run folder: " << r.run_dir << " (association.md)\n";
-  return {r, s.str()};
+  return s.str();
 }
 
-StageOutcome run3(const ConfigTree& tree, bool resume, std::int64_t stop_after) {
-  Stage3Options o;
-  bind(tree, o);
-  const Stage3Result r = run_stage3(o, to_yaml(o), resume, stop_after);
+std::string summary3(const Stage3Options& o, const Stage3Result& r) {
   std::ostringstream s;
   s << "stage 3: " << r.steps_done << " steps in " << r.seconds << " s\n"
     << "persons (" << o.eval_split << "): CA-MPJPE " << mm(r.ca_mpjpe) << " GA " << mm(r.ga_mpjpe) << " PA "
@@ -64,13 +55,22 @@ StageOutcome run3(const ConfigTree& tree, bool resume, std::int64_t stop_after) 
     << "cameras: AE " << show(r.ae_before) << " -> " << show(r.ae_after) << " deg, s-TE " << show(r.ste_before)
     << " -> " << show(r.ste_after) << " m\n"
     << "run folder: " << r.run_dir << " (metrics.md)\n";
-  return {r, s.str()};
+  return s.str();
+}
+
+// Binds the tree to O, runs the stage and summarises its result.
+template <class O, auto Run, auto Summary>
+StageOutcome run_as(const ConfigTree& tree, bool resume, std::int64_t stop_after) {
+  O o;
+  bind(tree, o);
+  const auto r = Run(o, to_yaml(o), resume, stop_after);
+  return {r, Summary(o, r)};
 }
 
 constexpr std::array kStages = {
-    StageInfo{1, "stage1", kRunRecordFile, &resolve_as<Stage1Options>, &run1},
-    StageInfo{2, "stage2", kRunRecordFile, &resolve_as<Stage2Options>, &run2},
-    StageInfo{3, "stage3", kRunRecordFile, &resolve_as<Stage3Options>, &run3},
+    StageInfo{1, "stage1", kRunRecordFile, &resolve_as<Stage1Options>, &run_as<Stage1Options, run_stage1, summary1>},
+    StageInfo{2, "stage2", kRunRecordFile, &resolve_as<Stage2Options>, &run_as<Stage2Options, run_stage2, summary2>},
+    StageInfo{3, "stage3", kRunRecordFile, &resolve_as<Stage3Options>, &run_as<Stage3Options, run_stage3, summary3>},
 };
 
 bool is_stage_text(const std::string& s) { return s == "1" || s == "2" || s == "3"; }
