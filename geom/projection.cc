@@ -15,32 +15,6 @@ using ad::Index;
 
 namespace {
 
-// The effective extrinsics x_c = R_eff x_w + t_eff and what the δ-gradient needs.
-struct Pose {
-  Eigen::Matrix3d R_eff, J_l, D;
-  Eigen::Vector3d t_eff, t_delta;
-};
-
-Pose make_pose(const Camera& cam, const Vector6d* delta) {
-  Pose p;
-  if (delta == nullptr) {
-    p.R_eff = cam.R;
-    p.t_eff = cam.t;
-    p.J_l = Eigen::Matrix3d::Identity();
-    p.D = Eigen::Matrix3d::Zero();
-    p.t_delta = Eigen::Vector3d::Zero();
-    return p;
-  }
-  const Eigen::Vector3d rho = delta->head<3>(), phi = delta->tail<3>();
-  const Eigen::Matrix3d Rd = so3_exp(phi);
-  p.J_l = so3_left_jacobian(phi);
-  p.t_delta = p.J_l * rho;
-  p.R_eff = Rd * cam.R;
-  p.t_eff = Rd * cam.t + p.t_delta;
-  p.D = se3_translation_jacobian(phi, rho);
-  return p;
-}
-
 struct Acc6 {
   double v[6];
   Acc6() : v{0, 0, 0, 0, 0, 0} {}
@@ -53,7 +27,7 @@ struct Acc6 {
 template <class T>
 class ProjectCtx final : public ad::BackwardCtx<T> {
  public:
-  ProjectCtx(int points, int delta, const Camera& cam, const Pose& pose)
+  ProjectCtx(int points, int delta, const Camera& cam, const PerturbedExtrinsics& pose)
       : points_(points), delta_(delta), fx_(cam.fx), fy_(cam.fy), pose_(pose) {}
 
   void backward(ad::Tape<T>& tape, int out) override {
@@ -64,9 +38,9 @@ class ProjectCtx final : public ad::BackwardCtx<T> {
     const T* y = tape.value(out).data();
     const T* dy = tape.grad(out).data();
     const Index n = tape.value(points_).rows();
-    const Eigen::Matrix<T, 3, 3> Rt = pose_.R_eff.transpose().template cast<T>();
-    const Eigen::Matrix<T, 3, 3> R = pose_.R_eff.template cast<T>();
-    const Eigen::Matrix<T, 3, 1> t = pose_.t_eff.template cast<T>();
+    const Eigen::Matrix<T, 3, 3> Rt = pose_.R().transpose().template cast<T>();
+    const Eigen::Matrix<T, 3, 3> R = pose_.R().template cast<T>();
+    const Eigen::Matrix<T, 3, 1> t = pose_.t().template cast<T>();
     const T fx = T(fx_), fy = T(fy_), near = T(kNearPlane);
     // One pass: point gradients (written per point) and, for δ, s1 = Σ g_y and s2 = Σ x_c × g_y. The sums use
     // fixed blocks added in order, so they are identical for any thread count (no OpenMP region when serial).
@@ -112,13 +86,11 @@ class ProjectCtx final : public ad::BackwardCtx<T> {
     Acc6 sums;
     for (Index b = 0; b < nb; ++b) sums += parts[b];
     if (!want_delta) return;
-    const Eigen::Vector3d s1(sums.v[0], sums.v[1], sums.v[2]);
-    const Eigen::Vector3d s2 = Eigen::Vector3d(sums.v[3], sums.v[4], sums.v[5]) - pose_.t_delta.cross(s1);
-    const Eigen::Vector3d d_rho = pose_.J_l.transpose() * s1;
-    const Eigen::Vector3d d_phi = pose_.J_l.transpose() * s2 + pose_.D.transpose() * s1;
+    const Vector6d dL_ddelta = pose_.vjp_from_points(Eigen::Vector3d(sums.v[0], sums.v[1], sums.v[2]),
+                                                     Eigen::Vector3d(sums.v[3], sums.v[4], sums.v[5]));
     ad::GradSlot<T> gd = tape.grad_slot(delta_);
     for (int k = 0; k < 6; ++k) {
-      const T v = T(k < 3 ? d_rho[k] : d_phi[k - 3]);
+      const T v = T(dL_ddelta[k]);
       gd.ref[k] = gd.fresh ? v : gd.ref[k] + v;
     }
   }
@@ -127,7 +99,7 @@ class ProjectCtx final : public ad::BackwardCtx<T> {
  private:
   int points_, delta_;
   double fx_, fy_;
-  Pose pose_;
+  PerturbedExtrinsics pose_;
 };
 
 template <class T>
@@ -150,13 +122,13 @@ ad::Var<T> project_impl(const ad::Var<T>& points, const Camera& cam, const ad::V
   }
   if (const std::string msg = cam.validate(); !msg.empty())
     throw std::invalid_argument("project_points: camera \"" + cam.name + "\": " + msg);
-  const Pose pose = make_pose(cam, has_delta ? &dv : nullptr);
+  const PerturbedExtrinsics pose(cam, has_delta ? &dv : nullptr);
 
   const Index n = ps[0];
   ad::TensorRef<T> out = tape.alloc(ad::Shape{n, 3});
   if (valid) valid->assign(std::size_t(n), 0);
-  const Eigen::Matrix<T, 3, 3> R = pose.R_eff.template cast<T>();
-  const Eigen::Matrix<T, 3, 1> t = pose.t_eff.template cast<T>();
+  const Eigen::Matrix<T, 3, 3> R = pose.R().template cast<T>();
+  const Eigen::Matrix<T, 3, 1> t = pose.t().template cast<T>();
   const T fx = T(cam.fx), fy = T(cam.fy), cx = T(cam.cx), cy = T(cam.cy), near = T(kNearPlane);
   const T* x = points.value().data();
   T* o = out.data();
@@ -186,14 +158,6 @@ template <class T>
 ad::Var<T> project_points(const ad::Var<T>& points_world, const Camera& camera, const ad::Var<T>& pose_delta,
                           std::vector<std::uint8_t>& valid) {
   return project_impl(points_world, camera, pose_delta, &valid);
-}
-
-Camera perturb_camera(const Camera& camera, const Vector6d& delta) {
-  const Pose p = make_pose(camera, &delta);
-  Camera c = camera;
-  c.R = p.R_eff;
-  c.t = p.t_eff;
-  return c;
 }
 
 #define MVHR_INSTANTIATE(T)                                                                \

@@ -6,7 +6,7 @@
 //   pose_delta   [6]     (or [1, 6]) δ = (ρ, φ), translation first, or an empty Var() for none
 //   result       [N, 3]  rows (u, v, z): pixel coordinates in our convention (pixel (row i, col j) is the image
 //                        point (j + 0.5, i + 0.5)) and the camera-space depth z
-// Model: x_c = Exp(δ)·(R·x_w + t) with Exp the SE(3) exponential (geom::se3_exp), u = fx·x_c/z_c + cx,
+// Model: x_c = Exp(δ)·(R·x_w + t) with Exp the SE(3) exponential (geom::PerturbedExtrinsics), u = fx·x_c/z_c + cx,
 // v = fy·y_c/z_c + cy, z = z_c. No distortion in this path. A point with z_c ≤ kNearPlane (0.01) is invalid:
 // its u = v = 0 and they carry no gradient (constants); its z is still the true depth with its gradient.
 // The camera itself (and δ's exponential) is evaluated in double; per-point math runs in T.
@@ -17,6 +17,7 @@
 
 #include "autodiff/tape.h"
 #include "geom/camera.h"
+#include "geom/perturbed_extrinsics.h"
 #include "geom/se3.h"
 
 namespace mvhr::geom {
@@ -30,8 +31,5 @@ ad::Var<T> project_points(const ad::Var<T>& points_world, const Camera& camera, 
 template <class T>
 ad::Var<T> project_points(const ad::Var<T>& points_world, const Camera& camera, const ad::Var<T>& pose_delta,
                           std::vector<std::uint8_t>& valid);
-
-// The camera moved by Exp(δ) on the left, in double: R' = R_δ R, t' = R_δ t + J_l(φ) ρ.
-Camera perturb_camera(const Camera& camera, const Vector6d& delta);
 
 }  // namespace mvhr::geom
