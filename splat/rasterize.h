@@ -8,7 +8,7 @@
 //   sh             [N, K, 3]  spherical-harmonic coefficients, K = (d+1)² for d in 0..3 (3DGS basis order)
 //   features       [N, F]     optional extra channels, F ≤ 240 (an empty Var for none), same weights as RGB
 //   pose_delta     [6]        optional se(3) left perturbation δ = (ρ, φ) of the camera (empty Var for none):
-//                             x_c = Exp(δ)·(R x_w + t), as geom::project_points
+//                             x_c = Exp(δ)·(R x_w + t), as geom::project_points (geom::PerturbedExtrinsics)
 // Output [H, W, 3 + F + 2] (see RenderLayout): RGB (+ T_final·background), the F features, the accumulated depth
 // Σ w_i z_i (camera-space z of the means; divide by alpha for the expected depth), and alpha = 1 − T_final.
 //
@@ -28,6 +28,12 @@
 //   the forward's projected 2D Gaussians and colours (arena memory the forward needs anyway); the backward
 //   recomputes the per-Gaussian projection intermediates for its VJP. Results are deterministic and, in float and
 //   double alike, do not depend on the thread count.
+//
+// Implementation, by stage (the headers other than this one are internal to splat/): splat/projection.{h,cc}
+// (project each Gaussian, and its VJP), splat/binning.{h,cc} (depth order, tile lists), splat/blend.h with
+// splat/blend_forward.cc and splat/blend_backward.cc (per-tile SIMD blending and its VJP; splat/blend_lanes.h holds
+// the lane helpers both share), splat/frame.h (the state the stages share); this op's checks and backward context
+// in splat/rasterize.cc.
 #pragma once
 
 #include <array>

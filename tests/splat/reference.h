@@ -1,5 +1,5 @@
 // A slow, obviously correct 3DGS reference rasterizer for the tests: double precision, no tiles, no boxes; every
-// pixel loops over all Gaussians in (depth, index) order. Written independently of splat/rasterize.cc (Eigen
+// pixel loops over all Gaussians in (depth, index) order. Written independently of the rasterizer in splat/ (Eigen
 // quaternions, Eigen inverses, geom::perturb_camera, the 3DGS SH formula spelled out).
 #pragma once
 
