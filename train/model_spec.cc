@@ -75,8 +75,9 @@ ModelSpec legacy_model_spec(const ConfigTree& old_config) {
       throw ConfigError(old_config.where("stage", root["stage"].Mark().line + 1) + ": stage must be 1, 2 or 3");
     stage = std::stoi(s);
   }
-  ConfigTree parts = old_config;
-  parts.root = YAML::Node(YAML::NodeType::Map);
+  ConfigTree parts;  // a new document: assigning to a copied YAML::Node would write through to old_config's
+  parts.source = old_config.source;
+  parts.root.reset(YAML::Node(YAML::NodeType::Map));
   for (int k = 1; k <= stage; ++k)
     for (const std::string& key : model_part_keys(k))
       if (root[key]) parts.root[key] = YAML::Clone(root[key]);

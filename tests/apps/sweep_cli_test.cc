@@ -46,7 +46,7 @@ TEST_F(CliTest, SweepSharesStagesResumesAndReports) {
   EXPECT_THAT(report, HasSubstr("no_unified"));
   EXPECT_THAT(report, HasSubstr("CA non-severe"));
   const nlohmann::json meta = nlohmann::json::parse(read_file(out + "/no_unified_seed0/sweep_run.json"));
-  EXPECT_EQ(meta["overrides"][0], "stage3.unified=false");
+  EXPECT_EQ(meta["overrides"][0], "stage3.ablation=no_unified");
   // Again: nothing to do.
   r = run({"sweep", "--config", sweep});
   ASSERT_EQ(r.status, 0) << r.out << r.err;
@@ -61,7 +61,7 @@ TEST_F(CliTest, SweepSharesStagesResumesAndReports) {
   // A new variant that only changes stage 3 trains stage 3 alone.
   const std::string more = write("more.yaml", "base: " + base + "\nout: " + out +
                                                   "\nthreads: 1\nvariants:\n  full: {}\n"
-                                                  "  longer: {stage3.train.steps: 4, stage3.instances: no_scl}\n");
+                                                  "  longer: {stage3.train.steps: 4, stage3.ablation: no_scl}\n");
   r = run({"sweep", "--config", more, "--no-report"});
   ASSERT_EQ(r.status, 0) << r.out << r.err;
   EXPECT_THAT(r.out, HasSubstr("2 tasks run, 5 already done"));

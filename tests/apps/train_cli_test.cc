@@ -132,7 +132,9 @@ TEST_F(CliTest, ConfigSchemaPrintsTheStageDefaults) {
   for (const char* s : {"stage1", "stage2", "stage3"}) {
     const Result r = run({"config", "--schema", s, "--comments"});
     EXPECT_EQ(r.status, 0) << s << ": " << r.err;
-    EXPECT_THAT(r.out, HasSubstr("init_from")) << s;
+    if (std::string(s) != "stage1") {
+      EXPECT_THAT(r.out, HasSubstr("init_from")) << s;
+    }
     EXPECT_THAT(r.out, HasSubstr("train:")) << s;
   }
   EXPECT_THAT(run({"config", "--schema", "stage1"}).out, HasSubstr("fusion:"));

@@ -115,7 +115,7 @@ TEST(Report, AblationRuntimeStudyAndPlots) {
   put(root + "/sweep/full_seed0/metrics.json", metrics(0.300));
   sweep_run("full_seed0", "s3a", "");
   put(root + "/sweep/no_scl_seed0/metrics.json", metrics(0.250));
-  sweep_run("no_scl_seed0", "s3b", R"("stage3.instances=no_scl")");
+  sweep_run("no_scl_seed0", "s3b", R"("stage3.ablation=no_scl")");
   const std::string curve = R"({"precision": 0.9, "recall": 0.8, "F1": 0.85, "PR-AUC": 0.86,
       "pr_curve": {"recall": [0.1, 0.5, 1.0], "precision": [1.0, 0.9, 0.4]}})";
   for (const char* run : {"full_seed0", "no_scl_seed0"})
@@ -130,7 +130,7 @@ TEST(Report, AblationRuntimeStudyAndPlots) {
   const ReportFiles r = write_report({root + "/sweep"}, out, {root + "/bench.json"});
   const std::string md = read_file(out);
   EXPECT_THAT(md, HasSubstr("## Ablation"));
-  EXPECT_THAT(md, HasSubstr("| no_scl [^2] | `stage3.instances=no_scl` | 250.0 |"));
+  EXPECT_THAT(md, HasSubstr("| no_scl [^2] | `stage3.ablation=no_scl` | 250.0 |"));
   EXPECT_THAT(md, HasSubstr("| full [^1] | (base) | 300.0 |"));
   EXPECT_THAT(md, HasSubstr("| 2.50 | 0.50 |"));  // matched and missed persons per scene beside the MPJPE
   EXPECT_THAT(md, HasSubstr("MPJPE is over the matched persons only"));
@@ -154,7 +154,7 @@ TEST(Report, AblationRuntimeStudyAndPlots) {
   EXPECT_GT(pixels_of("report_loss_stage1.png", 0), 0);
   EXPECT_EQ(pixels_of("report_loss_stage1.png", 1), 0);
   EXPECT_GT(pixels_of("report_loss_stage3.png", 1), 0);
-  EXPECT_THAT(read_file(root + "/report_ablation.csv"), HasSubstr("stage3.instances=no_scl"));
+  EXPECT_THAT(read_file(root + "/report_ablation.csv"), HasSubstr("stage3.ablation=no_scl"));
   EXPECT_THAT(read_file(root + "/report_ablation.csv"), Not(HasSubstr("`")));
 
   // A log line that is not JSON names the file and line; a bench file without results names the field.

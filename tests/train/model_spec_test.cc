@@ -56,8 +56,12 @@ TEST(ModelSpec, RoundTripsThroughACheckpoint) {
     EXPECT_EQ(back.stages, stages);
     EXPECT_EQ(to_yaml(back), to_yaml(a_spec(stages)));
     // Only the parts it has are stored: a later part keeps its defaults.
-    if (stages < 3) EXPECT_EQ(back.pooling.token_dim, ModelSpec{}.pooling.token_dim);
-    if (stages >= 2) EXPECT_FALSE(back.enhance);
+    if (stages < 3) {
+      EXPECT_EQ(back.pooling.token_dim, ModelSpec{}.pooling.token_dim);
+    }
+    if (stages >= 2) {
+      EXPECT_FALSE(back.enhance);
+    }
     EXPECT_EQ(back.head.hidden, (std::vector<int>{16, 8}));
   }
 }

@@ -139,7 +139,7 @@ TEST(RunRecord, SweepRunNamesItsStagesAndGatheredFiles) {
   EXPECT_EQ(r.results, want);
   ASSERT_EQ(r.stages.size(), 3u);
   EXPECT_EQ(r.stages[1], (RunStage{2, "c/s2_b", "c/s2_b/log.jsonl"}));
-  // Stage 3 evaluated inside itself (unified: false): metrics copied, no predictions; stages 1–2 only: neither.
+  // Stage 3 evaluated inside itself (ablation: no_unified): metrics copied, no predictions; stages 1–2 only: neither.
   run.stage3_metrics = true;
   write_sweep_run_record(run);
   EXPECT_EQ(read_run_record(run.dir).results.count("predictions"), 0u);
