@@ -13,9 +13,9 @@
 namespace mvhr::fusion {
 
 struct AggregateOptions {
-  double sigma = 0.02;           // grid spacing and kernel width, in the estimated frame's units
-  double min_weight = 0.3;       // tokens with Σ_j w_ij below this are dropped
-  double graph_radius = 2.0;     // neighbour graph: token pairs closer than graph_radius·σ
+  double sigma = 0.02;        // grid spacing and kernel width, in the estimated frame's units
+  double min_weight = 0.3;    // tokens with Σ_j w_ij below this are dropped
+  double graph_radius = 2.0;  // neighbour graph: token pairs closer than graph_radius·σ
   template <class V>
   void visit(V& v) {
     v("sigma", sigma, "grid spacing and kernel width (estimated-frame units; the frame has mean depth 1)",

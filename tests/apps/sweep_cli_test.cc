@@ -19,11 +19,11 @@ TEST_F(CliTest, SweepSharesStagesResumesAndReports) {
   const std::string small =
       "  sampling:\n    tau_h: 0.3\n  embed:\n    hidden: [8]\n  projection:\n    hidden: [8]\n"
       "  cross_modal:\n    hidden: [8]\n";
-  const std::string base = write("base.yaml", "synth: " + synth + "\nstages: [1, 2, 3]\nstage1:\n  val_every: 0\n" +
-                                                  common + model1 + "stage2:\n  loss:\n    pixels_per_view: 16\n" + common +
-                                                  small + "stage3:\n" + common +
-                                                  "  pooling:\n    hidden: [8]\n    token_dim: 8\n    s_min: 0.1\n"
-                                                  "  smpl_head:\n    hidden: [8]\n");
+  const std::string base =
+      write("base.yaml", "synth: " + synth + "\nstages: [1, 2, 3]\nstage1:\n  val_every: 0\n" + common + model1 +
+                             "stage2:\n  loss:\n    pixels_per_view: 16\n" + common + small + "stage3:\n" + common +
+                             "  pooling:\n    hidden: [8]\n    token_dim: 8\n    s_min: 0.1\n"
+                             "  smpl_head:\n    hidden: [8]\n");
   const std::string out = (dir_ / "sw").string();
   const std::string sweep = write("sweep.yaml", "base: " + base + "\nout: " + out +
                                                     "\nthreads: 1\nvariants:\n  full: {}\n"

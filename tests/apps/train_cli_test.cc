@@ -111,14 +111,14 @@ TEST_F(CliTest, PipelineRunsTheStagesInARowThenInferAndEval) {
   EXPECT_THAT(r.err, HasSubstr("pooling.token_dim"));
   // A later stage that sets a frozen key (part of an earlier stage's model spec) is refused before anything runs,
   // naming the key, the checkpoint and its value there.
-  const std::string frozen = write("frozen.yaml", "stage: 3\ninit_from: " + runs +
-                                                      "/p2/checkpoint.ckpt\nfusion:\n  sigma: 0.05\n");
+  const std::string frozen =
+      write("frozen.yaml", "stage: 3\ninit_from: " + runs + "/p2/checkpoint.ckpt\nfusion:\n  sigma: 0.05\n");
   r = run({"config", "--schema", "stage3", "--config", frozen});
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, HasSubstr("frozen.yaml:4: fusion.sigma is part of the model spec of stage 1"));
   EXPECT_THAT(r.err, HasSubstr(runs + "/p2/checkpoint.ckpt (there: fusion.sigma = 0.04)"));
-  r = run({"train", "--config", write("frozen2.yaml", "stage: 2\ninit_from: " + runs +
-                                                          "/p1/checkpoint.ckpt\nhead:\n  hidden: [8]\n")});
+  r = run({"train", "--config",
+           write("frozen2.yaml", "stage: 2\ninit_from: " + runs + "/p1/checkpoint.ckpt\nhead:\n  hidden: [8]\n")});
   EXPECT_EQ(r.status, 2);
   EXPECT_THAT(r.err, HasSubstr("head.hidden is part of the model spec of stage 1"));
   EXPECT_THAT(r.err, HasSubstr("(there: head.hidden = [8])"));
