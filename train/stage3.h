@@ -1,8 +1,9 @@
-// Stage 3: person-token pooling and SMPL regression, with per-scene camera corrections. Starts from the stage-2
-// checkpoint; the stage-2 networks are frozen, so each scene's enhanced tokens, human confidences, 3D labels and
-// clusters are computed once and cached. Training pools over the 3D labels (every prediction has its ground-truth
-// person); evaluation pools over the clusters and writes predictions.json per scene, scored by eval (metrics.json,
-// metrics.md) beside the triangulation baseline.
+// Stage 3: person-token pooling and SMPL regression — its options by role and its public entry points (training,
+// inference). Starts from the stage-2 checkpoint, whose networks are frozen, so each scene's enhanced tokens, human
+// confidences, 3D labels and clusters are computed once and cached. Training pools over the 3D labels (every
+// prediction has its ground-truth person); evaluation pools over the clusters and writes predictions.json per scene,
+// scored by eval (metrics.json, metrics.md) beside the triangulation baseline. The implementation is split by role:
+// stage3_scene (prepare), person_evidence (the maps' evidence), stage3_model, stage3_loss, stage3_infer, stage3_eval.
 #pragma once
 
 #include <array>
