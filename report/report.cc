@@ -244,9 +244,18 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
     for (const Run* r : by[v]) x.push_back(f(*r));
     return x;
   };
+  // The split the runs are scored on (sweep_run.json's split; test for runs that do not name one).
+  std::string split;
+  {
+    std::set<std::string> splits;
+    for (const Run& r : runs)
+      splits.insert(r.sweep.contains("split") && r.sweep["split"].is_string() ? r.sweep["split"].get<std::string>()
+                                                                              : std::string("test"));
+    for (const std::string& x : splits) split += (split.empty() ? "" : " and ") + x;
+  }
   std::vector<Table> tables;
   {  // human reconstruction: each variant with the test-time steps its config turns on, then without them
-    Table t{"Human reconstruction (MPJPE, mm)",
+    Table t{"Human reconstruction (MPJPE, mm, " + split + " split)",
             "A variant's first row is the model with the test-time steps its config turns on (view registration, "
             "person fit), the \"feed-forward\" row the network alone on the views as given; seconds per scene from "
             "the evaluation's timing.json.",
@@ -358,7 +367,8 @@ ReportFiles write_report(const std::vector<std::string>& paths, const std::strin
     std::stable_sort(ca_order.begin(), ca_order.end());
     if (ca_order.size() >= 2) {
       t.note =
-          "From each run's sweep_run.json and metrics.json (inference on the test split with the test-time steps the "
+          "From each run's sweep_run.json and metrics.json (inference on the " + split +
+          " split with the test-time steps the "
           "config turns on; the feed-forward columns without them, empty when there are none; the mean pose: the "
           "training persons' Procrustes mean as a constant prediction). MPJPE is over the matched persons only, so a "
           "variant that misses more people can score lower: matched and missed are "

@@ -90,10 +90,10 @@ SweepSpec load_sweep(const std::string& path) {
   if (!tree.root.IsMap()) throw ConfigError(path + ": a sweep file holds a map (base, out, variants, ...)");
   for (const auto& kv : tree.root) {
     const std::string key = kv.first.Scalar();
-    static const std::set<std::string> known = {"base", "out", "cache", "threads", "seeds", "variants"};
+    static const std::set<std::string> known = {"base", "out", "cache", "threads", "seeds", "overrides", "variants"};
     if (!known.count(key))
       throw ConfigError(where(path, kv.first) + ": unknown key '" + key +
-                        "' in a sweep file (known keys: base, out, cache, threads, seeds, variants)");
+                        "' in a sweep file (known keys: base, out, cache, threads, seeds, overrides, variants)");
   }
   auto text = [&](const char* key, bool required) -> std::string {
     const YAML::Node n = tree.root[key];
@@ -135,6 +135,28 @@ SweepSpec load_sweep(const std::string& path) {
     std::set<std::int64_t> uniq(s.seeds.begin(), s.seeds.end());
     if (uniq.size() != s.seeds.size()) throw ConfigError(where(path, n) + ": seeds: a seed is listed twice");
   }
+  // Overrides of a variant (or, under `overrides:`, of every variant) into v, reported as `what`.
+  const auto parse_overrides = [&](const YAML::Node& ov, const std::string& at, const std::string& what,
+                                   SweepVariant& v) {
+    if (ov && !ov.IsNull() && !ov.IsMap())
+      throw ConfigError(at + ": " + what + ": expected a map of overrides such as {stage3.ablation: no_unified}");
+    if (!ov || !ov.IsMap()) return;
+    for (const auto& o : ov) {
+      const std::string key = o.first.Scalar();
+      const std::string oat = where(path, o.first) + ": " + what + ": " + key;
+      const std::string value = override_value(o.second, oat);
+      if (key.rfind("eval.synth.", 0) == 0) {
+        v.eval_overrides.push_back(key.substr(5) + "=" + value);
+      } else if (key.rfind("synth.", 0) == 0 || key.rfind("stage1.", 0) == 0 || key.rfind("stage2.", 0) == 0 ||
+                 key.rfind("stage3.", 0) == 0) {
+        v.overrides.push_back(key + "=" + value);
+      } else {
+        throw ConfigError(oat + ": override keys start with synth., stage1., stage2., stage3. or eval.synth.");
+      }
+    }
+  };
+  SweepVariant common;  // applied to every variant first, so a variant's own value of a key wins
+  if (const YAML::Node n = tree.root["overrides"]) parse_overrides(n, where(path, n), "overrides", common);
   const YAML::Node vars = tree.root["variants"];
   if (!vars || !vars.IsMap() || vars.size() == 0)
     throw ConfigError(path + ": variants: expected a map of variant names to overrides (e.g. full: {})");
@@ -147,24 +169,9 @@ SweepSpec load_sweep(const std::string& path) {
       throw ConfigError(at + ": variant '" + v.name + "': names use letters, digits, '_', '.' and '-'");
     if (std::regex_search(v.name, std::regex("_seed[0-9]+$")))
       throw ConfigError(at + ": variant '" + v.name + "': a name must not end in _seed<k> (run folders do)");
-    const YAML::Node ov = kv.second;
-    if (ov && !ov.IsNull() && !ov.IsMap())
-      throw ConfigError(at + ": variant '" + v.name +
-                        "': expected a map of overrides such as {stage3.ablation: no_unified}");
-    if (ov && ov.IsMap())
-      for (const auto& o : ov) {
-        const std::string key = o.first.Scalar();
-        const std::string oat = where(path, o.first) + ": variant '" + v.name + "': " + key;
-        const std::string value = override_value(o.second, oat);
-        if (key.rfind("eval.synth.", 0) == 0) {
-          v.eval_overrides.push_back(key.substr(5) + "=" + value);
-        } else if (key.rfind("synth.", 0) == 0 || key.rfind("stage1.", 0) == 0 || key.rfind("stage2.", 0) == 0 ||
-                   key.rfind("stage3.", 0) == 0) {
-          v.overrides.push_back(key + "=" + value);
-        } else {
-          throw ConfigError(oat + ": override keys start with synth., stage1., stage2., stage3. or eval.synth.");
-        }
-      }
+    v.overrides = common.overrides;
+    v.eval_overrides = common.eval_overrides;
+    parse_overrides(kv.second, at, "variant '" + v.name + "'", v);
     s.variants.push_back(std::move(v));
   }
   return s;
@@ -300,8 +307,10 @@ SweepPlan plan_sweep(const SweepSpec& spec) {
           bind(t, o3);
           // Stage 3 evaluates its test split itself (the feed-forward model, its test-time steps and the baselines);
           // a run on that same data takes its metrics instead of inferring again. no_unified has no other way.
-          run.stage3_metrics = o3.ablation == Stage3Ablation::kNoUnified ||
-                               (v.eval_overrides.empty() && o3.eval_split == "test" && o3.data.max_test_scenes == 0);
+          const bool whole_split = (o3.eval_split == "test" && o3.data.max_test_scenes == 0) ||
+                                   (o3.eval_split == "val" && o3.data.max_val_scenes == 0);
+          run.stage3_metrics = o3.ablation == Stage3Ablation::kNoUnified || (v.eval_overrides.empty() && whole_split);
+          if (run.stage3_metrics) run.split = o3.eval_split;
           if (run.stage3_metrics && !v.eval_overrides.empty())
             throw ConfigError(spec.source + ": variant '" + v.name +
                               "': eval.synth overrides need feed-forward inference, which stage3.ablation: no_unified "
@@ -405,6 +414,7 @@ void finish_task(const SweepPlan& plan, const SweepTask& task, double seconds) {
   for (std::size_t k = 0; k < plan.spec.variants.size(); ++k)  // the sweep file's order, for mvhr report
     if (plan.spec.variants[k].name == run.variant) j["variant_index"] = k;
   j["seed"] = run.seed;
+  j["split"] = run.split;
   j["sweep"] = plan.spec.source;
   j["base"] = plan.spec.base;
   j["overrides"] = run.overrides;

@@ -70,9 +70,11 @@ struct SweepRun {
   std::vector<std::string> stage_dirs;  // per listed stage, in order
   std::vector<int> stages;
   std::vector<std::string> overrides, eval_overrides;
-  // Stage 3 with unified: false (the ablation without the unified 3D feature space) has no feed-forward
-  // inference: the run takes stage 3's own evaluation (its metrics.json) instead of infer + eval.
+  // The run takes stage 3's own evaluation (its metrics.json and baselines) instead of infer + eval when stage 3
+  // evaluates all of the split the run is scored on (its eval_split, test or val, of the training dataset), and
+  // always for unified: false (the ablation without the unified 3D feature space has no feed-forward inference).
   bool stage3_metrics = false;
+  std::string split = "test";  // the split the run is scored on: stage 3's eval_split when stage3_metrics
 };
 
 struct SweepPlan {

@@ -4,7 +4,7 @@ base: configs/sweeps/base.yaml
 out: runs/sweeps/initialisation
 cache: runs/sweeps/cache   # shared by the sweeps: the same base trains once for all of them
 threads: 2
-seeds: [0]
+seeds: [0, 1]
 variants:
   default: {}
   # larger camera and depth errors of the simulated backbone

@@ -5,7 +5,7 @@ base: configs/sweeps/base.yaml
 out: runs/sweeps/views
 cache: runs/sweeps/cache   # shared by the sweeps: the same base trains once for all of them
 threads: 2
-seeds: [0]
+seeds: [0, 1]
 variants:
   views2:
     eval.synth.min_views: 2

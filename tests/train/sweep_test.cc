@@ -137,6 +137,37 @@ TEST_F(SweepPlanTest, EvaluationOverridesMakeOnlyAnotherEvaluationDataset) {
   EXPECT_THAT(r2.commands[1], ::testing::Contains(v2.dir + "/metrics.json"));
 }
 
+TEST_F(SweepPlanTest, SweepOverridesApplyToEveryVariantAndAVariantsOwnValueWins) {
+  const SweepPlan p = plan("  a: {}\n  b: {stage3.train.steps: 5}\n",
+                           "overrides:\n  stage3.train.steps: 4\n  stage2.train.steps: 3\n");
+  EXPECT_THAT(p.run("a_seed0").overrides, ::testing::ElementsAre("stage3.train.steps=4", "stage2.train.steps=3"));
+  EXPECT_THAT(p.task(p.task("run:a_seed0").deps[0]).config_yaml, HasSubstr("steps: 4"));
+  EXPECT_THAT(p.task(p.task("run:b_seed0").deps[0]).config_yaml, HasSubstr("steps: 5"));
+  const auto s2 = stage_of(p, 2);
+  EXPECT_EQ(s2.at("a_seed0"), s2.at("b_seed0")) << "both have the sweep's stage-2 override";
+  const SweepPlan plain = plan("  a: {}\n");
+  EXPECT_NE(stage_of(plain, 2).at("a_seed0"), s2.at("a_seed0"));
+  const std::string bad = write("bad_overrides.yaml", "base: " + base_ + "\nout: " + path("out") +
+                                                          "\noverrides:\n  train.steps: 3\nvariants:\n  a: {}\n");
+  EXPECT_THAT([&] { plan_sweep(load_sweep(bad)); },
+              ::testing::ThrowsMessage<ConfigError>(
+                  ::testing::AllOf(HasSubstr("bad_overrides.yaml:4"), HasSubstr("overrides: train.steps"))));
+}
+
+TEST_F(SweepPlanTest, RunsScoredOnTheValSplitTakeStageThreesOwnEvaluation) {
+  const SweepPlan val = plan("  a: {}\n", "overrides:\n  stage3.eval_split: val\n  stage3.data.max_val_scenes: 0\n");
+  EXPECT_TRUE(val.run("a_seed0").stage3_metrics);
+  EXPECT_EQ(val.run("a_seed0").split, "val");
+  EXPECT_TRUE(val.task("run:a_seed0").commands.empty()) << "no inference on the test split";
+  const SweepPlan part = plan("  a: {}\n", "overrides:\n  stage3.eval_split: val\n");
+  EXPECT_FALSE(part.run("a_seed0").stage3_metrics) << "stage 3 evaluates 8 val scenes by default, not the split";
+  EXPECT_EQ(part.run("a_seed0").split, "test");
+  ASSERT_EQ(part.task("run:a_seed0").commands.size(), 2u);
+  const SweepPlan test = plan("  a: {}\n");
+  EXPECT_TRUE(test.run("a_seed0").stage3_metrics);
+  EXPECT_EQ(test.run("a_seed0").split, "test");
+}
+
 TEST_F(SweepPlanTest, MarkersDecideWhatIsDoneAndRunsCheckTheirStages) {
   const SweepPlan p = plan("  a: {}\n");
   const SweepTask& data = p.tasks.front();
