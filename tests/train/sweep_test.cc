@@ -138,8 +138,8 @@ TEST_F(SweepPlanTest, EvaluationOverridesMakeOnlyAnotherEvaluationDataset) {
 }
 
 TEST_F(SweepPlanTest, SweepOverridesApplyToEveryVariantAndAVariantsOwnValueWins) {
-  const SweepPlan p = plan("  a: {}\n  b: {stage3.train.steps: 5}\n",
-                           "overrides:\n  stage3.train.steps: 4\n  stage2.train.steps: 3\n");
+  const SweepPlan p =
+      plan("  a: {}\n  b: {stage3.train.steps: 5}\n", "overrides:\n  stage3.train.steps: 4\n  stage2.train.steps: 3\n");
   EXPECT_THAT(p.run("a_seed0").overrides, ::testing::ElementsAre("stage3.train.steps=4", "stage2.train.steps=3"));
   EXPECT_THAT(p.task(p.task("run:a_seed0").deps[0]).config_yaml, HasSubstr("steps: 4"));
   EXPECT_THAT(p.task(p.task("run:b_seed0").deps[0]).config_yaml, HasSubstr("steps: 5"));
