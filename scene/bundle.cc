@@ -1,5 +1,6 @@
 #include "scene/bundle.h"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <opencv2/imgcodecs.hpp>
@@ -237,12 +238,20 @@ std::vector<std::string> validate_bundle(const std::string& dir, const ValidateO
         if (bb.width > c->width || bb.height > c->height)
           problem(vd + "/backbone.exr: feature maps (" + std::to_string(bb.width) + "x" + std::to_string(bb.height) +
                   ") larger than the image");
-        if (bb.has("Z"))
-          for (float z : bb.channels.at("Z"))
-            if (!std::isfinite(z)) {
-              problem(vd + "/backbone.exr: channel \"Z\" has non-finite values");
-              break;
-            }
+        // Every map the stages read holds real values: stored as HALF or FLOAT, finite everywhere.
+        for (const auto& [name, values] : bb.channels) {
+          if (bb.integer_channels.count(name)) {
+            problem(vd + "/backbone.exr: channel \"" + name + "\" is stored as UINT; expected HALF or FLOAT");
+            continue;
+          }
+          const auto bad = std::find_if(values.begin(), values.end(), [](float x) { return !std::isfinite(x); });
+          if (bad != values.end()) {
+            const std::size_t q = std::size_t(bad - values.begin());
+            problem(vd + "/backbone.exr: channel \"" + name + "\" has a non-finite value (" + std::to_string(*bad) +
+                    ") at pixel (" + std::to_string(q % std::size_t(bb.width)) + ", " +
+                    std::to_string(q / std::size_t(bb.width)) + ")");
+          }
+        }
       } catch (const std::exception& e) {
         problem(e.what());
       }

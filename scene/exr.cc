@@ -46,6 +46,11 @@ FloatImage read_exr(const std::string& path) {
     Imf::FrameBuffer fb;
     const std::size_t n = std::size_t(img.width) * std::size_t(img.height);
     for (auto it = file.header().channels().begin(); it != file.header().channels().end(); ++it) {
+      if (it.channel().xSampling != 1 || it.channel().ySampling != 1)
+        throw std::runtime_error("channel '" + std::string(it.name()) + "' is subsampled (" +
+                                 std::to_string(it.channel().xSampling) + "x" + std::to_string(it.channel().ySampling) +
+                                 "); expected full-resolution channels");
+      if (it.channel().type == Imf::UINT) img.integer_channels.insert(it.name());
       std::vector<float>& v = img.channels[it.name()];
       v.assign(n, 0.f);
       // Slice origin shifted so that (dw.min.x, dw.min.y) maps to v[0].

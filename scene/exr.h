@@ -4,6 +4,7 @@
 
 #include <map>
 #include <opencv2/core.hpp>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -13,6 +14,8 @@ struct FloatImage {
   int width = 0, height = 0;
   // name → [height·width] row-major values. std::map keeps the names sorted, as EXR stores them.
   std::map<std::string, std::vector<float>> channels;
+  // Names of the channels the file stores as UINT (read_exr converts them; maps of real values must not be).
+  std::set<std::string> integer_channels;
   bool has(const std::string& name) const { return channels.count(name) > 0; }
   // The channel's values; std::runtime_error naming `source` and the channel when absent.
   const std::vector<float>& channel(const std::string& name, const std::string& source) const;
@@ -20,7 +23,8 @@ struct FloatImage {
   std::vector<std::string> group(const std::string& prefix) const;
 };
 
-// Reads every channel as float32 (half and uint channels are converted). Throws std::runtime_error naming the file.
+// Reads every channel as float32 (half and uint channels are converted; uint ones are listed in integer_channels).
+// Throws std::runtime_error naming the file: unreadable, truncated, or a channel subsampled (x/y sampling ≠ 1).
 FloatImage read_exr(const std::string& path);
 // Writes float32 channels with ZIP compression, atomically (temporary file + rename). Throws when a channel's size
 // is not width·height.

@@ -7,6 +7,13 @@
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
 
+#include <ImfChannelList.h>
+#include <ImfFrameBuffer.h>
+#include <ImfHeader.h>
+#include <ImfOutputFile.h>
+
+#include <limits>
+
 #include "scene/bundle.h"
 
 namespace mvhr::scene {
@@ -109,6 +116,62 @@ TEST_F(BundleTest, RoundTrip) {
   EXPECT_EQ(d[3].confidence, 0);
   EXPECT_EQ((*b.occlusion)["severe"], false);
   EXPECT_EQ(b.frame->s, 2);
+}
+
+// The backbone maps of a view must hold real values everywhere: every malformed file is named with its channel.
+TEST_F(BundleTest, MalformedBackboneMapsAreNamedWithTheirChannel) {
+  auto maps = [] {
+    FloatImage bb;
+    bb.width = 4;
+    bb.height = 3;
+    for (const char* ch : {"Z", "conf", "geo.000", "geo.001"}) bb.channels[ch] = std::vector<float>(12, 1.f);
+    return bb;
+  };
+  auto problems_with = [&](const FloatImage& bb) {
+    write_exr(dir_ + "/views/cam02/backbone.exr", bb);
+    return validate_bundle(dir_);
+  };
+  EXPECT_THAT(problems_with(maps()), ::testing::IsEmpty());
+  FloatImage nan_conf = maps();
+  nan_conf.channels["conf"][6] = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_THAT(problems_with(nan_conf),
+              ::testing::ElementsAre(HasSubstr("cam02/backbone.exr: channel \"conf\" has a non-finite value (nan) "
+                                               "at pixel (2, 1)")));
+  FloatImage inf_geo = maps();
+  inf_geo.channels["geo.001"][11] = -std::numeric_limits<float>::infinity();
+  EXPECT_THAT(problems_with(inf_geo), ::testing::ElementsAre(HasSubstr("channel \"geo.001\" has a non-finite value "
+                                                                       "(-inf) at pixel (3, 2)")));
+  FloatImage no_conf = maps();
+  no_conf.channels.erase("conf");
+  EXPECT_THAT(problems_with(no_conf), ::testing::ElementsAre(HasSubstr("no \"conf\" channel")));
+  FloatImage no_geo = maps();
+  no_geo.channels.erase("geo.000");
+  no_geo.channels.erase("geo.001");
+  no_geo.channels["Geo.000"] = std::vector<float>(12, 1.f);  // names are case-sensitive
+  EXPECT_THAT(problems_with(no_geo), ::testing::ElementsAre(HasSubstr("no \"geo.NNN\" channels")));
+  FloatImage big = maps();
+  big.width = 17;
+  big.height = 1;
+  for (auto& [n, v] : big.channels) v.assign(17, 1.f);
+  EXPECT_THAT(problems_with(big), ::testing::ElementsAre(HasSubstr("feature maps (17x1) larger than the image")));
+  // A UINT depth (e.g. millimetres from a depth sensor) is not what the stages read.
+  Imf::Header header(4, 3);
+  for (const char* ch : {"conf", "geo.000"}) header.channels().insert(ch, Imf::Channel(Imf::FLOAT));
+  header.channels().insert("Z", Imf::Channel(Imf::UINT));
+  {
+    const std::string p = dir_ + "/views/cam02/backbone.exr";
+    Imf::OutputFile file(p.c_str(), header);
+    std::vector<float> ones(12, 1.f);
+    std::vector<unsigned> mm(12, 1500);
+    Imf::FrameBuffer fb;
+    for (const char* ch : {"conf", "geo.000"})
+      fb.insert(ch, Imf::Slice(Imf::FLOAT, reinterpret_cast<char*>(ones.data()), sizeof(float), 4 * sizeof(float)));
+    fb.insert("Z", Imf::Slice(Imf::UINT, reinterpret_cast<char*>(mm.data()), sizeof(unsigned), 4 * sizeof(unsigned)));
+    file.setFrameBuffer(fb);
+    file.writePixels(3);
+  }
+  EXPECT_THAT(validate_bundle(dir_),
+              ::testing::ElementsAre(HasSubstr("channel \"Z\" is stored as UINT; expected HALF or FLOAT")));
 }
 
 TEST_F(BundleTest, ValidationNamesFileAndField) {
