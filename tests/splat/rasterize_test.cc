@@ -233,6 +233,116 @@ TEST(Rasterize, FloatMatchesDouble) {
   EXPECT_LT(mx, 2e-2);
 }
 
+// A scene at the sizes training runs at: ~9000 visible Gaussians, so the tile binning cuts the depth order into
+// several chunks and the backward's per-Gaussian and camera sums span many blocks. Compared by value with the
+// reference on sub-sampled pixels (forward), with central differences of the reference for parameters that reach
+// a strip of pixels (backward, double), and the float backward with the double one.
+TEST(Rasterize, ProductionSizeSceneMatchesTheReference) {
+  const int n = 9000;
+  const SceneTensors s = random_scene(n, 4, 2, 31, true, 0.02);
+  const geom::Camera cam = test_camera(128, 112);
+  const int W = cam.width, H = cam.height, C = 3 + 2 + 2;
+  RasterizeStats st;
+  const std::vector<double> fast = fast_render(s, cam, {}, &st);
+  ASSERT_GE(st.visible, 5000) << "binning must take several chunks";
+  std::vector<std::int64_t> every7;
+  for (std::int64_t q = 0; q < std::int64_t(W) * H; q += 7) every7.push_back(q);
+  const std::vector<double> ref = reference_render(s, cam, {}, &every7);
+  double worst = 0, covered = 0;
+  for (const std::int64_t q : every7)
+    for (int k = 0; k < C; ++k)
+      worst = std::max(worst, std::abs(fast[std::size_t(q * C + k)] - ref[std::size_t(q * C + k)]));
+  for (const std::int64_t q : every7) covered += ref[std::size_t(q * C + C - 1)];
+  EXPECT_LT(worst, 1e-10);
+  EXPECT_GT(covered / double(every7.size()), 0.3) << "scene too empty to test anything";
+
+  // Backward: the loss Σ w · image over a strip of pixels crossing several tiles.
+  std::vector<std::int64_t> strip;
+  for (int c = 8; c < W - 8; c += 3) strip.push_back(std::int64_t(H / 2 + (c % 5)) * W + c);
+  Tensord wts = Tensord::zeros(Shape{H, W, C});
+  std::mt19937_64 rng(4);
+  std::uniform_real_distribution<double> U(-1, 1);
+  for (const std::int64_t q : strip)
+    for (int k = 0; k < C; ++k) wts[q * C + k] = U(rng);
+  std::vector<Tensord> in = as_inputs(s);
+  Taped tape;
+  std::vector<Vard> x;
+  for (auto& t : in) x.push_back(tape.input(t));
+  Vard out = render_inputs(x, true, true, cam, {});
+  tape.backward(ad::sum(out * tape.constant(wts)));
+  auto loss_of = [&](const std::vector<Tensord>& v) {
+    SceneTensors t = s;
+    t.means = v[0], t.log_scales = v[1], t.quats = v[2], t.opacity_logits = v[3], t.sh = v[4], t.features = v[5];
+    t.delta = v[6];
+    const std::vector<double> img = reference_render(t, cam, {}, &strip);
+    double L = 0;
+    for (const std::int64_t q : strip)
+      for (int k = 0; k < C; ++k) L += wts[q * C + k] * img[std::size_t(q * C + k)];
+    return L;
+  };
+  // The Gaussians whose projected centre lies within 3 px of the strip, in front of the camera.
+  std::vector<Index> near_strip;
+  for (Index i = 0; i < n; ++i) {
+    const Eigen::Vector3d p = cam.R * Eigen::Vector3d(s.means[3 * i], s.means[3 * i + 1], s.means[3 * i + 2]) + cam.t;
+    if (p.z() <= 0.1) continue;
+    const double u = cam.fx * p.x() / p.z() + cam.cx, v = cam.fy * p.y() / p.z() + cam.cy;
+    if (u > 8 && u < W - 8 && std::abs(v - (H / 2 + 2.5)) < 4) near_strip.push_back(i);
+  }
+  ASSERT_GE(near_strip.size(), 20u);
+  std::vector<std::pair<std::size_t, Index>> probes;  // (input, element)
+  const Index per[] = {3, 3, 4, 1, 4 * 3, 2};
+  for (std::size_t k = 0; k < 60; ++k) {
+    const std::size_t a = k % 6;
+    const Index i = near_strip[(k * 7919) % near_strip.size()];
+    probes.emplace_back(a, i * per[a] + Index(k / 6) % per[a]);
+  }
+  for (Index e = 0; e < 6; ++e) probes.emplace_back(6, e);  // the camera: a sum over every visible Gaussian
+  const double eps = 1e-6;
+  int nonzero = 0;
+  for (const auto& [a, e] : probes) {
+    std::vector<Tensord> p = in, m = in;
+    p[a][e] += eps;
+    m[a][e] -= eps;
+    const double num = (loss_of(p) - loss_of(m)) / (2 * eps);
+    const double ana = x[a].grad()[e];
+    EXPECT_NEAR(ana, num, 2e-6 + 1e-5 * std::abs(num)) << "input " << a << " element " << e;
+    nonzero += std::abs(num) > 1e-4;
+  }
+  EXPECT_GT(nonzero, 30) << "the probes must reach the strip";
+
+  // The float backward against the double one, every element, on dense weights.
+  for (Index k = 0; k < wts.numel(); ++k) wts[k] = U(rng);
+  Taped dtape;
+  std::vector<Vard> xd;
+  for (auto& t : in) xd.push_back(dtape.input(t));
+  dtape.backward(ad::sum(render_inputs(xd, true, true, cam, {}) * dtape.constant(wts)));
+  ad::Tapef ftape;
+  std::vector<ad::Tensorf> in_f;
+  for (auto& t : in) in_f.push_back(t.cast<float>());
+  const ad::Tensorf wts_f = wts.cast<float>();
+  std::vector<ad::Varf> xf;
+  for (auto& t : in_f) xf.push_back(ftape.input(t));
+  GaussianVars<float> gf{xf[0], xf[1], xf[2], xf[3], xf[4], xf[5]};
+  ftape.backward(ad::sum(rasterize(gf, cam, xf[6], {}) * ftape.constant(wts_f)));
+  for (std::size_t a = 0; a < in.size(); ++a) {
+    const ad::TensorRef<double> gd = xd[a].grad();
+    const ad::TensorRef<float> gf32 = xf[a].grad();
+    double scale = 0, err_sum = 0;
+    std::vector<double> err(std::size_t(gd.numel()));
+    for (Index e = 0; e < gd.numel(); ++e) scale = std::max(scale, std::abs(gd[e]));
+    for (Index e = 0; e < gd.numel(); ++e) {
+      err[std::size_t(e)] = std::abs(double(gf32[e]) - gd[e]) / scale;
+      err_sum += err[std::size_t(e)];
+    }
+    std::sort(err.begin(), err.end());
+    // float32 round-off over sums of thousands of terms; a pixel whose alpha sits at 1/255 may switch a term on
+    // or off, so the largest error is allowed to be a few of those.
+    EXPECT_LT(err_sum / double(err.size()), 1e-5) << "input " << a;
+    EXPECT_LT(err[err.size() * 99 / 100], 1e-4) << "input " << a;
+    EXPECT_LT(err.back(), 2e-2) << "input " << a;
+  }
+}
+
 // The shared gradient checker (double) on every parameter group, the camera included.
 TEST(Rasterize, GradientCheckEveryGroup) {
   for (bool aa : {false, true}) {

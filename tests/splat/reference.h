@@ -8,6 +8,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <numeric>
 #include <random>
 #include <vector>
@@ -77,9 +78,11 @@ inline Eigen::Vector3d ref_sh_colour(int degree, const double* sh, const Eigen::
   return r;
 }
 
-// The reference image [H, W, 3 + F + 2] (RenderLayout order).
+// The reference image [H, W, 3 + F + 2] (RenderLayout order). With `pixels` (row-major indices r·W + c), only those
+// pixels are rendered and the others stay 0: a production-size scene is then cheap to difference.
 inline std::vector<double> reference_render(const SceneTensors& s, const geom::Camera& cam0,
-                                            const RasterizeOptions& opt) {
+                                            const RasterizeOptions& opt,
+                                            const std::vector<std::int64_t>* pixels = nullptr) {
   geom::Camera cam = cam0;
   if (!s.delta.empty()) {
     geom::Vector6d d;
@@ -141,23 +144,29 @@ inline std::vector<double> reference_render(const SceneTensors& s, const geom::C
             [](const G& a, const G& b) { return a.z < b.z || (a.z == b.z && a.index < b.index); });
   const int D = 3 + F + 1, C = D + 1;
   std::vector<double> img(std::size_t(cam.width) * cam.height * C, 0.0);
-  for (int r = 0; r < cam.height; ++r)
-    for (int c = 0; c < cam.width; ++c) {
-      double T = 1;
-      double* o = &img[(std::size_t(r) * cam.width + c) * C];
-      for (const G& g : gs) {
-        const Eigen::Vector2d d = g.mean - Eigen::Vector2d(c + 0.5, r + 0.5);
-        const double sigma = 0.5 * d.dot(g.conic * d);
-        if (sigma < 0) continue;
-        const double alpha = std::min(ref::kAlphaMax, g.o * std::exp(-sigma));
-        if (alpha < ref::kAlphaMin) continue;
-        if (T * (1 - alpha) <= ref::kTransmittanceMin) break;
-        for (int k = 0; k < D; ++k) o[k] += alpha * T * g.colour[std::size_t(k)];
-        T *= 1 - alpha;
-      }
-      for (int k = 0; k < 3; ++k) o[k] += T * opt.background[std::size_t(k)];
-      o[D] = 1 - T;
+  std::vector<std::int64_t> all;
+  if (!pixels) {
+    all.resize(std::size_t(cam.width) * std::size_t(cam.height));
+    for (std::size_t q = 0; q < all.size(); ++q) all[q] = std::int64_t(q);
+    pixels = &all;
+  }
+  for (const std::int64_t q : *pixels) {
+    const int r = int(q / cam.width), c = int(q % cam.width);
+    double T = 1;
+    double* o = &img[(std::size_t(r) * cam.width + c) * C];
+    for (const G& g : gs) {
+      const Eigen::Vector2d d = g.mean - Eigen::Vector2d(c + 0.5, r + 0.5);
+      const double sigma = 0.5 * d.dot(g.conic * d);
+      if (sigma < 0) continue;
+      const double alpha = std::min(ref::kAlphaMax, g.o * std::exp(-sigma));
+      if (alpha < ref::kAlphaMin) continue;
+      if (T * (1 - alpha) <= ref::kTransmittanceMin) break;
+      for (int k = 0; k < D; ++k) o[k] += alpha * T * g.colour[std::size_t(k)];
+      T *= 1 - alpha;
     }
+    for (int k = 0; k < 3; ++k) o[k] += T * opt.background[std::size_t(k)];
+    o[D] = 1 - T;
+  }
   return img;
 }
 
