@@ -146,6 +146,27 @@ nlohmann::json evaluate(const std::string& pred_path, const std::string& gt_path
     return j;
   };
   out["mean"] = means(all);
+  // The inference time per scene, from the timing.json beside each evaluated predictions.json (mvhr infer writes
+  // one; its total_s), when every evaluated scene has one.
+  {
+    double sum = 0;
+    std::size_t timed = 0;
+    for (const auto& [name, p] : preds) {
+      const fs::path t = fs::path(p.path).parent_path() / "timing.json";
+      if (!fs::exists(t)) break;
+      try {
+        const nlohmann::json j = nlohmann::json::parse(read_file(t.string()));
+        if (!j.contains("total_s") || !j["total_s"].is_number()) break;
+        sum += j["total_s"].get<double>();
+        ++timed;
+      } catch (const nlohmann::json::exception& e) {
+        MVHR_LOG(WARN) << "eval: " << t.string() << ": not read (" << e.what() << "); no seconds_per_scene";
+        break;
+      }
+    }
+    out["seconds_per_scene"] =
+        timed == preds.size() && timed > 0 ? nlohmann::json(sum / double(timed)) : nlohmann::json(nullptr);
+  }
   out["mean_non_severe"] = means(non_severe);
   out["mean_severe"] = means(severe);
   out["joint_set"] = joint_set;

@@ -133,6 +133,25 @@ TEST_F(EvaluateTest, OffsetJointsGiveTheirCaMpjpeAndSubsetsAverageSeparately) {
   EXPECT_NEAR(m["mean_non_severe"]["CA-MPJPE"].get<double>(), 0.0, 1e-6);
 }
 
+// seconds_per_scene: the mean total_s of the timing.json files mvhr infer writes beside each predictions.json, only
+// when every evaluated scene has one.
+TEST_F(EvaluateTest, SecondsPerSceneComeFromEveryScenesTimingFile) {
+  write_bundle("s1", false);
+  write_bundle("s2", false);
+  write_prediction("s1", true);
+  write_prediction("s2", true);
+  const auto timing = [&](const std::string& scene, const std::string& text) {
+    write_file_atomic((dir_ / "pred" / scene / "timing.json").string(), text);
+  };
+  timing("s1", R"({"total_s": 0.25, "segmentation_s": 0.1})");
+  EXPECT_TRUE(evaluate((dir_ / "pred").string(), (dir_ / "gt").string())["seconds_per_scene"].is_null())
+      << "s2 has no timing.json";
+  timing("s2", R"({"total_s": 0.75})");
+  EXPECT_DOUBLE_EQ(evaluate((dir_ / "pred").string(), (dir_ / "gt").string())["seconds_per_scene"].get<double>(), 0.5);
+  timing("s2", R"({"total_s": "fast"})");
+  EXPECT_TRUE(evaluate((dir_ / "pred").string(), (dir_ / "gt").string())["seconds_per_scene"].is_null());
+}
+
 TEST_F(EvaluateTest, PredictionsWithoutPersonsStillGetCameraMetrics) {
   write_bundle("s1", std::nullopt);
   write_prediction("s1", false);

@@ -9,7 +9,9 @@
 #include <limits>
 #include <numeric>
 #include <random>
+#include <sstream>
 
+#include "tests/train/stage3_fixture.h"
 #include "train/stage2_model.h"
 
 namespace mvhr::train {
@@ -274,6 +276,65 @@ TEST(InstanceMaps, MasksLabelTheRegionsTheBlurredRenderSpillsOver) {
   InstanceMapOptions bad;
   bad.source = "segmenter";
   EXPECT_THROW(render_instance_maps(g, labels, {v}, bad), std::invalid_argument);
+}
+
+// Stopped after 7 of 12 steps and resumed, stage 2 ends with the same parameters, optimiser state and log as an
+// unbroken run (the tiny set and stage-1 checkpoint of the stage-3 tests).
+TEST(Stage2, ResumedRunEndsWithTheSameParametersAsAnUnbrokenOne) {
+  const Fixture& f = fixture();
+  const std::string out = tmp("stage2_resume");
+  fs::remove_all(out);
+  auto options = [&](const std::string& name) {
+    Stage2Options o;
+    o.name = name;
+    o.init_from = f.stage1_ckpt;
+    o.data.dir = f.data;
+    o.model.sampling.tau_h = 0.3;
+    o.model.embed.hidden = {16};
+    o.model.projection.hidden = {16};
+    o.model.cross_modal.hidden = {16};
+    o.loss.pixels_per_view = 32;
+    o.loss.ramp_steps = 4;
+    o.train.steps = 12;
+    o.train.lr = 1e-2;
+    o.train.threads = 2;
+    o.train.checkpoint_every = 0;
+    o.train.log_every = 1;
+    o.train.out_dir = out;
+    return o;
+  };
+  const Stage2Options a = options("unbroken"), b = options("broken");
+  EXPECT_EQ(run_stage2(a, to_yaml(a), false).steps_done, 12);
+  const Stage2Result b1 = run_stage2(b, to_yaml(b), false, 7);
+  EXPECT_TRUE(b1.interrupted);
+  EXPECT_EQ(b1.steps_done, 7);
+  EXPECT_FALSE(run_stage2(b, to_yaml(b), true).interrupted);
+  const ad::Checkpoint ca = ad::Checkpoint::load(out + "/unbroken/checkpoint.ckpt"),
+                       cb = ad::Checkpoint::load(out + "/broken/checkpoint.ckpt");
+  ASSERT_EQ(ca.tensors().size(), cb.tensors().size());
+  double moved = 0;
+  for (const auto& [name, t] : ca.tensors()) {
+    ASSERT_TRUE(cb.has(name)) << name;
+    const ad::CheckpointTensor& u = cb.tensors().at(name);
+    EXPECT_EQ(t.shape, u.shape) << name;
+    EXPECT_TRUE(t.data == u.data) << name << ": differs after the resume";
+    if (name.rfind("optim/embed_mlp.", 0) == 0 && name.find("/exp_avg_sq") == std::string::npos) {
+      const ad::Tensorf m = ca.get<float>(name);
+      for (ad::Index i = 0; i < m.numel(); ++i) moved += std::abs(double(m[i]));
+    }
+  }
+  EXPECT_GT(moved, 1e-6) << "the embedding network took gradient steps (its Adam first moments)";
+  auto losses = [](const std::string& path) {
+    std::vector<double> v;
+    std::istringstream in(read_file(path));
+    for (std::string line; std::getline(in, line);) {
+      const nlohmann::json j = nlohmann::json::parse(line);
+      if (j.contains("loss")) v.push_back(j["loss"].get<double>());
+    }
+    return v;
+  };
+  EXPECT_EQ(losses(out + "/unbroken/log.jsonl"), losses(out + "/broken/log.jsonl"));
+  fs::remove_all(out);
 }
 
 }  // namespace

@@ -36,7 +36,7 @@ inline std::string tmp(const std::string& what) {
 // A 6-scene dataset at 64×64 with pose and appearance maps, and a stage-2 checkpoint trained on it for a few
 // steps (from a few stage-1 steps); made once per test process.
 struct Fixture {
-  std::string data, stage2_ckpt;
+  std::string data, stage1_ckpt, stage2_ckpt;
 };
 
 inline const Fixture& fixture() {
@@ -84,6 +84,7 @@ inline const Fixture& fixture() {
     s2.loss.ramp_steps = 0;
     s2.train = s1.train;
     run_stage2(s2, to_yaml(s2), false);
+    x.stage1_ckpt = out + "/s1/checkpoint.ckpt";
     x.stage2_ckpt = out + "/s2/checkpoint.ckpt";
     return x;
   }();
