@@ -130,6 +130,7 @@ if(MVHR_BUILD_TESTS)
   mvhr_test(scene DEPS mvhr_scene)
   mvhr_test(eval DEPS mvhr_eval)
   mvhr_test(train DEPS mvhr_train)
+  mvhr_test(learning DEPS mvhr_train)  # each stage learns (tens of seconds each): ctest -LE learning skips them
   mvhr_test(report DEPS mvhr_report)
   if(TARGET mvhr)
     mvhr_test(apps DEPS mvhr_apps)

@@ -1,0 +1,216 @@
+// Each stage learns what it is for, on a small fixed-seed generated set, judged on held-out scenes against the
+// baseline the method claims to beat and against its own untrained start. These train for real (tens of seconds
+// each on 2 cores); ctest labels them `learning` (ctest -LE learning skips them).
+//
+// Checked by mutation when they were written: stage 1 with its mask BCE target inverted, or every loss negated,
+// fails Stage1LearnsAHumanConfidenceBetterThanMaskFusion; stage 3 with every loss term negated fails
+// Stage3LearnsBodiesBetterThanItsStartAndTheMeanPose.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <filesystem>
+#include <limits>
+#include <sstream>
+
+#include "autodiff/checkpoint.h"
+#include "scene/synth.h"
+#include "smpl/model_io.h"
+#include "smpl/test_body.h"
+#include "train/stage1.h"
+#include "train/stage2.h"
+#include "train/stage3.h"
+#include "util/atomic_file.h"
+
+namespace mvhr::train {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string tmp(const std::string& what) {
+  return (fs::temp_directory_path() / ("mvhr_learning_" + what + "_" + std::to_string(::getpid()))).string();
+}
+
+// The training loss `key` of a run's log.jsonl, in step order (validation lines left out).
+std::vector<double> logged(const std::string& run_dir, const std::string& key) {
+  std::vector<double> v;
+  std::istringstream log(read_file(run_dir + "/log.jsonl"));
+  for (std::string line; std::getline(log, line);) {
+    const nlohmann::json j = nlohmann::json::parse(line);
+    if (j.contains(key) && !j.contains("val")) v.push_back(j[key].get<double>());
+  }
+  return v;
+}
+
+// Mean of the first and of the last `n` values.
+std::pair<double, double> first_last(const std::vector<double>& v, std::size_t n) {
+  double a = 0, b = 0;
+  for (std::size_t k = 0; k < n; ++k) a += v[k], b += v[v.size() - 1 - k];
+  return {a / double(n), b / double(n)};
+}
+
+void generate(const scene::SynthOptions& so, const std::string& dir) {
+  fs::remove_all(dir);
+  const smpl::SmplModelData body = smpl::make_test_body();
+  smpl::write_smpl_model(dir + "/test_body.npz", body, false);
+  scene::generate_dataset(so, body, dir, "test", "h");
+}
+
+// The human-confidence set: 24 scenes at 96×96 seen from 2.6–3.4 m (people fill enough pixels to be learned at this
+// size), the hard backbone noise (3° camera errors: where fusing 2D masks goes wrong), and geometry features with
+// a clear class signal. 12 / 6 / 6 scenes.
+scene::SynthOptions confidence_set() {
+  scene::SynthOptions so;
+  so.scenes = 24;
+  so.seed = 4;
+  so.max_persons = 3;
+  so.width = so.height = 96;
+  so.stride = 4;
+  so.area_radius = 0.6;
+  so.camera_distance_min = 2.6;
+  so.camera_distance_max = 3.4;
+  so.geo_channels = 16;
+  so.pose_channels = so.app_channels = 0;
+  so.semantic_strength = 0.6;
+  so.noise.preset = scene::NoisePreset::kHard;
+  so.split = {0.5, 0.25, 0.25};
+  so.threads = 2;
+  return so;
+}
+
+Stage1Options stage1_options(const std::string& data, const std::string& out, int steps) {
+  Stage1Options o;
+  o.name = "s1";
+  o.data.dir = data;
+  o.model.head.hidden = {32};
+  o.train.steps = steps;
+  o.train.lr = 1e-2;
+  o.train.threads = 2;
+  o.train.checkpoint_every = 0;
+  o.train.log_every = 10;
+  o.train.out_dir = out;
+  o.val_every = 0;
+  o.previews = 0;
+  return o;
+}
+
+TEST(Learning, Stage1LearnsAHumanConfidenceBetterThanMaskFusion) {
+  const std::string data = tmp("s1_data"), out = tmp("s1_runs");
+  generate(confidence_set(), data);
+  fs::remove_all(out);
+  const Stage1Options o = stage1_options(data, out, 400);
+  const Stage1Result r = run_stage1(o, to_yaml(o), false);
+  std::printf("stage 1: learned PR-AUC %.3f, mask fusion %.3f\n", r.learned.PR_AUC, r.mask_fusion.PR_AUC);
+  EXPECT_GT(r.learned.positives, 50);
+  // Measured when written: learned 0.68–0.70 against mask fusion 0.61–0.63 over two sets and two training seeds.
+  EXPECT_GT(r.learned.PR_AUC, r.mask_fusion.PR_AUC + 0.02)
+      << "learned " << r.learned.PR_AUC << ", mask fusion " << r.mask_fusion.PR_AUC;
+  const std::vector<double> mask = logged(out + "/s1", "mask");
+  ASSERT_GE(mask.size(), 30u);
+  const auto [first, last] = first_last(mask, 5);
+  EXPECT_LT(last, 0.8 * first) << "the mask term: first 5 logged " << first << ", last 5 " << last;
+  fs::remove_all(data);
+  fs::remove_all(out);
+}
+
+Stage2Options stage2_options(const std::string& data, const std::string& out, const std::string& name, int steps,
+                             double lr) {
+  Stage2Options o;
+  o.name = name;
+  o.init_from = out + "/s1/checkpoint.ckpt";
+  o.data.dir = data;
+  o.model.embed.hidden = {16};
+  o.model.projection.hidden = {16};
+  o.model.cross_modal.hidden = {16};
+  o.loss.pixels_per_view = 64;
+  o.loss.ramp_steps = 20;
+  o.train.steps = steps;
+  o.train.lr = lr;
+  o.train.threads = 2;
+  o.train.checkpoint_every = 0;
+  o.train.log_every = 10;
+  o.train.out_dir = out;
+  return o;
+}
+
+// The body set: 150 scenes at 64×64 (112 / 8 / 30) with the ROMP-like pose maps, orientation and centre maps: enough
+// training persons for the regressor to generalise. Stages 1 and 2 are trained for a few steps only: stage 3's
+// training pools over the 3D labels and so does the oracle it is judged by, so their quality does not decide it.
+TEST(Learning, Stage3LearnsBodiesBetterThanItsStartAndTheMeanPose) {
+  const std::string data = tmp("s3_data"), out = tmp("s3_runs");
+  scene::SynthOptions so;
+  so.scenes = 150;
+  so.seed = 6;
+  so.max_persons = 3;
+  so.width = so.height = 64;
+  so.stride = 4;
+  so.area_radius = 0.6;
+  so.camera_distance_min = 2.6;
+  so.camera_distance_max = 3.4;
+  so.geo_channels = 8;
+  so.pose_channels = 32;
+  so.pose_maps = "romp";
+  so.orient_maps = so.centre_maps = true;
+  so.app_channels = 4;
+  so.semantic_strength = 0.6;
+  so.split = {0.75, 0.05, 0.2};
+  so.threads = 2;
+  generate(so, data);
+  fs::remove_all(out);
+  const Stage1Options o1 = stage1_options(data, out, 6);
+  run_stage1(o1, to_yaml(o1), false);
+  const Stage2Options o2 = stage2_options(data, out, "s2", 6, 2e-3);
+  run_stage2(o2, to_yaml(o2), false);
+  auto stage3 = [&](const std::string& name, int steps, double lr) {
+    Stage3Options o;
+    o.name = name;
+    o.init_from = out + "/s2/checkpoint.ckpt";
+    o.data.dir = data;
+    o.model.pooling.hidden = {32};
+    o.model.pooling.token_dim = 32;
+    o.model.pooling.s_min = 0.1;
+    o.model.pooling.sampled_maps = true;
+    o.model.pooling.moments = true;
+    o.model.smpl_head.hidden = {64};
+    o.model.smpl_head.root = smpl::RootSource::kMaps;
+    o.model.smpl_head.pelvis = smpl::PelvisSource::kMaps;
+    o.loss.lambda_pose = 3;
+    o.loss.lambda_j3d_local = 1;
+    o.loss.lambda_seg = 0;
+    o.test_time.person_fit.enabled = false;
+    o.test_time.refine.enabled = false;
+    o.train.steps = steps;
+    o.train.lr = lr;
+    o.train.batch_size = 4;
+    o.train.threads = 2;
+    o.train.checkpoint_every = 0;
+    o.train.log_every = 20;
+    o.train.out_dir = out;
+    run_stage3(o, to_yaml(o), false);
+    return nlohmann::json::parse(read_file(out + "/" + name + "/baselines/gt_labels/metrics.json"));
+  };
+  const nlohmann::json trained = stage3("s3", 800, 5e-3), start = stage3("s3_start", 1, 1e-12);
+  // A run that diverged has no number here (NaN is written as null): it must fail the comparisons, not throw.
+  const auto pa_of = [](const nlohmann::json& m) {
+    const nlohmann::json& v = m["mean"]["PA-MPJPE"];
+    return v.is_number() ? v.get<double>() : std::numeric_limits<double>::quiet_NaN();
+  };
+  const double pa = pa_of(trained), pa0 = pa_of(start),
+               mean_pose = pa_of(nlohmann::json::parse(read_file(out + "/s3/baselines/mean_pose/metrics.json")));
+  std::printf("stage 3: PA-MPJPE trained %.1f mm, untrained %.1f, mean pose %.1f\n", 1000 * pa, 1000 * pa0,
+              1000 * mean_pose);
+  // Measured when written: trained 60 mm, untrained 176, the mean pose 91.
+  EXPECT_LT(pa, 0.8 * mean_pose) << "trained " << pa << ", the constant mean pose " << mean_pose;
+  EXPECT_LT(pa, 0.5 * pa0) << "trained " << pa << ", untrained " << pa0;
+  const std::vector<double> loss = logged(out + "/s3", "loss");
+  ASSERT_GE(loss.size(), 30u);
+  const auto [first, last] = first_last(loss, 5);
+  EXPECT_LT(last, 0.5 * first) << "first 5 logged " << first << ", last 5 " << last;
+  fs::remove_all(data);
+  fs::remove_all(out);
+}
+
+}  // namespace
+}  // namespace mvhr::train
