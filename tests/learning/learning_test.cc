@@ -3,8 +3,10 @@
 // each on 2 cores); ctest labels them `learning` (ctest -LE learning skips them).
 //
 // Checked by mutation when they were written: stage 1 with its mask BCE target inverted, or every loss negated,
-// fails Stage1LearnsAHumanConfidenceBetterThanMaskFusion; stage 3 with every loss term negated fails
-// Stage3LearnsBodiesBetterThanItsStartAndTheMeanPose.
+// fails Stage1LearnsAHumanConfidenceBetterThanMaskFusion; stage 2 with its intra- and cross-view contrastive terms
+// negated, or all four contrastive terms dropped, fails Stage2EmbeddingsSeparateThePersons (dropping only the
+// intra- and cross-view terms does not: the 3D-space and semantic terms alone separate the embeddings here); stage 3
+// with every loss term negated fails Stage3LearnsBodiesBetterThanItsStartAndTheMeanPose.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -21,6 +23,7 @@
 #include "smpl/test_body.h"
 #include "train/stage1.h"
 #include "train/stage2.h"
+#include "train/stage2_model.h"
 #include "train/stage3.h"
 #include "util/atomic_file.h"
 
@@ -133,6 +136,84 @@ Stage2Options stage2_options(const std::string& data, const std::string& out, co
   o.train.log_every = 10;
   o.train.out_dir = out;
   return o;
+}
+
+// The ROC AUC of the embeddings' cosine similarity for telling two tokens of one person from tokens of two persons
+// (pairs within a scene; tokens labelled by their 3D instance label) over a split: 0.5 is chance, 1 separates them.
+double embedding_auc(const std::string& checkpoint, const DataOptions& data, const std::string& split) {
+  const ad::Checkpoint c = ad::Checkpoint::load(checkpoint);
+  const ModelSpec spec = read_model_spec(c, checkpoint);
+  const std::vector<Stage2Scene> scenes = load_stage2_scenes(spec, data, split, 0, nullptr);
+  Stage2Model m(spec, scenes.at(0).s1.f.cols(), scenes.at(0).samples.g.cols(), 0);
+  ad::load_parameters_strict(c, m.store);
+  std::vector<std::pair<double, bool>> pairs;  // (similarity, same person)
+  ad::Tapef tape;
+  for (const Stage2Scene& sc : scenes) {
+    tape.reset();
+    auto guard = tape.no_grad();
+    const Stage2Forward F = stage2_forward(tape, m, sc);
+    const ad::TensorRef<float> e = F.e.value();
+    const ad::Index D = e.shape()[1];
+    std::vector<ad::Index> tokens;
+    for (std::size_t t = 0; t < sc.labels3d.size(); ++t)
+      if (sc.labels3d[t] > 0) tokens.push_back(ad::Index(t));
+    for (std::size_t a = 0; a < tokens.size(); ++a)
+      for (std::size_t b = a + 1; b < tokens.size(); ++b) {
+        double dot = 0;
+        for (ad::Index d = 0; d < D; ++d) dot += double(e[tokens[a] * D + d]) * double(e[tokens[b] * D + d]);
+        pairs.emplace_back(dot, sc.labels3d[std::size_t(tokens[a])] == sc.labels3d[std::size_t(tokens[b])]);
+      }
+  }
+  // AUC by ranks (ties counted half): the chance that a same-person pair is more similar than a two-person pair.
+  std::sort(pairs.begin(), pairs.end());
+  double pos = 0, neg = 0, rank_sum = 0;
+  for (std::size_t k = 0; k < pairs.size();) {
+    std::size_t j = k;
+    while (j < pairs.size() && pairs[j].first == pairs[k].first) ++j;
+    const double mid = 0.5 * double(k + 1 + j);  // mean 1-based rank of the tie group
+    for (std::size_t q = k; q < j; ++q)
+      if (pairs[q].second) rank_sum += mid, ++pos;
+    k = j;
+  }
+  neg = double(pairs.size()) - pos;
+  return (rank_sum - pos * (pos + 1) / 2) / (pos * neg);
+}
+
+TEST(Learning, Stage2EmbeddingsSeparateThePersons) {
+  const std::string data = tmp("s2_data"), out = tmp("s2_runs");
+  scene::SynthOptions so = confidence_set();  // with 2–3 persons per scene on a wider floor, and appearance maps
+  so.scenes = 32;
+  so.min_persons = 2;
+  so.area_radius = 1.0;
+  so.camera_distance_min = 3.0;
+  so.camera_distance_max = 3.8;
+  so.pose_channels = so.app_channels = 8;
+  generate(so, data);
+  fs::remove_all(out);
+  const Stage1Options o1 = stage1_options(data, out, 400);
+  run_stage1(o1, to_yaml(o1), false);
+  const Stage2Options trained = stage2_options(data, out, "s2", 300, 2e-3),
+                      start = stage2_options(data, out, "s2_start", 1, 1e-12);
+  const Stage2Result r = run_stage2(trained, to_yaml(trained), false);
+  run_stage2(start, to_yaml(start), false);
+  const double auc = embedding_auc(out + "/s2/checkpoint.ckpt", trained.data, "test"),
+               auc0 = embedding_auc(out + "/s2_start/checkpoint.ckpt", trained.data, "test");
+  std::printf("stage 2: embedding AUC trained %.3f, untrained %.3f; AIDR ours %.1f, w/o SCL %.1f\n", auc, auc0,
+              r.ours.AIDR.value_or(-1), r.no_scl.AIDR.value_or(-1));
+  EXPECT_GT(auc, auc0 + 0.05) << "trained " << auc << ", untrained " << auc0;
+  ASSERT_TRUE(r.ours.id_coverage && r.no_scl.AIDR && r.ours.AIDR);
+  EXPECT_GE(*r.ours.id_coverage, 0.25);  // the floor: 0.35–0.5 over four sets at this size
+  std::vector<double> contrastive = logged(out + "/s2", "iv");
+  const std::vector<double> cv = logged(out + "/s2", "cv");
+  ASSERT_EQ(contrastive.size(), cv.size());
+  ASSERT_GE(contrastive.size(), 25u);
+  for (std::size_t k = 0; k < cv.size(); ++k) contrastive[k] += cv[k];
+  // After the ramp (the first two logged steps have the contrastive weights below 1).
+  const std::vector<double> ramped(contrastive.begin() + 2, contrastive.end());
+  const auto [first, last] = first_last(ramped, 5);
+  EXPECT_LT(last, 0.9 * first) << "intra- + cross-view contrastive: first 5 logged " << first << ", last 5 " << last;
+  fs::remove_all(data);
+  fs::remove_all(out);
 }
 
 // The body set: 150 scenes at 64×64 (112 / 8 / 30) with the ROMP-like pose maps, orientation and centre maps: enough
