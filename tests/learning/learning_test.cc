@@ -2,11 +2,12 @@
 // baseline the method claims to beat and against its own untrained start. These train for real (tens of seconds
 // each on 2 cores); ctest labels them `learning` (ctest -LE learning skips them).
 //
-// Checked by mutation when they were written: stage 1 with its mask BCE target inverted, or every loss negated,
-// fails Stage1LearnsAHumanConfidenceBetterThanMaskFusion; stage 2 with its intra- and cross-view contrastive terms
-// negated, or all four contrastive terms dropped, fails Stage2EmbeddingsSeparateThePersons (dropping only the
-// intra- and cross-view terms does not: the 3D-space and semantic terms alone separate the embeddings here); stage 3
-// with every loss term negated fails Stage3LearnsBodiesBetterThanItsStartAndTheMeanPose.
+// Checked by mutation when they were written: stage 1 with its mask term negated or dropped fails
+// Stage1LearnsAHumanConfidenceBetterThanMaskFusion; stage 2 with its intra- and cross-view contrastive terms negated,
+// or all four contrastive terms dropped, fails Stage2EmbeddingsSeparateThePersons (dropping only the intra- and
+// cross-view terms does not: the 3D-space and semantic terms alone separate the embeddings here); stage 3 with every
+// loss term negated, or its body-pose term dropped (PA 71 mm), fails
+// Stage3LearnsBodiesBetterThanItsStartAndTheMeanPose.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -283,7 +284,7 @@ TEST(Learning, Stage3LearnsBodiesBetterThanItsStartAndTheMeanPose) {
   std::printf("stage 3: PA-MPJPE trained %.1f mm, untrained %.1f, mean pose %.1f\n", 1000 * pa, 1000 * pa0,
               1000 * mean_pose);
   // Measured when written: trained 60 mm, untrained 176, the mean pose 91.
-  EXPECT_LT(pa, 0.8 * mean_pose) << "trained " << pa << ", the constant mean pose " << mean_pose;
+  EXPECT_LT(pa, 0.75 * mean_pose) << "trained " << pa << ", the constant mean pose " << mean_pose;
   EXPECT_LT(pa, 0.5 * pa0) << "trained " << pa << ", untrained " << pa0;
   const std::vector<double> loss = logged(out + "/s3", "loss");
   ASSERT_GE(loss.size(), 30u);
