@@ -305,8 +305,9 @@ SweepPlan plan_sweep(const SweepSpec& spec) {
         if (k == 3) {
           Stage3Options o3;
           bind(t, o3);
-          // Stage 3 evaluates its test split itself (the feed-forward model, its test-time steps and the baselines);
-          // a run on that same data takes its metrics instead of inferring again. no_unified has no other way.
+          // Stage 3 evaluates its eval_split itself (the feed-forward model, its test-time steps and the baselines); a
+          // run scored on the whole of that split of the same data takes its metrics instead of inferring again.
+          // no_unified has no other way.
           const bool whole_split = (o3.eval_split == "test" && o3.data.max_test_scenes == 0) ||
                                    (o3.eval_split == "val" && o3.data.max_val_scenes == 0);
           run.stage3_metrics = o3.ablation == Stage3Ablation::kNoUnified || (v.eval_overrides.empty() && whole_split);
