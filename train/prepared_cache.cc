@@ -30,7 +30,7 @@ static_assert(std::endian::native == std::endian::little, "the prepared-scene la
 namespace {
 
 constexpr char kMagic[8] = {'M', 'V', 'H', 'R', 'P', 'R', 'E', 'P'};
-constexpr std::uint32_t kLayoutVersion = 2;  // raise with any change to the layout or the checksum
+constexpr std::uint32_t kLayoutVersion = 3;  // raise with any change to the layout, the checksum or what is kept
 
 // 64-bit hash of bytes: FNV-1a's prime on 8-byte words in four interleaved lanes (no chain of dependent multiplies
 // across the whole buffer, so it runs at several GB/s), the lanes and the tail bytes folded at the end.
@@ -321,12 +321,13 @@ PreparedSummary summary_from_json(const nlohmann::json& j) {
   return s;
 }
 
-// A whole file read into memory with read(2); empty when the file does not exist. (An entry is read once, front to
-// back: on the machines measured, read(2) into a buffer took a fifth of the time of mapping the file, whose page
-// faults or MAP_POPULATE cost more than the copy; docs/experiments.md.)
+// A file's bytes read with read(2) (its first `limit` bytes, or all of it); nothing when it does not exist. (An entry
+// is read once, front to back: on the machines measured, read(2) into a buffer took a fifth of the time of mapping
+// the file, whose page faults or MAP_POPULATE cost more than the copy; docs/experiments.md.) The buffer is not
+// zeroed first: the read fills it.
 class FileBytes {
  public:
-  explicit FileBytes(const std::string& path) {
+  explicit FileBytes(const std::string& path, std::uint64_t limit = ~std::uint64_t(0)) {
     const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
     if (fd < 0) {
       if (errno == ENOENT) return;
@@ -337,10 +338,12 @@ class FileBytes {
       ::close(fd);
       throw std::runtime_error(path + ": not a regular file");
     }
-    bytes_.resize(std::size_t(st.st_size));
+    file_size_ = std::uint64_t(st.st_size);
+    size_ = std::size_t(std::min(file_size_, limit));
+    bytes_.reset(new char[std::max<std::size_t>(size_, 1)]);
     std::size_t got = 0;
-    while (got < bytes_.size()) {
-      const ssize_t r = ::read(fd, bytes_.data() + got, bytes_.size() - got);
+    while (got < size_) {
+      const ssize_t r = ::read(fd, bytes_.get() + got, size_ - got);
       if (r < 0 && errno == EINTR) continue;
       if (r <= 0) {
         const int err = errno;
@@ -354,20 +357,30 @@ class FileBytes {
     exists_ = true;
   }
   bool exists() const { return exists_; }
-  std::span<const char> bytes() const { return {bytes_.data(), bytes_.size()}; }
+  std::uint64_t file_size() const { return file_size_; }
+  std::span<const char> bytes() const { return {bytes_.get(), size_}; }
 
  private:
-  std::string bytes_;
+  std::unique_ptr<char[]> bytes_;
+  std::size_t size_ = 0;
+  std::uint64_t file_size_ = 0;
   bool exists_ = false;
 };
 
 struct Entry {
   PreparedSummary summary;
-  std::span<const char> payload;
+  std::span<const char> payload;  // empty when only the header was read
 };
 
-// The header of an entry, checked against the key; the payload's checksum too when `check_payload`.
-Entry parse_entry(std::span<const char> b, const std::string& key, const std::string& source, bool check_payload) {
+// Every header is smaller than this (a key, a scene name and a few numbers): the summary reads no more.
+constexpr std::uint64_t kHeaderBytes = 64 << 10;
+
+enum class Read { kSummary, kPayload, kCheckedPayload };
+
+// An entry's header, checked against the key and the file's size; `b` is the file (or, for kSummary, at least its
+// header). kSummary parses the summary, kPayload returns the payload unchecked, kCheckedPayload checks its checksum.
+Entry parse_entry(std::span<const char> b, std::uint64_t file_size, const std::string& key, const std::string& source,
+                  Read what) {
   In in(b, source);
   for (char c : kMagic)
     if (in.pod<char>() != c) in.fail("not a prepared scene");
@@ -376,15 +389,20 @@ Entry parse_entry(std::span<const char> b, const std::string& key, const std::st
     in.fail("layout version " + std::to_string(version) + ", this build reads " + std::to_string(kLayoutVersion));
   if (in.str() != key) in.fail("written for another key");
   Entry e;
-  try {
-    e.summary = summary_from_json(nlohmann::json::parse(in.str()));
-  } catch (const std::exception& ex) {
-    in.fail(std::string("summary: ") + ex.what());
-  }
+  const std::string summary = in.str();
+  if (what == Read::kSummary) try {
+      e.summary = summary_from_json(nlohmann::json::parse(summary));
+    } catch (const std::exception& ex) {
+      in.fail(std::string("summary: ") + ex.what());
+    }
   const auto size = in.pod<std::uint64_t>(), checksum = in.pod<std::uint64_t>();
-  if (in.left() != size) in.fail("truncated (" + std::to_string(in.left()) + " of " + std::to_string(size) + " bytes)");
-  e.payload = b.subspan(b.size() - in.left());
-  if (check_payload && hash_bytes(e.payload.data(), e.payload.size()) != checksum) in.fail("checksum mismatch");
+  const std::uint64_t header = b.size() - in.left();
+  if (file_size - header != size)
+    in.fail("truncated (" + std::to_string(file_size - header) + " of " + std::to_string(size) + " bytes)");
+  if (what == Read::kSummary) return e;
+  e.payload = b.subspan(header);
+  if (what == Read::kCheckedPayload && hash_bytes(e.payload.data(), e.payload.size()) != checksum)
+    in.fail("checksum mismatch");
   return e;
 }
 
@@ -513,10 +531,10 @@ std::string PreparedCache::path(const std::string& scene) const { return dir_ + 
 
 std::optional<PreparedSummary> PreparedCache::summary(const std::string& scene) const {
   const std::string p = path(scene);
-  const FileBytes m(p);
+  const FileBytes m(p, kHeaderBytes);
   if (!m.exists()) return std::nullopt;
   try {
-    return parse_entry(m.bytes(), key_, p, false).summary;
+    return parse_entry(m.bytes(), m.file_size(), key_, p, Read::kSummary).summary;
   } catch (const std::runtime_error& e) {
     discard(p, e.what());
     return std::nullopt;
@@ -528,7 +546,7 @@ std::optional<Stage3Scene> PreparedCache::load(const std::string& scene, bool ve
   const FileBytes m(p);
   if (!m.exists()) return std::nullopt;
   try {
-    const Entry e = parse_entry(m.bytes(), key_, p, verify);
+    const Entry e = parse_entry(m.bytes(), m.file_size(), key_, p, verify ? Read::kCheckedPayload : Read::kPayload);
     return deserialize_scene(e.payload, p);
   } catch (const std::runtime_error& e) {
     discard(p, e.what());
@@ -571,8 +589,11 @@ std::string prepared_cache_key(const Stage3Options& o, const std::vector<std::st
   cfg.remove("train");
   YAML::Emitter e;
   e << cfg;
-  const std::string opts = std::string(e.c_str()) + "\nloss.targets_frame=" + targets + "\ntrain.seed=" + seed +
-                           "\nthreads=" + std::to_string(omp_get_max_threads());
+  // Of the loss, what the prepared scene holds depends on: the targets' frame, and whether the silhouette term
+  // (the only reader of the ground-truth instance maps) is on.
+  const std::string silhouette = o.loss.lambda_seg > 0 ? "on" : "off";
+  const std::string opts = std::string(e.c_str()) + "\nloss.targets_frame=" + targets +
+                           "\nloss.silhouette=" + silhouette + "\ntrain.seed=" + seed;
   h = hash_bytes(opts.data(), opts.size(), h);
   for (const std::string& n : names) {
     const fs::path dir = fs::path(o.data.dir) / n;

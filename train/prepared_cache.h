@@ -68,9 +68,10 @@ class PreparedCache {
 };
 
 // The cache key: a hash of the layout version, the bytes of the stage-2 checkpoint (init_from), the options that
-// shape the preparation (the resolved config without the sections only the loop and the evaluation read), the
-// thread count, and the training scenes: every file's name and size, the contents of its JSON files and the first
-// and last 4 KiB of the others. Timestamps play no part.
+// shape the preparation (the resolved config without the sections only the loop and the evaluation read; of the
+// loss, the targets' frame and whether the silhouette term is on), and the training scenes: every file's name and
+// size, the contents of its JSON files and the first and last 4 KiB of the others. Timestamps play no part, nor
+// does the thread count (a prepared scene is the same for any).
 std::string prepared_cache_key(const Stage3Options& o, const std::vector<std::string>& names);
 
 // The training scenes in the loop's order, read from the cache by a worker thread ahead of the loop. At most

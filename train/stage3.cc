@@ -110,9 +110,18 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
                    << r.new_in_model.size() << " new";
     check_checkpoint_parts(o.model, 2, r.new_in_model, o.init_from);
   };
+  // Preparation runs in parallel across the scenes of a chunk, one scene per thread with its own tape (the frozen
+  // networks are only read; their gradient buffers are allocated first so that no thread does). Inside the parallel
+  // region every kernel runs on its thread alone (ad::parallel_for, and Eigen's products, stay serial there), so a
+  // prepared scene does not depend on the thread count or on which thread made it.
   constexpr std::size_t kChunk = 64;
+  std::vector<PreparedSummary> held;  // the summaries of the scenes held in memory, in their order
   std::optional<Progress> prep;
-  if (!missing.empty()) prep.emplace("stage3 preparing", std::int64_t(missing.size()));
+  if (!missing.empty())
+    prep.emplace(o.ablation != Stage3Ablation::kNoUnified ? "stage3 preparing" : "stage3 preparing bundles",
+                 std::int64_t(missing.size()));
+  std::vector<ad::Tapef> tapes(std::size_t(std::max(1, omp_get_max_threads())));
+  std::size_t done = 0;
   for (std::size_t b = 0; b < missing.size(); b += kChunk) {
     std::vector<std::string> chunk;
     for (std::size_t i = b; i < std::min(b + kChunk, missing.size()); ++i) chunk.push_back(train_names[missing[i]]);
@@ -123,34 +132,55 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
                   [&](const std::string& dir) { return make_stage2_scene(o.model, o.data, dir, nullptr); })
             : load_view_scenes(o, chunk);
     const Index F = raw[0].s1.f.cols(), G = raw[0].samples.g.cols();
-    if (!model) make_model(F, G);
-    for (std::size_t i = 0; i < raw.size(); ++i) {
-      Stage3Scene s = make_training_scene(o, std::move(raw[i]), model->base, tape);
-      raw[i] = Stage2Scene();
-      if (!o.experimental
-               .camera_corrections) {  // only the photometric term reads the images and the Gaussians: free them
-        for (ViewData& v : s.views)
-          v.image = v.mask = v.valid = Tensorf(), v.depth = {}, v.geo = v.pose = v.app = v.orient = {};
-        s.means = s.log_scales = s.quats = s.opacity_logits = s.sh = Tensorf();
-      }
-      s.inst.view_maps = {};  // the predicted instance maps are written for evaluated scenes only
-      if (cached) {
-        const std::size_t k = missing[b + i];
-        PreparedSummary sm = summarise(s, o.model.sampling.tau_h);
-        sm.token_features = int(F), sm.sample_features = int(G);
-        cache->store(train_names[k], s, sm);
-        summaries[k] = std::move(sm);
-      } else {
-        scenes.push_back(std::move(s));
-      }
-      if (o.ablation != Stage3Ablation::kNoUnified) prep->update(std::int64_t(b + i + 1));
+    if (!model) {
+      make_model(F, G);
+      for (ad::Parameter<float>* q : model->base.store.all())
+        if (q->grad.shape() != q->value.shape()) q->grad = Tensorf(q->value.shape());
     }
+    std::vector<Stage3Scene> made(raw.size());
+    std::vector<PreparedSummary> sums(raw.size());
+    std::vector<std::exception_ptr> errors(raw.size());
+#pragma omp parallel for schedule(dynamic, 1)
+    for (std::size_t i = 0; i < raw.size(); ++i) {
+      try {
+        ad::Tapef& t = tapes[std::size_t(omp_get_thread_num())];
+        Stage3Scene s = make_training_scene(o, std::move(raw[i]), model->base, t);
+        raw[i] = Stage2Scene();
+        if (!o.experimental.camera_corrections) {  // only the photometric term reads the images and the Gaussians
+          for (ViewData& v : s.views)
+            v.image = v.mask = v.valid = Tensorf(), v.depth = {}, v.geo = v.pose = v.app = v.orient = {};
+          s.means = s.log_scales = s.quats = s.opacity_logits = s.sh = Tensorf();
+        }
+        s.inst.view_maps = {};       // the predicted instance maps are written for evaluated scenes only
+        if (o.loss.lambda_seg <= 0)  // only the silhouette term reads the ground-truth instance maps
+          for (ViewData& v : s.views) v.instances = {};
+        sums[i] = summarise(s, o.model.sampling.tau_h);
+        sums[i].token_features = int(F), sums[i].sample_features = int(G);
+        keep_labelled_tokens(s);
+        if (cached) cache->store(train_names[missing[b + i]], s, sums[i]);
+        if (!cached) made[i] = std::move(s);
+      } catch (...) {
+        errors[i] = std::current_exception();
+      }
+      if (o.ablation != Stage3Ablation::kNoUnified) {
+#pragma omp critical(mvhr_stage3_progress)
+        prep->update(std::int64_t(++done));
+      }
+    }
+    for (const std::exception_ptr& e : errors)  // the first failing scene in the order given
+      if (e) std::rethrow_exception(e);
+    for (std::size_t i = 0; i < raw.size(); ++i)
+      if (cached) {
+        summaries[missing[b + i]] = std::move(sums[i]);
+      } else {
+        scenes.push_back(std::move(made[i]));
+        held.push_back(std::move(sums[i]));
+      }
+    if (o.ablation == Stage3Ablation::kNoUnified) prep->update(std::int64_t(b + chunk.size()));
   }
   if (prep) prep->finish();
-  if (!cached) {
-    summaries.resize(scenes.size());
-    for (std::size_t k = 0; k < scenes.size(); ++k) summaries[k] = summarise(scenes[k], o.model.sampling.tau_h);
-  }
+  tapes.clear();
+  if (!cached) summaries = std::move(held);
   if (!model) make_model(summaries[0].token_features, summaries[0].sample_features);
   Stage3Model& m = *model;
   {  // how many tokens a person is pooled over: the 3D labels (training) vs the human tokens (h > τ_h)

@@ -181,6 +181,43 @@ Stage3Scene make_training_scene(const Stage3Options& o, Stage2Scene&& c, const S
   return s;
 }
 
+void keep_labelled_tokens(Stage3Scene& s) {
+  const Index T = Index(s.labels3d.size());
+  auto rows_of = [&](const Tensorf& t, const char* what) {
+    if (t.numel() > 0 && (t.shape().rank() != 2 || t.shape()[0] != T))
+      throw std::logic_error("keep_labelled_tokens: " + s.name + ": " + what + " does not have one row per token");
+  };
+  rows_of(s.ft, "ft"), rows_of(s.p, "p"), rows_of(s.h, "h"), rows_of(s.orient, "orient");
+  if (!s.inst.labels.empty() && Index(s.inst.labels.size()) != T)
+    throw std::logic_error("keep_labelled_tokens: " + s.name + ": the clusters do not have one label per token");
+  std::vector<std::int32_t> keep, renumber(std::size_t(T), -1);
+  for (Index t = 0; t < T; ++t)
+    if (s.labels3d[std::size_t(t)] > 0) renumber[std::size_t(t)] = std::int32_t(keep.size()), keep.push_back(t);
+  auto gather = [&](Tensorf& t) {
+    if (t.numel() == 0) return;
+    const Index C = t.shape()[1];
+    Tensorf out(ad::Shape{Index(keep.size()), C});
+    for (std::size_t k = 0; k < keep.size(); ++k) std::copy_n(t.data() + keep[k] * C, C, out.data() + Index(k) * C);
+    t = std::move(out);
+  };
+  gather(s.ft), gather(s.p), gather(s.h), gather(s.orient);
+  auto pick = [&](std::vector<std::int32_t>& v) {
+    if (v.empty()) return;
+    std::vector<std::int32_t> out;
+    out.reserve(keep.size());
+    for (std::int32_t t : keep) out.push_back(v[std::size_t(t)]);
+    v = std::move(out);
+  };
+  pick(s.labels3d), pick(s.inst.labels);
+  std::vector<fusion::CentreSample> centres;
+  for (fusion::CentreSample c : s.centres) {
+    if (c.token < 0 || c.token >= T)
+      throw std::logic_error("keep_labelled_tokens: " + s.name + ": a centre sample outside the tokens");
+    if ((c.token = renumber[std::size_t(c.token)]) >= 0) centres.push_back(c);
+  }
+  s.centres = std::move(centres);
+}
+
 // The ablation without the unified 3D feature space: each view of each bundle as a scene of its own (its own
 // lifted tokens, sampling and 3D labels from that view only).
 std::vector<Stage2Scene> load_view_scenes(const Stage3Options& o, const std::vector<std::string>& names) {

@@ -72,6 +72,12 @@ void attach_ground_truth(Stage3Scene& s, const std::vector<scene::GtPerson>& per
 
 Stage3Scene make_training_scene(const Stage3Options& o, Stage2Scene&& c, const Stage2Model& m, ad::Tapef& tape);
 
+// A training scene reduced to what the loop reads: the tokens with a 3D label (ft, p, h, orient rows and labels3d,
+// in their order; the clusters ℓ likewise), the centre samples at those tokens (renumbered). The losses read no
+// other token, and they see the same rows in the same order, so a step on the reduced scene is bit-identical to one
+// on the whole (tests/train). The Gaussians, the views and the ground truth are kept as they are.
+void keep_labelled_tokens(Stage3Scene& s);
+
 // The ablation without the unified 3D feature space: each view of each bundle as a scene of its own (its own
 // lifted tokens, sampling and 3D labels from that view only).
 std::vector<Stage2Scene> load_view_scenes(const Stage3Options& o, const std::vector<std::string>& names);

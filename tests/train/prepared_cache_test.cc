@@ -1,15 +1,20 @@
 // The prepared-scene cache of stage 3: every field through the layout and back, corrupt entries detected and
 // removed, the key's sensitivity (what shapes the preparation changes it, the loop's options do not), the streamed
-// reader's order and memory bound, and stage 3 trained from the cache ending with the same parameters as the
-// in-memory path, a second run reading every scene from the cache.
+// reader's order and memory bound, stage 3 trained from the cache ending with the same parameters as the in-memory
+// path (a second run reading every scene from the cache), a step on the labelled tokens alone equal to one on the
+// whole scene, and preparation independent of the thread count.
 #include "train/prepared_cache.h"
 
+#include <omp.h>
 #include <sys/stat.h>
 
 #include <fstream>
 #include <random>
 
 #include "tests/train/stage3_fixture.h"
+#include "train/model_spec.h"
+#include "train/stage3_loss.h"
+#include "train/stage3_model.h"
 
 namespace mvhr::train {
 namespace {
@@ -194,6 +199,20 @@ TEST(PreparedCache, TheKeyFollowsWhatShapesThePreparation) {
   loop_only.train.lr = 5e-4, loop_only.train.steps = 99, loop_only.test_time.person_fit.enabled = false;
   loop_only.name = "other", loop_only.prepared.read_ahead = 2, loop_only.loss.lambda_j3d = 7;
   EXPECT_EQ(prepared_cache_key(loop_only, names), k0);
+  {  // preparation does not depend on the thread count (PreparationDoesNotDependOnTheThreadCount): neither does the key
+    const int saved = omp_get_max_threads();
+    omp_set_num_threads(saved == 1 ? 2 : 1);
+    EXPECT_EQ(prepared_cache_key(o, names), k0);
+    omp_set_num_threads(saved);
+  }
+  {  // the ground-truth instance maps are kept for the silhouette term only: on or off, not its weight
+    Stage3Options on = o, off = o;
+    on.loss.lambda_seg = 0.1, off.loss.lambda_seg = 0;
+    const std::string k_on = prepared_cache_key(on, names);
+    EXPECT_NE(prepared_cache_key(off, names), k_on);
+    on.loss.lambda_seg = 0.3;
+    EXPECT_EQ(prepared_cache_key(on, names), k_on);
+  }
   Stage3Options shaping = o;
   shaping.cluster.similarity = 0.7;
   EXPECT_NE(prepared_cache_key(shaping, names), k0);
@@ -277,6 +296,92 @@ TEST(PreparedCache, TrainingFromTheCacheEqualsTrainingInMemory) {
       const ad::Tensorf ta = a.get<float>(name), tc = c.get<float>(name);
       for (Index i = 0; i < ta.numel(); ++i) ASSERT_EQ(ta[i], tc[i]) << name << " " << i;
     }
+  fs::remove_all(out);
+}
+
+// A step on a scene reduced to its labelled tokens (keep_labelled_tokens) equals one on the whole scene, value for
+// value: every loss term and every gradient. The options read each per-token field (root and pelvis from the maps:
+// orientations and centre samples) and every term that needs persons.
+TEST(PreparedCache, TheLabelledTokensAloneGiveTheSameStep) {
+  const Fixture& f = fixture();
+  Stage3Options o = tiny_options(tmp("labelled"), "l");
+  o.model = stage_model_spec(o.model, 3, o.init_from);
+  o.model.smpl_head.root = smpl::RootSource::kMapsUpright;
+  o.model.smpl_head.pelvis = smpl::PelvisSource::kMaps;
+  o.loss.lambda_seg = 0.1, o.loss.lambda_j2d = 0.1;
+  const smpl::SmplModelData body_data = smpl::load_smpl_model(o.data.body_model_path());
+  const smpl::BodyModel<float> body(body_data);
+  const std::vector<std::string> names = read_split(f.data, "train", 0);
+  ASSERT_FALSE(names.empty());
+  int reduced_scenes = 0, stepped = 0;
+  for (const std::string& n : names) {
+    Stage2Scene c = make_stage2_scene(o.model, o.data, f.data + "/" + n, nullptr);
+    Stage3Model m(o, c.s1.f.cols(), c.samples.g.cols());
+    ad::init_from(ad::Checkpoint::load(o.init_from), m.base.store);
+    ad::Tapef tape;
+    const Stage3Scene whole = make_training_scene(o, std::move(c), m.base, tape);
+    Stage3Scene part = whole;
+    keep_labelled_tokens(part);
+    const Index T = whole.ft.shape()[0], kept = part.ft.shape()[0];
+    ASSERT_EQ(Index(part.labels3d.size()), kept);
+    ASSERT_EQ(part.orient.shape()[0], kept);
+    for (std::int32_t l : part.labels3d) ASSERT_GT(l, 0);
+    for (const fusion::CentreSample& cs : part.centres) ASSERT_LT(cs.token, kept);
+    if (kept < T) ++reduced_scenes;
+    auto step = [&](const Stage3Scene& s) {
+      m.base.store.zero_grad();
+      tape.reset();
+      StepLosses L = stage3_loss(tape, m, body, s, o, ad::Varf());
+      if (L.total.valid()) tape.backward(L.total);
+      std::vector<float> grads;
+      for (ad::Parameter<float>* q : m.base.store.all())
+        if (q->grad.shape() == q->value.shape())
+          grads.insert(grads.end(), q->grad.data(), q->grad.data() + q->grad.numel());
+      return std::make_pair(L.values, grads);
+    };
+    const auto [lw, gw] = step(whole);
+    const auto [lp, gp] = step(part);
+    ASSERT_EQ(lw.size(), lp.size()) << n;
+    if (lw.empty()) continue;  // nobody labelled in this scene: no term
+    ++stepped;
+    EXPECT_GE(lw.size(), 4u) << n;
+    for (const auto& [k, v] : lw) EXPECT_EQ(lp.at(k), v) << n << " " << k;
+    ASSERT_EQ(gw.size(), gp.size());
+    double norm = 0;
+    for (std::size_t i = 0; i < gw.size(); ++i) {
+      ASSERT_EQ(gw[i], gp[i]) << n << " gradient " << i;
+      norm += double(gw[i]) * gw[i];
+    }
+    EXPECT_GT(norm, 0) << n;
+  }
+  EXPECT_GT(stepped, 0) << "no scene had a labelled person";
+  EXPECT_GT(reduced_scenes, 0) << "no scene had unlabelled tokens: the test would not see a wrong reduction";
+}
+
+// Preparation gives the same bytes with one thread and with two (one scene per thread, each kernel serial in it).
+TEST(PreparedCache, PreparationDoesNotDependOnTheThreadCount) {
+  const std::string out = tmp("cache_threads");
+  fs::remove_all(out);
+  std::map<std::string, std::string> first;
+  for (int threads : {1, 2}) {
+    Stage3Options o = tiny_options(out, "t" + std::to_string(threads));
+    o.train.threads = threads;
+    o.train.steps = 1;
+    o.prepared.dir = out + "/prepared" + std::to_string(threads);
+    run_stage3(o, to_yaml(o), false);
+    int entries = 0;
+    for (const auto& d : fs::recursive_directory_iterator(o.prepared.dir)) {
+      if (d.path().extension() != ".scene") continue;
+      ++entries;
+      const std::string bytes = read_file(d.path().string()), name = d.path().filename().string();
+      if (threads == 1)
+        first[name] = bytes;
+      else
+        EXPECT_TRUE(first.at(name) == bytes) << name << " differs between 1 and 2 threads";
+    }
+    EXPECT_EQ(entries, 3);
+  }
+  omp_set_num_threads(2);
   fs::remove_all(out);
 }
 
