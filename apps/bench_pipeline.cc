@@ -15,6 +15,7 @@
 #include "train/config.h"
 #include "train/stage3.h"
 #include "util/atomic_file.h"
+#include "util/json_file.h"
 #include "util/memory.h"
 
 namespace mvhr::cli {
@@ -59,8 +60,12 @@ int bench_pipeline(std::span<const std::string> args) {
       .option("reps", "N", "timed repetitions", "3")
       .option("warmup", "N", "untimed repetitions first", "1")
       .option("threads", "N", "OpenMP threads", "2")
+      .option("synth", "FILE",
+              "synth config of the generated scene (default: the synth.json of --config's dataset when it has one, "
+              "so that the maps have the channels the model was trained on; else the defaults)")
       .option("scenes-dir", "DIR", "where the generated scenes go (kept; default: a temporary folder, removed)")
-      .option("out", "FILE", "also write the JSON here");
+      .option("out", "FILE", "also write the JSON here")
+      .overrides("override a key of --config (dotted path), e.g. data.registration.enabled=false");
   const ParsedArgs a = p.parse(args);
   if (a.help_requested()) return print_help(p);
   const std::vector<int> views = parse_views(a.get("views"));
@@ -77,7 +82,10 @@ int bench_pipeline(std::span<const std::string> args) {
   train::Stage3Options o;
   if (a.has("config")) {
     ConfigTree tree = load_config_file(a.get("config"));
+    apply_overrides(tree, a.overrides());
     bind(tree, o);
+  } else if (!a.overrides().empty()) {
+    throw UsageError("key=value overrides change --config: give one");
   }
   o.test_time.refine.enabled = false;
   o.train.threads = int(threads);
@@ -88,14 +96,24 @@ int bench_pipeline(std::span<const std::string> args) {
   // One generated scene with the most cameras (evenly spaced on a ring); each view count takes an evenly spread
   // subset of them, so every count sees the same people and occluders.
   const int vmax = *std::max_element(views.begin(), views.end());
-  scene::SynthOptions so;
+  scene::SynthConfigFile synth;
+  if (auto path = a.get_optional("synth")) {
+    bind(load_config_file(*path), synth);
+  } else if (a.has("config") && std::filesystem::exists(o.data.dir + "/synth.json")) {
+    const std::string meta_path = o.data.dir + "/synth.json";
+    const nlohmann::json meta = read_json_file(meta_path);
+    if (!meta.is_object() || !meta.contains("config") || !meta["config"].is_string())
+      throw std::runtime_error(meta_path + ": \"config\": expected the generator's YAML config as a string");
+    bind(parse_config_string(meta["config"].get<std::string>(), meta_path), synth);
+  }
+  scene::SynthOptions so = synth.synth;
   so.scenes = 1;
   so.min_views = so.max_views = vmax;
   so.min_persons = so.max_persons = 2;
   so.width = so.height = int(size);
   so.split = {1, 0, 0};
   so.threads = int(threads);
-  const std::string dir = root + "/views_" + std::to_string(vmax);
+  const std::string dir = root + "/views_" + std::to_string(vmax) + "_" + config_hash(so);
   if (!std::filesystem::exists(dir + "/splits.json")) {
     std::filesystem::create_directories(dir);
     smpl::write_smpl_model(dir + "/test_body.npz", body, false);
@@ -124,7 +142,7 @@ int bench_pipeline(std::span<const std::string> args) {
     all_views.shrink_to_fit();
     reset_peak_rss();
     std::map<std::string, std::vector<double>> stages;
-    std::vector<double> totals;
+    std::vector<double> totals, feedforward;
     int persons = 0;
     long long tokens = 0, human_tokens = 0;
     for (long long r = 0; r < warmup + reps; ++r) {
@@ -134,6 +152,7 @@ int bench_pipeline(std::span<const std::string> args) {
       tokens = out.timing["tokens"].get<long long>();
       human_tokens = out.timing["human_tokens"].get<long long>();
       totals.push_back(out.timing["total_s"].get<double>());
+      feedforward.push_back(totals.back() - out.timing["stages_s"]["refinement"].get<double>());
       for (const auto& [k, v] : out.timing["stages_s"].items()) stages[k].push_back(v.get<double>());
     }
     nlohmann::json st = nlohmann::json::object();
@@ -145,6 +164,7 @@ int bench_pipeline(std::span<const std::string> args) {
                        {"cameras", used},
                        {"stages_s", st},
                        {"total_s", t},
+                       {"feedforward_s", median(feedforward)},
                        {"persons", persons},
                        {"tokens", tokens},
                        {"human_tokens", human_tokens},

@@ -27,6 +27,7 @@ cluster:
 instance_maps:
   source: masks         # each view's 2D instance-mask regions take the cluster rendered over them
   depth_tolerance: 0.1
+  render_scale: 0.25    # the clusters' weights rendered at a quarter of the image size: scores as 1 on val, 1/16 of the pixels
 train:
   steps: 1500
   lr: 2.0e-3

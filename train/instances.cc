@@ -156,10 +156,11 @@ static MaskDepths mask_depths(const fusion::GaussianParams<float>& g, const std:
 
 // Renders the one-hot of the token labels (0 = none) with the colour pass's weights; per pixel the arg-max where the
 // rendered human mask exceeds the threshold t (source "rendered"), or labels the regions of the view's 2D instance
-// mask (source "masks", label_mask_regions). The mask at a pixel is Σ w_i h_i with Σ w_i ≤ 1, so it cannot pass t
-// in a tile whose Gaussians all have h ≤ t: with `prune`, only tiles some Gaussian with h > t − 1e-4 touches are
-// rendered (the margin covers float rounding); the maps are the same. "masks" reads the labels' weight everywhere,
-// so it renders every tile.
+// mask (source "masks", label_mask_regions). With `prune` only the tiles that can matter are rendered, and the maps
+// are the same: "rendered": the mask at a pixel is Σ w_i h_i with Σ w_i ≤ 1, so it cannot pass t in a tile whose
+// Gaussians all have h ≤ t, and only tiles some Gaussian with h > t − 1e-4 touches are rendered (the margin covers
+// float rounding); "masks": a label's weight is exactly 0 in a tile no Gaussian with a label touches, so only the
+// tiles labelled Gaussians touch are rendered (every Gaussian composited there, occluders included).
 std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParams<float>& g,
                                                      const std::vector<std::int32_t>& labels,
                                                      const std::vector<ViewData>& views, const InstanceMapOptions& io,
@@ -182,9 +183,10 @@ std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParam
   std::vector<std::uint8_t> active;
   splat::RasterizeOptions ro;
   ro.sh_degree = 0;  // the colour is not read: the weights do not depend on it
-  if (prune && !from_masks) {
+  if (prune) {
     active.resize(std::size_t(T));
-    for (Index t = 0; t < T; ++t) active[std::size_t(t)] = g.human.value()[t] > threshold - 1e-4f;
+    for (Index t = 0; t < T; ++t)
+      active[std::size_t(t)] = from_masks ? labels[std::size_t(t)] > 0 : g.human.value()[t] > threshold - 1e-4f;
     ro.active = active;
   }
   std::vector<scene::InstanceMap> maps;
@@ -193,14 +195,45 @@ std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParam
   for (const ViewData& v : views) {
     local.reset();
     auto guard = local.no_grad();
+    const int H = v.camera.height, W = v.camera.width;
+    // Rendered at Wr × Hr (render_scale), read at image resolution through bilinear weights (pixel centres: the
+    // image's pixel j sits at (j + ½)·Wr/W − ½ in the render; at scale 1 that is pixel j itself).
+    const int Wr = std::max(1, int(std::lround(W * io.render_scale)));
+    const int Hr = std::max(1, int(std::lround(H * io.render_scale)));
+    const bool same = Wr == W && Hr == H;
     const Varf out = splat::rasterize<float>(
         {local.constant(g.means.value()), local.constant(g.log_scales.value()), local.constant(g.quats.value()),
          local.constant(g.opacity_logits.value()), local.constant(g.sh.value()), local.constant(onehot.ref())},
-        v.camera, Varf(), ro);
+        same ? v.camera : v.camera.resized(Wr, Hr), Varf(), ro);
     const Index C = out.shape()[2];
-    const int H = v.camera.height, W = v.camera.width;
-    // Pixel (i, j): out[(i·W + j)·C + 3] is the human mask, + 3 + k label k's rendered weight.
-    auto at = [&](int i, int j, int k) { return out.value()[(Index(i) * W + j) * C + 3 + k]; };
+    struct Tap {
+      int a, b;
+      float t;  // (1 − t)·[a] + t·[b]
+    };
+    auto taps = [](int n, int nr) {
+      std::vector<Tap> r(static_cast<std::size_t>(n));
+      for (int j = 0; j < n; ++j) {
+        if (n == nr) {
+          r[std::size_t(j)] = {j, j, 0.f};
+          continue;
+        }
+        const double x = std::clamp((j + 0.5) * nr / n - 0.5, 0.0, double(nr - 1));
+        const int a = std::min(int(x), nr - 1);
+        r[std::size_t(j)] = {a, std::min(a + 1, nr - 1), float(x - a)};
+      }
+      return r;
+    };
+    const std::vector<Tap> tx = taps(W, Wr), ty = taps(H, Hr);
+    const float* o = out.value().data();
+    // Pixel (i, j) of the image: channel 3 of the render is the human mask, 3 + k label k's rendered weight.
+    auto at = [&](int i, int j, int k) {
+      auto px = [&](int y, int x) { return o[(Index(y) * Wr + x) * C + 3 + k]; };
+      if (same) return px(i, j);
+      const Tap& X = tx[std::size_t(j)];
+      const Tap& Y = ty[std::size_t(i)];
+      return (1 - Y.t) * ((1 - X.t) * px(Y.a, X.a) + X.t * px(Y.a, X.b)) +
+             Y.t * ((1 - X.t) * px(Y.b, X.a) + X.t * px(Y.b, X.b));
+    };
     scene::InstanceMap map = scene::InstanceMap::Zero(H, W);
     if (from_masks) {
       if (v.instances.rows() != H || v.instances.cols() != W)

@@ -25,6 +25,7 @@ struct InstanceMapOptions {
   double threshold = 0.5;        // rendered: a person where the rendered human mask exceeds this
   double min_iou = 0.0;          // masks: least soft IoU of a cluster's rendered weight with a region (and > 0)
   double depth_tolerance = 0.1;  // masks: the overlap × exp(−½ (Δz / (tol·z))²), region vs cluster depth; 0 = off
+  double render_scale = 0.25;    // the labels' weights rendered at this fraction of the image size, then upsampled
   template <class V>
   void visit(V& v) {
     v("source", source,
@@ -41,6 +42,12 @@ struct InstanceMapOptions {
       "masks: relative depth tolerance between a region (median backbone depth over it) and a cluster (median camera "
       "depth of its tokens); the overlap is multiplied by exp(-(dz / (tol z))^2 / 2); 0 = off",
       NonNegative{});
+    v("render_scale", render_scale,
+      "the clusters' weights are rendered at this fraction of each image's width and height and upsampled "
+      "(bilinear) to it: the rendering's cost falls with its square. masks takes its pixel boundaries from the 2D "
+      "masks, only the overlaps from the render (on the val split 0.25 scores as 1); rendered takes its boundaries "
+      "from the upsampled render (there 0.25 cost about 1 mm of CA and 1.4 points of id coverage against 1)",
+      InRange{0.0625, 1});
   }
 };
 

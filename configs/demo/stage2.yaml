@@ -16,6 +16,7 @@ cluster:                # as configs/stage2.yaml
 instance_maps:
   source: masks
   depth_tolerance: 0.1
+  render_scale: 0.25    # the clusters' weights rendered at a quarter of the image size: scores as 1 on val, 1/16 of the pixels
 train:
   steps: 800
   lr: 2.0e-3

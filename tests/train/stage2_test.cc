@@ -32,7 +32,9 @@ fusion::GaussianParams<float> constant_gaussians(ad::Tapef& tape, const ad::Tens
   return g;
 }
 
-// Pruned instance maps (only tiles some Gaussian with h > 0.5 touches) equal the maps of the full render.
+// Pruned instance maps equal the maps of the full render: source "rendered" (only tiles some Gaussian with h > 0.5
+// touches) and "masks" (only tiles some labelled Gaussian touches; the regions' soft IoUs read every label's weight
+// over the whole image, so a weight lost outside the rendered tiles would change them).
 TEST(InstanceMaps, PruningTilesKeepsTheMaps) {
   std::mt19937_64 rng(3);
   std::uniform_real_distribution<float> U(0, 1);
@@ -77,6 +79,31 @@ TEST(InstanceMaps, PruningTilesKeepsTheMaps) {
   for (std::size_t v = 0; v < full.size(); ++v) {
     EXPECT_GT((full[v].array() > 0).count(), 0) << "some person pixels in view " << v;
     EXPECT_TRUE(full[v] == pruned[v]) << "view " << v;
+  }
+  // The 2D masks: the rendered persons' pixels, one of them widened by a band at its left so that the region
+  // reaches tiles no labelled Gaussian touches, and a region in the background far from both.
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    scene::InstanceMap m = full[v];
+    const int W = views[v].camera.width;
+    for (int i = 0; i < m.rows(); ++i)
+      for (int j = 0; j < m.cols(); ++j)
+        if (full[v](i, j) == 1)
+          for (int d = 1; d <= 24 && j - d >= 0; ++d)
+            if (m(i, j - d) == 0) m(i, j - d) = 1;
+    for (int i = 0; i < 8; ++i)
+      for (int j = W - 8; j < W; ++j) m(i, j) = 3;
+    views[v].instances = m;
+  }
+  InstanceMapOptions masks;
+  masks.source = "masks";
+  for (double tolerance : {0.0, 0.1}) {
+    masks.depth_tolerance = tolerance;
+    const std::vector<scene::InstanceMap> a = render_instance_maps(g, labels, views, masks, false);
+    const std::vector<scene::InstanceMap> b = render_instance_maps(g, labels, views, masks, true);
+    for (std::size_t v = 0; v < a.size(); ++v) {
+      EXPECT_GT((a[v].array() > 0).count(), 0) << "some labelled region in view " << v;
+      EXPECT_TRUE(a[v] == b[v]) << "masks, view " << v << ", depth tolerance " << tolerance;
+    }
   }
 }
 
