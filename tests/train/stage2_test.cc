@@ -11,6 +11,7 @@
 #include <random>
 #include <sstream>
 
+#include "splat/rasterize.h"
 #include "tests/train/stage3_fixture.h"
 #include "train/stage2_model.h"
 
@@ -96,13 +97,71 @@ TEST(InstanceMaps, PruningTilesKeepsTheMaps) {
   }
   InstanceMapOptions masks;
   masks.source = "masks";
-  for (double tolerance : {0.0, 0.1}) {
-    masks.depth_tolerance = tolerance;
-    const std::vector<scene::InstanceMap> a = render_instance_maps(g, labels, views, masks, false);
-    const std::vector<scene::InstanceMap> b = render_instance_maps(g, labels, views, masks, true);
-    for (std::size_t v = 0; v < a.size(); ++v) {
-      EXPECT_GT((a[v].array() > 0).count(), 0) << "some labelled region in view " << v;
-      EXPECT_TRUE(a[v] == b[v]) << "masks, view " << v << ", depth tolerance " << tolerance;
+  for (double scale : {1.0, 0.25})
+    for (double tolerance : {0.0, 0.1}) {
+      masks.depth_tolerance = tolerance;
+      masks.render_scale = scale;
+      const std::vector<scene::InstanceMap> a = render_instance_maps(g, labels, views, masks, false);
+      const std::vector<scene::InstanceMap> b = render_instance_maps(g, labels, views, masks, true);
+      for (std::size_t v = 0; v < a.size(); ++v) {
+        EXPECT_GT((a[v].array() > 0).count(), 0) << "some labelled region in view " << v;
+        EXPECT_TRUE(a[v] == b[v]) << "masks, view " << v << ", depth tolerance " << tolerance << ", scale " << scale;
+      }
+    }
+  // render_scale: the weights rendered through the resized camera and read bilinearly at the image's pixel
+  // centres, against that written out here (source rendered: the map is the thresholded arg-max of those reads).
+  for (double scale : {0.5, 0.3}) {
+    InstanceMapOptions io = rendered;
+    io.render_scale = scale;
+    const std::vector<scene::InstanceMap> got = render_instance_maps(g, labels, views, io, false);
+    const ad::Index K = 3;  // the human mask and the two persons
+    ad::Tensorf onehot(ad::Shape{N, K});
+    for (ad::Index t = 0; t < N; ++t) {
+      onehot[t * K] = h[t];
+      if (labels[std::size_t(t)] > 0) onehot[t * K + labels[std::size_t(t)]] = 1.f;
+    }
+    splat::RasterizeOptions ro;
+    ro.sh_degree = 0;
+    for (std::size_t v = 0; v < views.size(); ++v) {
+      const int W = views[v].camera.width, H = views[v].camera.height;
+      const int Wr = int(std::lround(W * scale)), Hr = int(std::lround(H * scale));
+      const geom::Camera small = views[v].camera.resized(Wr, Hr);
+      ASSERT_EQ(small.width, Wr);
+      ASSERT_NEAR(small.fx, views[v].camera.fx * Wr / W, 1e-9);
+      ad::Tapef t2;
+      auto g2 = t2.no_grad();
+      const ad::Varf out = splat::rasterize<float>(
+          {t2.constant(means), t2.constant(ls), t2.constant(q), t2.constant(op), t2.constant(sh), t2.constant(onehot)},
+          small, ad::Varf(), ro);
+      const ad::Index C = out.shape()[2];
+      auto lo = [&](int y, int x, int k) { return out.value()[(ad::Index(y) * Wr + x) * C + 3 + k]; };
+      auto read = [&](int i, int j, int k) {
+        const double x = std::clamp((j + 0.5) * Wr / W - 0.5, 0.0, double(Wr - 1));
+        const double y = std::clamp((i + 0.5) * Hr / H - 0.5, 0.0, double(Hr - 1));
+        const int x0 = int(std::floor(x)), y0 = int(std::floor(y));
+        const int x1 = std::min(x0 + 1, Wr - 1), y1 = std::min(y0 + 1, Hr - 1);
+        const float ax = float(x - x0), ay = float(y - y0);
+        return (1 - ay) * ((1 - ax) * lo(y0, x0, k) + ax * lo(y0, x1, k)) +
+               ay * ((1 - ax) * lo(y1, x0, k) + ax * lo(y1, x1, k));
+      };
+      int persons = 0, agree = 0, full_persons = 0;
+      for (int i = 0; i < H; ++i)
+        for (int j = 0; j < W; ++j) {
+          int want = 0;
+          if (read(i, j, 0) > float(io.threshold)) {
+            float best = 0;
+            for (int k = 1; k < K; ++k)
+              if (read(i, j, k) > best) best = read(i, j, k), want = k;
+          }
+          ASSERT_EQ(int(got[v](i, j)), want) << "scale " << scale << ", view " << v << ", pixel " << i << "," << j;
+          persons += want > 0;
+          agree += want > 0 && int(full[v](i, j)) == want;
+          full_persons += full[v](i, j) > 0;
+        }
+      // and the upsampled map is near the one rendered at image resolution (these Gaussians are 1–2 pixels wide: at a
+      // lower resolution the rendered boundaries move; masks takes its boundaries from the 2D masks instead)
+      EXPECT_GT(persons, 0);
+      EXPECT_GT(agree, 0.6 * std::max(persons, full_persons)) << "scale " << scale << ", view " << v;
     }
   }
 }
