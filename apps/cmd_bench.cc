@@ -103,7 +103,7 @@ int bench_stage1(std::span<const std::string> args) {
 }  // namespace
 
 int cmd_bench(std::span<const std::string> args) {
-  const std::string suites = "autodiff, smpl, splat, stage1, pipeline, register";
+  const std::string suites = "autodiff, smpl, splat, stage1, pipeline, register, stream";
   if (args.empty() || args[0] == "--help" || args[0] == "-h") {
     std::cout << "usage: mvhr bench SUITE [options]\n\nRuns a benchmark suite and prints JSON results.\n\n"
                  "suites:\n  autodiff  the autodiff engine (mvhr bench autodiff --help)\n"
@@ -111,7 +111,8 @@ int cmd_bench(std::span<const std::string> args) {
                  "  splat     the Gaussian splatting rasterizer (mvhr bench splat --help)\n"
                  "  stage1    one stage-1 training step (mvhr bench stage1 --help)\n"
                  "  pipeline  feed-forward inference by number of views (mvhr bench pipeline --help)\n"
-                 "  register  camera registration before fusion, metrics before/after (mvhr bench register --help)\n";
+                 "  register  camera registration before fusion, metrics before/after (mvhr bench register --help)\n"
+                 "  stream    stage 3's prepared scenes streamed at N scenes (mvhr bench stream --help)\n";
     return args.empty() ? 2 : 0;
   }
   if (args[0] == "autodiff") return bench_autodiff(args.subspan(1));
@@ -120,6 +121,7 @@ int cmd_bench(std::span<const std::string> args) {
   if (args[0] == "stage1") return bench_stage1(args.subspan(1));
   if (args[0] == "pipeline") return bench_pipeline(args.subspan(1));
   if (args[0] == "register") return bench_register(args.subspan(1));
+  if (args[0] == "stream") return bench_stream(args.subspan(1));
   throw UsageError("unknown benchmark suite '" + args[0] + "'; known: " + suites);
 }
 

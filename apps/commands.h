@@ -29,6 +29,7 @@ int cmd_render(std::span<const std::string> args);
 int bench_splat(std::span<const std::string> args);     // `mvhr bench splat` (apps/bench_splat.cc)
 int bench_pipeline(std::span<const std::string> args);  // `mvhr bench pipeline` (apps/bench_pipeline.cc)
 int bench_register(std::span<const std::string> args);  // `mvhr bench register` (apps/bench_register.cc)
+int bench_stream(std::span<const std::string> args);    // `mvhr bench stream` (apps/bench_stream.cc)
 int cmd_smpl(std::span<const std::string> args);
 int cmd_eval(std::span<const std::string> args);
 int cmd_infer(std::span<const std::string> args);

@@ -59,38 +59,31 @@ static std::vector<std::int32_t> spread_labels(const Stage2Scene& c, const Stage
 
 // The soft IoU Σ_region L_k / (area + Σ_all L_k − Σ_region L_k) rather than the mean of L_k over the region: a
 // small region beside a large person would otherwise take that person's cluster from the blur around it.
-scene::InstanceMap label_mask_regions(const scene::InstanceMap& regions,
-                                      const std::vector<fusion::RowMatrixXf>& weights, double min_iou,
-                                      const MaskDepths& depths) {
+// weight(i, j, k) is label k + 1's weight at pixel (i, j), read at the regions' pixels only; total[k] its sum over
+// the whole image.
+template <class Weight>
+scene::InstanceMap label_regions(const scene::InstanceMap& regions, int P, const Weight& weight,
+                                 const Eigen::VectorXd& total, double min_iou, const MaskDepths& depths) {
   const Index H = regions.rows(), W = regions.cols();
-  const int P = int(weights.size());
-  for (int k = 0; k < P; ++k)
-    if (weights[std::size_t(k)].rows() != H || weights[std::size_t(k)].cols() != W)
-      throw std::invalid_argument("label_mask_regions: label " + std::to_string(k + 1) + "'s weights are " +
-                                  std::to_string(weights[std::size_t(k)].cols()) + "x" +
-                                  std::to_string(weights[std::size_t(k)].rows()) + ", the instance mask " +
-                                  std::to_string(W) + "x" + std::to_string(H));
-  std::map<int, int> region;  // mask id → row
+  // mask id → row of the regions present, in increasing id order (a table over the ids: one lookup per pixel)
+  std::vector<int> region(std::size_t(regions.size() > 0 ? regions.maxCoeff() : 0) + 1, -1);
   for (Index k = 0; k < regions.size(); ++k)
-    if (regions.data()[k] > 0) region.emplace(int(regions.data()[k]), 0);
-  scene::InstanceMap map = scene::InstanceMap::Zero(H, W);
-  if (region.empty() || P == 0) return map;
+    if (regions.data()[k] > 0) region[regions.data()[k]] = -2;  // present
   std::vector<int> ids;
-  for (auto& [id, row] : region) {
-    row = int(ids.size());
-    ids.push_back(id);
-  }
+  for (std::size_t id = 1; id < region.size(); ++id)
+    if (region[id] == -2) region[id] = int(ids.size()), ids.push_back(int(id));
+  scene::InstanceMap map = scene::InstanceMap::Zero(H, W);
+  if (ids.empty() || P == 0) return map;
   const int R = int(ids.size());
   Eigen::MatrixXd inside = Eigen::MatrixXd::Zero(R, P);
-  Eigen::VectorXd area = Eigen::VectorXd::Zero(R), total = Eigen::VectorXd::Zero(P);
-  for (int k = 0; k < P; ++k) total[k] = weights[std::size_t(k)].cast<double>().sum();
+  Eigen::VectorXd area = Eigen::VectorXd::Zero(R);
   for (Index i = 0; i < H; ++i)
     for (Index j = 0; j < W; ++j) {
       const int id = regions(i, j);
       if (id == 0) continue;
-      const int r = region[id];
+      const int r = region[std::size_t(id)];
       area[r] += 1;
-      for (int k = 0; k < P; ++k) inside(r, k) += weights[std::size_t(k)](i, j);
+      for (int k = 0; k < P; ++k) inside(r, k) += weight(int(i), int(j), k);
     }
   if (depths.tolerance > 0 && depths.label.size() != std::size_t(P))
     throw std::invalid_argument("label_mask_regions: " + std::to_string(depths.label.size()) + " label depths for " +
@@ -107,17 +100,30 @@ scene::InstanceMap label_mask_regions(const scene::InstanceMap& regions,
       iou(r, k) *= std::exp(-0.5 * d * d);
     }
   const std::vector<int> match = hungarian(-iou);
-  std::map<int, std::uint16_t> label;  // mask id → cluster
+  std::vector<std::uint16_t> label(region.size(), 0);  // mask id → cluster (0: none)
   for (int r = 0; r < R; ++r) {
     const int k = match[std::size_t(r)];
-    if (k >= 0 && iou(r, k) > 0 && iou(r, k) >= min_iou) label[ids[std::size_t(r)]] = std::uint16_t(k + 1);
+    if (k >= 0 && iou(r, k) > 0 && iou(r, k) >= min_iou) label[std::size_t(ids[std::size_t(r)])] = std::uint16_t(k + 1);
   }
-  for (Index i = 0; i < H; ++i)
-    for (Index j = 0; j < W; ++j) {
-      const auto it = label.find(int(regions(i, j)));
-      if (it != label.end()) map(i, j) = it->second;
-    }
+  for (Index k = 0; k < regions.size(); ++k) map.data()[k] = label[regions.data()[k]];
   return map;
+}
+
+scene::InstanceMap label_mask_regions(const scene::InstanceMap& regions,
+                                      const std::vector<fusion::RowMatrixXf>& weights, double min_iou,
+                                      const MaskDepths& depths) {
+  const Index H = regions.rows(), W = regions.cols();
+  const int P = int(weights.size());
+  for (int k = 0; k < P; ++k)
+    if (weights[std::size_t(k)].rows() != H || weights[std::size_t(k)].cols() != W)
+      throw std::invalid_argument("label_mask_regions: label " + std::to_string(k + 1) + "'s weights are " +
+                                  std::to_string(weights[std::size_t(k)].cols()) + "x" +
+                                  std::to_string(weights[std::size_t(k)].rows()) + ", the instance mask " +
+                                  std::to_string(W) + "x" + std::to_string(H));
+  Eigen::VectorXd total(P);
+  for (int k = 0; k < P; ++k) total[k] = weights[std::size_t(k)].cast<double>().sum();
+  return label_regions(
+      regions, P, [&](int i, int j, int k) { return weights[std::size_t(k)](i, j); }, total, min_iou, depths);
 }
 
 // The depths label_mask_regions compares, in view v's estimated camera: per region the median backbone depth Z
@@ -240,13 +246,20 @@ std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParam
         throw std::invalid_argument("render_instance_maps: view " + v.camera.name + "'s instance mask is " +
                                     std::to_string(v.instances.cols()) + "x" + std::to_string(v.instances.rows()) +
                                     ", the camera " + std::to_string(W) + "x" + std::to_string(H));
-      std::vector<fusion::RowMatrixXf> weights(std::size_t(P), fusion::RowMatrixXf(H, W));
-      for (int k = 1; k <= P; ++k)
-        for (int i = 0; i < H; ++i)
-          for (int j = 0; j < W; ++j) weights[std::size_t(k - 1)](i, j) = at(i, j, k);
+      // Each label's total weight over the image as the bilinear reads add it up: Σ_y Σ_x L(y, x) · cy[y] · cx[x],
+      // cx[x] the sum of the coefficients pixel columns give render column x (1 each at scale 1).
+      std::vector<double> cx(std::size_t(Wr), 0.0), cy(std::size_t(Hr), 0.0);
+      for (const Tap& t : tx) cx[std::size_t(t.a)] += 1 - t.t, cx[std::size_t(t.b)] += t.t;
+      for (const Tap& t : ty) cy[std::size_t(t.a)] += 1 - t.t, cy[std::size_t(t.b)] += t.t;
+      Eigen::VectorXd total = Eigen::VectorXd::Zero(P);
+      for (int y = 0; y < Hr; ++y)
+        for (int x = 0; x < Wr; ++x)
+          for (int k = 1; k <= P; ++k)
+            total[k - 1] += double(o[(Index(y) * Wr + x) * C + 3 + k]) * cy[std::size_t(y)] * cx[std::size_t(x)];
       MaskDepths depths;
       if (io.depth_tolerance > 0) depths = mask_depths(g, labels, P, v, io.depth_tolerance);
-      map = label_mask_regions(v.instances, weights, io.min_iou, depths);
+      map = label_regions(
+          v.instances, P, [&](int i, int j, int k) { return at(i, j, k + 1); }, total, io.min_iou, depths);
     } else if (P > 0) {
       for (int i = 0; i < H; ++i)
         for (int j = 0; j < W; ++j) {

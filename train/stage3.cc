@@ -62,6 +62,14 @@ std::string Stage3Options::validate() const {
   return "";
 }
 
+namespace {
+// Frees each buffer (a move from an empty one: a copy of an empty vector would keep the old capacity).
+template <class... X>
+void release(X&... x) {
+  ((x = X()), ...);
+}
+}  // namespace
+
 Stage3Result run_stage3(const Stage3Options& options, const std::string& resolved_yaml, bool resume,
                         std::int64_t stop_after) {
   prepare_stage(options.data, options.train.threads);
@@ -147,13 +155,12 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
         Stage3Scene s = make_training_scene(o, std::move(raw[i]), model->base, t);
         raw[i] = Stage2Scene();
         if (!o.experimental.camera_corrections) {  // only the photometric term reads the images and the Gaussians
-          for (ViewData& v : s.views)
-            v.image = v.mask = v.valid = Tensorf(), v.depth = {}, v.geo = v.pose = v.app = v.orient = {};
-          s.means = s.log_scales = s.quats = s.opacity_logits = s.sh = Tensorf();
+          for (ViewData& v : s.views) release(v.image, v.mask, v.valid, v.depth, v.geo, v.pose, v.app, v.orient);
+          release(s.means, s.log_scales, s.quats, s.opacity_logits, s.sh);
         }
-        s.inst.view_maps = {};       // the predicted instance maps are written for evaluated scenes only
+        release(s.inst.view_maps);   // the predicted instance maps are written for evaluated scenes only
         if (o.loss.lambda_seg <= 0)  // only the silhouette term reads the ground-truth instance maps
-          for (ViewData& v : s.views) v.instances = {};
+          for (ViewData& v : s.views) release(v.instances);
         sums[i] = summarise(s, o.model.sampling.tau_h);
         sums[i].token_features = int(F), sums[i].sample_features = int(G);
         keep_labelled_tokens(s);

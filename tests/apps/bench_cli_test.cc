@@ -1,6 +1,7 @@
 // mvhr bench pipeline end to end on a tiny generated scene: one result per view count, each an evenly spread
 // subset of the same scene's cameras, the per-stage times, and errors for bad --views. mvhr bench register on a
-// tiny dataset: per-scene camera metrics before and after, and their means.
+// tiny dataset: per-scene camera metrics before and after, and their means. mvhr bench stream: every use read
+// within the reader's capacity, the cache holding the asked number of entries.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -8,6 +9,7 @@
 #include <set>
 
 #include "tests/apps/cli_fixture.h"
+#include "train/prepared_cache.h"
 #include "util/atomic_file.h"
 
 namespace mvhr::cli {
@@ -69,6 +71,37 @@ TEST_F(CliTest, BenchRegisterScoresTheCamerasBeforeAndAfter) {
   const Result bad = run({"bench", "register", "--dataset", data, "blur_px=[2,-1]"});
   EXPECT_EQ(bad.status, 2);
   EXPECT_THAT(bad.err, HasSubstr("blur_px"));
+}
+
+TEST_F(CliTest, BenchStreamReadsEveryUseWithinTheReadersCapacity) {
+  train::Stage3Scene scene;
+  scene.name = "x";
+  scene.ft = ad::Tensorf(ad::Shape{5, 3});
+  for (ad::Index i = 0; i < scene.ft.numel(); ++i) scene.ft[i] = 0.5f + float(i);
+  scene.labels3d = {1, 1, 2, 2, 2};
+  train::PreparedSummary sm;
+  sm.name = "x", sm.views = 2, sm.token_features = 3, sm.persons = 2;
+  const train::PreparedCache source((dir_ / "src").string(), "k");
+  source.store("x", scene, sm);
+  const std::string out = (dir_ / "stream.json").string(), bench = (dir_ / "bench").string();
+  const Result r = run({"bench", "stream", "--entry", source.path("x"), "--scenes", "30", "--uses", "70",
+                        "--read-ahead", "3", "--batch", "2", "--dir", bench, "--out", out});
+  ASSERT_EQ(r.status, 0) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(read_file(out));
+  EXPECT_EQ(j["scenes"].get<int>(), 30);
+  EXPECT_EQ(j["uses"].get<int>(), 70);
+  // Each use of one of 30 scenes through a window of 6 is a read, but for a scene met again within the window.
+  EXPECT_LE(j["reads"].get<int>(), 70 + 3);
+  EXPECT_GE(j["reads"].get<int>(), 70 - 6 * 3);
+  EXPECT_LE(j["peak_resident_scenes"].get<int>(), 3 + 2 + 1);
+  EXPECT_DOUBLE_EQ(j["checksum"].get<double>(), 70 * 0.5);
+  int entries = 0;
+  for (const auto& e : std::filesystem::directory_iterator(bench + "/bench"))
+    entries += e.path().extension() == ".scene";
+  EXPECT_EQ(entries, 30);
+  const Result bad = run({"bench", "stream", "--entry", (dir_ / "nothing.scene").string()});
+  EXPECT_EQ(bad.status, 2);
+  EXPECT_THAT(bad.err, HasSubstr("expected a prepared entry file"));
 }
 
 }  // namespace

@@ -158,6 +158,17 @@ TEST(InstanceMaps, PruningTilesKeepsTheMaps) {
           agree += want > 0 && int(full[v](i, j)) == want;
           full_persons += full[v](i, j) > 0;
         }
+      // source masks: the regions labelled by label_mask_regions from those reads (its soft IoUs need each
+      // label's weight summed over the whole image, which render_instance_maps takes from the render directly)
+      std::vector<fusion::RowMatrixXf> weights(2, fusion::RowMatrixXf(H, W));
+      for (int k = 1; k < K; ++k)
+        for (int i = 0; i < H; ++i)
+          for (int j = 0; j < W; ++j) weights[std::size_t(k - 1)](i, j) = read(i, j, k);
+      InstanceMapOptions mo;
+      mo.source = "masks", mo.depth_tolerance = 0, mo.render_scale = scale;
+      const scene::InstanceMap want_masks = label_mask_regions(views[v].instances, weights, 0.0);
+      EXPECT_GT((want_masks.array() > 0).count(), 0);
+      EXPECT_TRUE(render_instance_maps(g, labels, views, mo, true)[v] == want_masks) << "masks, scale " << scale;
       // and the upsampled map is near the one rendered at image resolution (these Gaussians are 1–2 pixels wide: at a
       // lower resolution the rendered boundaries move; masks takes its boundaries from the 2D masks instead)
       EXPECT_GT(persons, 0);
