@@ -42,15 +42,25 @@ int bench_stream(std::span<const std::string> args) {
   const fs::path entry(a.get("entry"));
   if (entry.extension() != ".scene" || !fs::is_regular_file(entry))
     throw UsageError("--entry " + entry.string() + ": expected a prepared entry file <dir>/<key>/<scene>.scene");
-  const train::PreparedCache source(entry.parent_path().parent_path().string(),
-                                    entry.parent_path().filename().string());
-  const std::string scene_name = entry.stem().string();
-  const std::optional<train::PreparedSummary> summary = source.summary(scene_name);
-  std::optional<train::Stage3Scene> scene = source.load(scene_name);
-  if (!summary || !scene) throw std::runtime_error(entry.string() + ": not a readable prepared entry (see above)");
   const bool temp = !a.has("dir");
   const std::string root =
       temp ? (fs::temp_directory_path() / ("mvhr_bench_stream_" + std::to_string(::getpid()))).string() : a.get("dir");
+  struct Cleanup {  // the temporary folder goes on every way out
+    std::string dir;
+    ~Cleanup() {
+      std::error_code ec;
+      if (!dir.empty()) fs::remove_all(dir, ec);
+    }
+  } cleanup{temp ? root : std::string()};
+  // The entry is read from a copy: the cache removes an entry it cannot read, and this one is the user's.
+  const std::string key = entry.parent_path().filename().string(), scene_name = entry.stem().string();
+  fs::create_directories(root + "/source/" + key);
+  fs::copy_file(entry, root + "/source/" + key + "/" + entry.filename().string(), fs::copy_options::overwrite_existing);
+  const train::PreparedCache source(root + "/source", key);
+  const std::optional<train::PreparedSummary> summary = source.summary(scene_name);
+  std::optional<train::Stage3Scene> scene = source.load(scene_name);
+  if (!summary || !scene)
+    throw std::runtime_error(entry.string() + ": not a prepared entry this build reads (see the warning above)");
   using clock = std::chrono::steady_clock;
   auto secs = [](clock::time_point t0) { return std::chrono::duration<double>(clock::now() - t0).count(); };
   const train::PreparedCache cache(root, "bench");
@@ -87,28 +97,31 @@ int bench_stream(std::span<const std::string> args) {
     std::shuffle(epoch.begin(), epoch.end(), rng);
     order.insert(order.end(), epoch.begin(), epoch.end());
   }
-  train::StreamedScenes streamed(cache, names, std::size_t(read_ahead + batch + 1));
-  double checksum = 0;
-  t0 = clock::now();
-  for (long long u = 0; u < uses; ++u) {
-    const std::vector<int> ahead(order.begin() + u, order.begin() + u + read_ahead + 1);
-    streamed.read_ahead(ahead);
-    const std::shared_ptr<const train::Stage3Scene> s = streamed.get(order[std::size_t(u)]);
-    checksum += s->ft.numel() > 0 ? double(s->ft[0]) : 0.0;
+  double checksum = 0, loop_s = 0;
+  std::size_t reads = 0, resident = 0;
+  {  // the reader (and its worker thread) ends before the cache folder may be removed
+    train::StreamedScenes streamed(cache, names, std::size_t(read_ahead + batch + 1));
+    t0 = clock::now();
+    for (long long u = 0; u < uses; ++u) {
+      const std::vector<int> ahead(order.begin() + u, order.begin() + u + read_ahead + 1);
+      streamed.read_ahead(ahead);
+      const std::shared_ptr<const train::Stage3Scene> s = streamed.get(order[std::size_t(u)]);
+      checksum += s->ft.numel() > 0 ? double(s->ft[0]) : 0.0;
+    }
+    loop_s = secs(t0);
+    reads = streamed.reads(), resident = streamed.peak_resident();
   }
-  const double loop_s = secs(t0);
   nlohmann::json j = {{"scenes", n},
                       {"entry_bytes", entry_bytes},
                       {"cache_bytes", entry_bytes * std::uintmax_t(n)},
                       {"write_s", write_s},
                       {"start_s", start_s},
                       {"uses", uses},
-                      {"reads", streamed.reads()},
+                      {"reads", reads},
                       {"reads_per_s", loop_s > 0 ? double(uses) / loop_s : 0.0},
-                      {"peak_resident_scenes", streamed.peak_resident()},
+                      {"peak_resident_scenes", resident},
                       {"peak_rss_mb", peak_rss_mb()},
                       {"checksum", checksum}};
-  if (temp) fs::remove_all(root);
   const std::string text = j.dump(1);
   if (auto out = a.get_optional("out")) write_file_atomic(*out, text + "\n");
   std::cout << text << std::endl;

@@ -163,10 +163,12 @@ static MaskDepths mask_depths(const fusion::GaussianParams<float>& g, const std:
 // Renders the one-hot of the token labels (0 = none) with the colour pass's weights; per pixel the arg-max where the
 // rendered human mask exceeds the threshold t (source "rendered"), or labels the regions of the view's 2D instance
 // mask (source "masks", label_mask_regions). With `prune` only the tiles that can matter are rendered, and the maps
-// are the same: "rendered": the mask at a pixel is Σ w_i h_i with Σ w_i ≤ 1, so it cannot pass t in a tile whose
+// are the same: "masks": a label's weight is exactly 0 in a tile no Gaussian with a label touches, so only the
+// tiles labelled Gaussians touch are rendered (every Gaussian composited there, occluders included); "rendered", at
+// image resolution only: the mask at a pixel is Σ w_i h_i with Σ w_i ≤ 1, so it cannot pass t in a tile whose
 // Gaussians all have h ≤ t, and only tiles some Gaussian with h > t − 1e-4 touches are rendered (the margin covers
-// float rounding); "masks": a label's weight is exactly 0 in a tile no Gaussian with a label touches, so only the
-// tiles labelled Gaussians touch are rendered (every Gaussian composited there, occluders included).
+// float rounding). (Below image resolution a pixel's bilinear read mixes render pixels of neighbouring tiles, so
+// "rendered" renders every tile there.)
 std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParams<float>& g,
                                                      const std::vector<std::int32_t>& labels,
                                                      const std::vector<ViewData>& views, const InstanceMapOptions& io,
@@ -189,7 +191,7 @@ std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParam
   std::vector<std::uint8_t> active;
   splat::RasterizeOptions ro;
   ro.sh_degree = 0;  // the colour is not read: the weights do not depend on it
-  if (prune) {
+  if (prune && (from_masks || io.render_scale >= 1)) {
     active.resize(std::size_t(T));
     for (Index t = 0; t < T; ++t)
       active[std::size_t(t)] = from_masks ? labels[std::size_t(t)] > 0 : g.human.value()[t] > threshold - 1e-4f;

@@ -536,6 +536,15 @@ std::optional<PreparedSummary> PreparedCache::summary(const std::string& scene) 
   try {
     return parse_entry(m.bytes(), m.file_size(), key_, p, Read::kSummary).summary;
   } catch (const std::runtime_error& e) {
+    if (m.file_size() <= kHeaderBytes) {
+      discard(p, e.what());
+      return std::nullopt;
+    }
+  }
+  try {  // a header longer than the first read (an uncommonly long scene name): the whole file before judging it
+    const FileBytes all(p);
+    return parse_entry(all.bytes(), all.file_size(), key_, p, Read::kSummary).summary;
+  } catch (const std::runtime_error& e) {
     discard(p, e.what());
     return std::nullopt;
   }

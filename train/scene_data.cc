@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <stdexcept>
 
 #include "fusion/lift.h"
@@ -23,8 +24,12 @@ std::vector<std::string> read_split(const std::string& dataset_dir, const std::s
   if (!j.contains(split) || !j[split].is_array())
     throw std::runtime_error(path + ": \"" + split + "\": missing or not a list of scene names");
   std::vector<std::string> names;
+  std::set<std::string> seen;
   for (const auto& s : j[split]) {
     if (!s.is_string()) throw std::runtime_error(path + ": \"" + split + "\": entries must be scene names");
+    if (!seen.insert(s.get<std::string>()).second)
+      throw std::runtime_error(path + ": \"" + split + "\": scene \"" + s.get<std::string>() +
+                               "\" is listed twice (each scene once per split)");
     names.push_back(s.get<std::string>());
     if (max > 0 && int(names.size()) >= max) break;
   }

@@ -74,8 +74,9 @@ SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stag
 
 // Renders the one-hot of token labels (0 = none) with the colour pass's weights; per pixel the arg-max where the
 // rendered human mask exceeds io.threshold (io.source "rendered"), or each region of the view's 2D instance mask
-// labelled by label_mask_regions (io.source "masks"). `prune` renders only the tiles where a person pixel can be
-// (same maps, less work; "rendered" only).
+// labelled by label_mask_regions (io.source "masks"), the weights rendered at io.render_scale of the image size and
+// read bilinearly. `prune` renders only the tiles that can change the maps (the same maps, less work): the tiles
+// labelled Gaussians touch ("masks"), the tiles human Gaussians touch ("rendered" at render_scale 1).
 std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParams<float>& g,
                                                      const std::vector<std::int32_t>& labels,
                                                      const std::vector<ViewData>& views,

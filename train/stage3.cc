@@ -148,9 +148,10 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
     std::vector<Stage3Scene> made(raw.size());
     std::vector<PreparedSummary> sums(raw.size());
     std::vector<std::exception_ptr> errors(raw.size());
-#pragma omp parallel for schedule(dynamic, 1)
+#pragma omp parallel for schedule(dynamic, 1) num_threads(int(tapes.size()))
     for (std::size_t i = 0; i < raw.size(); ++i) {
       try {
+        omp_set_num_threads(1);  // this task's kernels serial, whatever team OpenMP gave the loop
         ad::Tapef& t = tapes[std::size_t(omp_get_thread_num())];
         Stage3Scene s = make_training_scene(o, std::move(raw[i]), model->base, t);
         raw[i] = Stage2Scene();
@@ -166,12 +167,12 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
         keep_labelled_tokens(s);
         if (cached) cache->store(train_names[missing[b + i]], s, sums[i]);
         if (!cached) made[i] = std::move(s);
+        if (o.ablation != Stage3Ablation::kNoUnified) {
+#pragma omp critical(mvhr_stage3_progress)
+          prep->update(std::int64_t(++done));
+        }
       } catch (...) {
         errors[i] = std::current_exception();
-      }
-      if (o.ablation != Stage3Ablation::kNoUnified) {
-#pragma omp critical(mvhr_stage3_progress)
-        prep->update(std::int64_t(++done));
       }
     }
     for (const std::exception_ptr& e : errors)  // the first failing scene in the order given

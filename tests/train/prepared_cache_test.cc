@@ -385,5 +385,24 @@ TEST(PreparedCache, PreparationDoesNotDependOnTheThreadCount) {
   fs::remove_all(out);
 }
 
+// Preparation writes one entry per scene from several threads: a split naming a scene twice is refused, naming
+// the file, the split and the scene.
+TEST(PreparedCache, ASplitListingASceneTwiceIsRefused) {
+  const std::string dir = tmp("twice");
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  write_file_atomic(dir + "/splits.json", R"({"train": ["a", "b", "a"], "val": [], "test": []})");
+  try {
+    read_split(dir, "train");
+    FAIL() << "a scene listed twice was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find(dir + "/splits.json: \"train\": scene \"a\" is listed twice"),
+              std::string::npos)
+        << e.what();
+  }
+  EXPECT_EQ(read_split(dir, "train", 2), (std::vector<std::string>{"a", "b"}));
+  fs::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace mvhr::train
