@@ -77,7 +77,7 @@ class Out {
   void array(const T* p, std::size_t n) {
     static_assert(std::is_arithmetic_v<T>);
     count(n);
-    bytes.append(reinterpret_cast<const char*>(p), n * sizeof(T));
+    if (n > 0) bytes.append(reinterpret_cast<const char*>(p), n * sizeof(T));
   }
   template <class T>
   void vec(const std::vector<T>& v) {
@@ -117,14 +117,14 @@ class In {
   void array_into(T* dst, std::size_t expected) {
     const std::size_t n = count(sizeof(T));
     if (n != expected) fail("an array of " + std::to_string(n) + " values where " + std::to_string(expected) + " fit");
-    std::memcpy(dst, p_, n * sizeof(T));
+    if (n > 0) std::memcpy(dst, p_, n * sizeof(T));  // an empty tensor's data() may be null
     p_ += n * sizeof(T);
   }
   template <class T>
   std::vector<T> vec() {
     const std::size_t n = count(sizeof(T));
     std::vector<T> v(n);
-    std::memcpy(v.data(), p_, n * sizeof(T));
+    if (n > 0) std::memcpy(v.data(), p_, n * sizeof(T));
     p_ += n * sizeof(T);
     return v;
   }

@@ -124,6 +124,21 @@ TEST(PreparedCache, EveryFieldSurvivesTheLayout) {
               ::testing::ThrowsMessage<std::runtime_error>(HasSubstr("bytes after the last field")));
 }
 
+// A training scene nobody is labelled in keeps no token: its empty tensors go through the layout and back.
+TEST(PreparedCache, ASceneWithoutLabelledTokensSurvivesTheLayout) {
+  Stage3Scene a = full_scene(2);
+  std::fill(a.labels3d.begin(), a.labels3d.end(), 0);
+  keep_labelled_tokens(a);
+  ASSERT_EQ(a.ft.shape()[0], 0);
+  EXPECT_TRUE(a.centres.empty());
+  const std::string bytes = serialize_scene(a);
+  const Stage3Scene b = deserialize_scene(bytes, "mem");
+  EXPECT_EQ(serialize_scene(b), bytes);
+  EXPECT_EQ(b.ft.shape(), a.ft.shape());
+  EXPECT_EQ(b.p.shape(), a.p.shape());
+  EXPECT_TRUE(b.labels3d.empty());
+}
+
 TEST(PreparedCache, CorruptEntriesAreRemovedAndReportedAbsent) {
   const std::string root = tmp("cache_entries");
   fs::remove_all(root);
