@@ -56,6 +56,7 @@ TokenSet aggregate(const LiftedPoints& pts, const AggregateOptions& o, Aggregate
   t.c.resize(S);
   t.weight.resize(S);
   std::vector<char> kept(seeds.size(), 0);
+  const int shifts = o.merge_radius > 0 ? o.merge_shifts : 0;
 #pragma omp parallel if (S > 256)
   {
     Eigen::VectorXd facc(F);
@@ -71,25 +72,36 @@ TokenSet aggregate(const LiftedPoints& pts, const AggregateOptions& o, Aggregate
       if (!(csum > 0)) continue;
       s /= csum;
       const double ci = csum / double(members.size());
-      const CellKey cc = cell_of(s.cast<float>(), 3 * o.sigma);
-      Eigen::Vector3d pacc = Eigen::Vector3d::Zero();
-      facc.setZero();
+      Eigen::Vector3d pacc;
       double wsum = 0;
-      for (std::int64_t dx = -1; dx <= 1; ++dx)
-        for (std::int64_t dy = -1; dy <= 1; ++dy)
-          for (std::int64_t dz = -1; dz <= 1; ++dz) {
-            const auto it = coarse.find({cc.x + dx, cc.y + dy, cc.z + dz});
-            if (it == coarse.end()) continue;
-            for (std::int32_t j : it->second) {
-              const Eigen::Vector3d xj = pts.x.row(j).transpose().cast<double>();
-              const double d2 = (xj - s).squaredNorm();
-              if (d2 > r2) continue;
-              const double w = ci * double(pts.c[j]) * std::exp(-d2 * inv2s2);
-              wsum += w;
-              pacc += w * xj;
-              facc += w * pts.f.row(j).transpose().cast<double>();
+      // The kernel sums about s; with merging on, s first moves to the local mean `shifts` times (mean shift), so
+      // that the seeds of one noisy surface gather on it before they are merged.
+      for (int pass = 0; pass <= shifts; ++pass) {
+        const bool last = pass == shifts;
+        if (pass > 0) {
+          if (!(wsum > 0)) break;
+          s = pacc / wsum;
+        }
+        const CellKey cc = cell_of(s.cast<float>(), 3 * o.sigma);
+        pacc.setZero();
+        if (last) facc.setZero();
+        wsum = 0;
+        for (std::int64_t dx = -1; dx <= 1; ++dx)
+          for (std::int64_t dy = -1; dy <= 1; ++dy)
+            for (std::int64_t dz = -1; dz <= 1; ++dz) {
+              const auto it = coarse.find({cc.x + dx, cc.y + dy, cc.z + dz});
+              if (it == coarse.end()) continue;
+              for (std::int32_t j : it->second) {
+                const Eigen::Vector3d xj = pts.x.row(j).transpose().cast<double>();
+                const double d2 = (xj - s).squaredNorm();
+                if (d2 > r2) continue;
+                const double w = ci * double(pts.c[j]) * std::exp(-d2 * inv2s2);
+                wsum += w;
+                pacc += w * xj;
+                if (last) facc += w * pts.f.row(j).transpose().cast<double>();
+              }
             }
-          }
+      }
       if (!(wsum >= o.min_weight) || !(wsum > 0)) continue;
       t.p.row(i) = (pacc / wsum).cast<float>().transpose();
       t.f.row(i) = (facc / wsum).cast<float>().transpose();
@@ -114,13 +126,83 @@ TokenSet aggregate(const LiftedPoints& pts, const AggregateOptions& o, Aggregate
   t.f.conservativeResize(k, F);
   t.c.conservativeResize(k);
   t.weight.conservativeResize(k);
+  const std::int64_t before_merge = k;
+  if (o.merge_radius > 0 && k > 1) t = merge_tokens(t, o.merge_radius * o.sigma);
   if (stats) {
     stats->points = N;
     stats->seeds = std::int64_t(cells.size());
-    stats->tokens = k;
+    stats->tokens = t.size();
     stats->dropped = dropped;
+    stats->merged = before_merge - std::int64_t(t.size());
   }
   return t;
+}
+
+TokenSet merge_tokens(const TokenSet& t, double radius) {
+  if (!(radius > 0)) throw std::invalid_argument("merge_tokens: radius must be > 0");
+  const Eigen::Index T = t.size(), F = t.f.cols();
+  // Heaviest first (ties: the earlier token); each token joins the nearest kept token within `radius` (ties: the
+  // heavier), else it is kept. Kept tokens are looked up at their own positions, not at their merged means, so
+  // the outcome depends on nothing but the weight order.
+  std::vector<std::int32_t> order(static_cast<std::size_t>(T));
+  for (Eigen::Index i = 0; i < T; ++i) order[std::size_t(i)] = std::int32_t(i);
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::int32_t a, std::int32_t b) { return t.weight[a] > t.weight[b]; });
+  std::vector<std::int32_t> owner(std::size_t(T), -1), rank(std::size_t(T), 0);
+  Grid kept;
+  const double r2 = radius * radius;
+  for (std::size_t n = 0; n < order.size(); ++n) {
+    const std::int32_t i = order[n];
+    rank[std::size_t(i)] = std::int32_t(n);
+    const CellKey c = cell_of(t.p.row(i).transpose(), radius);
+    std::int32_t best = -1;
+    double best_d2 = r2;
+    for (std::int64_t dx = -1; dx <= 1; ++dx)
+      for (std::int64_t dy = -1; dy <= 1; ++dy)
+        for (std::int64_t dz = -1; dz <= 1; ++dz) {
+          const auto it = kept.find({c.x + dx, c.y + dy, c.z + dz});
+          if (it == kept.end()) continue;
+          for (std::int32_t j : it->second) {
+            const double d2 = (t.p.row(j) - t.p.row(i)).cast<double>().squaredNorm();
+            if (d2 < best_d2 || (d2 == best_d2 && best >= 0 && rank[std::size_t(j)] < rank[std::size_t(best)]))
+              best = j, best_d2 = d2;
+          }
+        }
+    if (best >= 0) {
+      owner[std::size_t(i)] = best;
+    } else {
+      owner[std::size_t(i)] = i;
+      kept[c].push_back(i);
+    }
+  }
+  // The kept tokens in their input order, each the weight-weighted mean of its members.
+  std::vector<std::int32_t> slot(std::size_t(T), -1);
+  Eigen::Index K = 0;
+  for (Eigen::Index i = 0; i < T; ++i)
+    if (owner[std::size_t(i)] == i) slot[std::size_t(i)] = std::int32_t(K++);
+  Eigen::MatrixX3d p = Eigen::MatrixX3d::Zero(K, 3);
+  Eigen::MatrixXd f = Eigen::MatrixXd::Zero(K, F);
+  Eigen::VectorXd c = Eigen::VectorXd::Zero(K), w = Eigen::VectorXd::Zero(K);
+  for (Eigen::Index i = 0; i < T; ++i) {
+    const std::int32_t s = slot[std::size_t(owner[std::size_t(i)])];
+    const double wi = t.weight[i];
+    p.row(s) += wi * t.p.row(i).cast<double>();
+    f.row(s) += wi * t.f.row(i).cast<double>();
+    c[s] += wi * double(t.c[i]);
+    w[s] += wi;
+  }
+  TokenSet out;
+  out.p.resize(K, 3);
+  out.f.resize(K, F);
+  out.c.resize(K);
+  out.weight.resize(K);
+  for (Eigen::Index s = 0; s < K; ++s) {
+    out.p.row(s) = (p.row(s) / w[s]).cast<float>();
+    out.f.row(s) = (f.row(s) / w[s]).cast<float>();
+    out.c[s] = float(c[s] / w[s]);
+    out.weight[s] = float(w[s]);
+  }
+  return out;
 }
 
 std::vector<std::pair<std::int32_t, std::int32_t>> neighbour_pairs(const Eigen::MatrixX3f& p, double radius) {

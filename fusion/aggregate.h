@@ -16,6 +16,10 @@ struct AggregateOptions {
   double sigma = 0.02;        // grid spacing and kernel width, in the estimated frame's units
   double min_weight = 0.3;    // tokens with Σ_j w_ij below this are dropped
   double graph_radius = 2.0;  // neighbour graph: token pairs closer than graph_radius·σ
+  // Tokens closer than merge_radius·σ to a heavier one are merged into it (0: off). Not a key of the model spec:
+  // inference sets it from test_time.merge_radius.
+  double merge_radius = 0.0;
+  int merge_shifts = 2;  // with merging on: mean-shift steps of each seed before its sums
   template <class V>
   void visit(V& v) {
     v("sigma", sigma, "grid spacing and kernel width (estimated-frame units; the frame has mean depth 1)",
@@ -34,7 +38,7 @@ struct TokenSet {
 };
 
 struct AggregateStats {
-  std::int64_t points = 0, seeds = 0, tokens = 0, dropped = 0;
+  std::int64_t points = 0, seeds = 0, tokens = 0, dropped = 0, merged = 0;
 };
 
 // Seeds: the occupied cells of a grid of spacing σ, each at the confidence-weighted mean of its points, with
@@ -42,6 +46,12 @@ struct AggregateStats {
 // within 3σ of seed i, w_ij = c_i c_j exp(−‖s_i − x_j‖² / 2σ²), found through a spatial hash (O(N)). Tokens come
 // in the order of their cells (deterministic).
 TokenSet aggregate(const LiftedPoints& points, const AggregateOptions& options, AggregateStats* stats = nullptr);
+
+// Tokens closer than `radius` to a heavier token merged into it: heaviest first, each token joins the nearest
+// kept token within `radius` (of its position before merging), else it is kept; a kept token becomes the
+// weight-weighted mean (position, features, confidence) of its members and carries their summed weight. Kept
+// tokens stay in their input order. O(T) through a spatial hash.
+TokenSet merge_tokens(const TokenSet& tokens, double radius);
 
 // Token pairs (i < j) closer than radius, each once, sorted; through a spatial hash.
 std::vector<std::pair<std::int32_t, std::int32_t>> neighbour_pairs(const Eigen::MatrixX3f& p, double radius);

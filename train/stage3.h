@@ -106,8 +106,13 @@ struct PhotometricRefineOptions {
 struct TestTimeOptions {
   PhotometricRefineOptions refine;
   smpl::PersonFitOptions person_fit;
+  double merge_radius = 0.0;  // σ; 0: off
   template <class V>
   void visit(V& v) {
+    v("merge_radius", merge_radius,
+      "at inference, a token within this many σ of a heavier one is merged into it (duplicates from overlapping "
+      "views; the tokens then grow with the scene's surface, not with the views); 0: off",
+      InRange{0, 5});
     v.section("refine", refine, "photometric camera refinement");
     v.section("person_fit", person_fit,
               "the fit of each person's rotation, translation and scale to the views' 2D keypoint detections");

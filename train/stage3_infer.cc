@@ -210,7 +210,9 @@ void fit_persons(std::vector<PersonOut>& persons, const Stage3Scene& s, std::spa
 std::pair<Stage2Scene, double> reconstruct(const Stage3Options& o, const scene::SceneBundle& bundle,
                                            const std::string& dir) {
   const auto t0 = std::chrono::steady_clock::now();
-  Stage2Scene c = make_stage2_scene(o.model, sample_from_bundle(bundle, dir, o.data, o.model.fusion), nullptr);
+  fusion::AggregateOptions fusion = o.model.fusion;
+  fusion.merge_radius = o.test_time.merge_radius;
+  Stage2Scene c = make_stage2_scene(o.model, sample_from_bundle(bundle, dir, o.data, fusion), nullptr);
   return {std::move(c), std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count()};
 }
 

@@ -6,6 +6,7 @@
 #include <omp.h>
 
 #include <Eigen/Geometry>
+#include <numeric>
 #include <random>
 
 #include "autodiff/gradcheck.h"
@@ -164,6 +165,97 @@ TEST(Aggregate, NeighbourPairsMatchBruteForce) {
       if ((P.x.row(i) - P.x.row(j)).squaredNorm() < r * r) ref.emplace_back(i, j);
   EXPECT_GT(ref.size(), 50u);
   EXPECT_EQ(pairs, ref);
+}
+
+// merge_tokens against the greedy pass written plainly: heaviest first, each token joins the nearest kept token
+// (brute force over all of them) within the radius, else it is kept.
+TEST(MergeTokens, MatchesASlowReference) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> u(0.f, 0.2f), w(0.3f, 3.f);
+  const int n = 900;
+  TokenSet t;
+  t.p.resize(n, 3);
+  t.f.resize(n, 2);
+  t.c.resize(n);
+  t.weight.resize(n);
+  for (int i = 0; i < n; ++i) {
+    t.p.row(i) << u(rng), u(rng), u(rng);
+    t.f.row(i) << u(rng), w(rng);
+    t.c[i] = u(rng);
+    t.weight[i] = w(rng);
+  }
+  t.weight[7] = t.weight[3];  // a tie: the earlier token goes first
+  const double r = 0.02;
+  const TokenSet m = merge_tokens(t, r);
+  std::vector<int> order(n);
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return t.weight[a] > t.weight[b]; });
+  std::vector<int> owner(n, -1), kept;
+  for (int i : order) {
+    int best = -1;
+    double bd = r * r;
+    for (int j : kept) {
+      const double d = (t.p.row(i) - t.p.row(j)).cast<double>().squaredNorm();
+      if (d < bd) best = j, bd = d;
+    }
+    owner[i] = best >= 0 ? best : i;
+    if (best < 0) kept.push_back(i);
+  }
+  std::sort(kept.begin(), kept.end());
+  ASSERT_EQ(m.size(), Eigen::Index(kept.size()));
+  EXPECT_LT(m.size(), n / 2) << "the radius merged too little to test anything";
+  EXPECT_GT(m.size(), 20);
+  double total = 0, merged_total = 0;
+  for (int i = 0; i < n; ++i) total += t.weight[i];
+  for (std::size_t k = 0; k < kept.size(); ++k) {
+    double W = 0, C = 0;
+    Eigen::Vector3d P = Eigen::Vector3d::Zero();
+    Eigen::Vector2d Fv = Eigen::Vector2d::Zero();
+    for (int i = 0; i < n; ++i) {
+      if (owner[i] != kept[k]) continue;
+      W += t.weight[i], C += t.weight[i] * t.c[i];
+      P += t.weight[i] * t.p.row(i).transpose().cast<double>();
+      Fv += t.weight[i] * t.f.row(i).transpose().cast<double>();
+    }
+    const Eigen::Index s = Eigen::Index(k);
+    EXPECT_NEAR(m.weight[s], W, 1e-5 * W);
+    EXPECT_NEAR(m.c[s], C / W, 1e-6);
+    for (int a = 0; a < 3; ++a) EXPECT_NEAR(m.p(s, a), P[a] / W, 1e-6);
+    for (int a = 0; a < 2; ++a) EXPECT_NEAR(m.f(s, a), Fv[a] / W, 1e-6);
+    merged_total += m.weight[s];
+  }
+  EXPECT_NEAR(merged_total, total, 1e-5 * total);
+  EXPECT_THROW(merge_tokens(t, 0), std::invalid_argument);
+}
+
+// One noisy plane seen again and again (each view its own depth noise): without merging the tokens grow with
+// the views as the noise thickens the surface; merged within σ they converge to the surface's own count.
+TEST(MergeTokens, TokensConvergeAsViewsOfOneSurfaceAreAdded) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> u(0.f, 0.4f);
+  std::normal_distribution<float> noise(0.f, 0.015f);
+  auto points = [&](int views) {
+    rng.seed(11);
+    const int per = 1500;
+    LiftedPoints P;
+    P.x.resize(views * per, 3);
+    P.f = RowMatrixXf::Zero(views * per, 1);
+    P.c = Eigen::VectorXf::Constant(views * per, 0.9f);
+    for (int v = 0; v < views; ++v)
+      for (int k = 0; k < per; ++k) P.x.row(v * per + k) << u(rng), u(rng), 1.f + noise(rng);
+    return P;
+  };
+  AggregateOptions plain, merged;
+  merged.merge_radius = 1.0;
+  auto count = [&](int views, const AggregateOptions& o) { return double(aggregate(points(views), o).size()); };
+  const double p8 = count(8, plain), p32 = count(32, plain), m8 = count(8, merged), m32 = count(32, merged);
+  EXPECT_GT(p32 / p8, 1.1) << p8 << " → " << p32 << " tokens: the test no longer thickens the surface";
+  EXPECT_LT(m32 / m8, 1.05) << m8 << " → " << m32 << " merged tokens";
+  EXPECT_LT(m32, 0.5 * p32);
+  AggregateStats st;
+  const TokenSet t = aggregate(points(8), merged, &st);
+  EXPECT_EQ(st.tokens, t.size());
+  EXPECT_EQ(st.tokens + st.merged + st.dropped, st.seeds);
 }
 
 TEST(GaussianHead, StartsAtIdentityRotationTokenColourAndSigmaScale) {
