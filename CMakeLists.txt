@@ -7,6 +7,7 @@ option(MVHR_NATIVE "Tune for the build machine (-march=native)" ON)
 option(MVHR_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
 option(MVHR_BUILD_TESTS "Build the GoogleTest suites" ON)
 option(MVHR_BUILD_BENCH "Build the Google Benchmark programs" ON)
+option(MVHR_MPI "Data-parallel training and inference over MPI (mpirun, srun) when an MPI library is found" ON)
 option(MVHR_FUZZ "Build the libFuzzer harnesses in tests/fuzz (clang only; every target gets coverage counters)" OFF)
 
 set(CMAKE_CXX_STANDARD 20)
@@ -27,6 +28,16 @@ find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(OpenEXR 3 REQUIRED)
 find_package(Ceres 2 REQUIRED)
 find_package(Threads REQUIRED)
+set(MVHR_WITH_MPI OFF)
+if(MVHR_MPI)
+  set(MPI_CXX_SKIP_MPICXX ON)  # the C API only; not the deprecated C++ bindings
+  find_package(MPI COMPONENTS CXX)
+  if(MPI_CXX_FOUND)
+    set(MVHR_WITH_MPI ON)
+  else()
+    message(STATUS "MPI not found (Debian: libopenmpi-dev): mvhr runs in one process")
+  endif()
+endif()
 
 # ---- flags shared by every target ------------------------------------------------------------------------------
 add_library(mvhr_flags INTERFACE)
@@ -77,6 +88,10 @@ endfunction()
 # Dependency direction (docs/architecture.md): util <- autodiff <- geom <- (splat, fusion, contrastive, smpl) <- scene <- eval
 # <- train <- report <- apps.
 mvhr_module(util DEPS nlohmann_json::nlohmann_json ZLIB::ZLIB Threads::Threads OpenMP::OpenMP_CXX Eigen3::Eigen)
+if(MVHR_WITH_MPI)
+  target_link_libraries(mvhr_util PUBLIC MPI::MPI_CXX)
+  set_source_files_properties(${PROJECT_SOURCE_DIR}/util/mpi.cc PROPERTIES COMPILE_DEFINITIONS MVHR_HAVE_MPI)
+endif()
 mvhr_module(autodiff DEPS mvhr_util Eigen3::Eigen)
 mvhr_module(geom DEPS mvhr_autodiff)
 mvhr_module(splat DEPS mvhr_geom)
@@ -146,6 +161,10 @@ configure_package_config_file(${PROJECT_SOURCE_DIR}/cmake/mvhrConfig.cmake.in ${
 write_basic_package_version_file(${PROJECT_BINARY_DIR}/mvhrConfigVersion.cmake COMPATIBILITY SameMinorVersion)
 install(FILES ${PROJECT_BINARY_DIR}/mvhrConfig.cmake ${PROJECT_BINARY_DIR}/mvhrConfigVersion.cmake
         DESTINATION ${mvhr_cmake_dir})
+set(MVHR_PC_MPI_LIBS "")
+if(MVHR_WITH_MPI)
+  list(JOIN MPI_CXX_LIBRARIES " " MVHR_PC_MPI_LIBS)
+endif()
 configure_file(${PROJECT_SOURCE_DIR}/cmake/mvhr.pc.in ${PROJECT_BINARY_DIR}/mvhr.pc @ONLY)
 install(FILES ${PROJECT_BINARY_DIR}/mvhr.pc DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig)
 
@@ -179,6 +198,14 @@ if(MVHR_BUILD_TESTS)
   mvhr_test(report DEPS mvhr_report)
   if(TARGET mvhr)
     mvhr_test(apps DEPS mvhr_apps)
+    # Data-parallel runs under mpirun -np 2 (tests/mpi); only in a build with MPI.
+    if(MVHR_WITH_MPI)
+      mvhr_test(mpi DEPS mvhr_apps)
+      target_compile_definitions(test_mpi PRIVATE MVHR_MPIEXEC="${MPIEXEC_EXECUTABLE}")
+    elseif(MVHR_MPI)
+      message(WARNING "MVHR_MPI is on but no MPI library was found (Debian: libopenmpi-dev, installed by "
+                      "scripts/install-deps.sh): the data-parallel tests (tests/mpi) are not built")
+    endif()
   endif()
   # Fuzz harnesses (tests/fuzz/fuzz_*.cc): with MVHR_FUZZ, libFuzzer programs (scripts/fuzz.sh runs them); in every
   # build, <name>_replay re-runs the kept corpus and the regression inputs (tests/fuzz/{corpus,regressions}/<name>).

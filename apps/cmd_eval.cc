@@ -6,6 +6,7 @@
 #include "eval/evaluate.h"
 #include "train/run_dir.h"
 #include "util/atomic_file.h"
+#include "util/mpi.h"
 
 namespace mvhr::cli {
 
@@ -33,8 +34,10 @@ int cmd_eval(std::span<const std::string> args) {
     score.match_gate = a.get_double("match-gate");
     if (!(score.match_gate > 0)) throw UsageError("--match-gate: expected a positive number of metres");
   }
-  nlohmann::json m = eval::evaluate(a.get("pred"), a.get("gt"), score);
+  // Under mpirun every rank scores its share of the scenes; rank 0 writes and prints the whole.
+  nlohmann::json m = eval::evaluate(a.get("pred"), a.get("gt"), score, true);
   m["provenance"]["git_revision"] = train::git_revision();
+  if (!mpi::is_root()) return 0;
   const std::string text = m.dump(1);
   if (auto out = a.get_optional("out")) write_file_atomic(*out, text + "\n");
   std::cout << text << std::endl;

@@ -7,6 +7,7 @@
 #include "train/config.h"
 #include "train/scene_data.h"
 #include "train/stage3.h"
+#include "util/mpi.h"
 
 namespace mvhr::cli {
 
@@ -57,6 +58,7 @@ int cmd_infer(std::span<const std::string> args) {
     }
   }
   const train::InferResult r = train::run_inference(options, a.get("checkpoint"), dirs, a.get("out"));
+  if (!mpi::is_root()) return 0;  // under mpirun the ranks divided the scenes; rank 0 reports them all
   std::cout << "infer: " << r.scenes << " scenes, " << r.mean_feedforward_s << " s feed-forward and " << r.mean_total_s
             << " s with refinement per scene on average\n"
             << "predictions: " << r.out_dir << " (score with: mvhr eval --pred " << r.out_dir << " --gt ...)\n";

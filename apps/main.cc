@@ -1,5 +1,6 @@
 // mvhr: the command line. Dispatches "mvhr <command> [args...]" through the table in apps/commands.cc.
 #include <algorithm>
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -7,11 +8,14 @@
 #include <iostream>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "apps/args.h"
 #include "apps/commands.h"
 #include "train/config.h"
+#include "util/log.h"
+#include "util/mpi.h"
 #include "util/threads.h"
 
 namespace {
@@ -30,11 +34,23 @@ void print_overview(std::ostream& out) {
       << "Environment: MVHR_LOG_LEVEL=debug|info|warn|error (default info).\n";
 }
 
+// In a job of several ranks an error ends every rank (MPI_Abort) instead of leaving the others waiting in a
+// collective. An error every rank meets (a config, a missing file) is reported once: the other ranks wait half a
+// second before they speak, and rank 0's abort ends them first.
 int fail(const std::string& who, const std::string& message, int status) {
   std::cout.flush();
+  if (mvhr::mpi::size() > 1) {
+    if (!mvhr::mpi::is_root()) std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    std::cerr << who << " (" << mvhr::mpi::rank_label() << "): " << message << "\n";
+    std::cerr.flush();
+    mvhr::mpi::abort(status);
+  }
   std::cerr << who << ": " << message << "\n";
   return status;
 }
+
+// The commands that divide their work among the ranks of an MPI job; the others run in one process.
+bool runs_on_ranks(std::string_view command) { return command == "train" || command == "infer" || command == "eval"; }
 
 int run(const CommandInfo& cmd, const std::vector<std::string>& args) {
   const std::string who = "mvhr " + std::string(cmd.name);
@@ -53,9 +69,28 @@ int run(const CommandInfo& cmd, const std::vector<std::string>& args) {
   }
 }
 
+int dispatch(int argc, char** argv);
+
 }  // namespace
 
 int main(int argc, char** argv) {
+  try {
+    mvhr::mpi::init(argc, argv);
+  } catch (const std::exception& e) {
+    std::cerr << "mvhr: " << e.what() << "\n";
+    return 2;
+  }
+  // The other ranks print only warnings and errors (unless MVHR_LOG_LEVEL says otherwise): rank 0 speaks for the job.
+  if (mvhr::mpi::size() > 1 && !mvhr::mpi::is_root() && std::getenv("MVHR_LOG_LEVEL") == nullptr)
+    mvhr::set_log_level(mvhr::LogLevel::kWarn);
+  const int status = dispatch(argc, argv);
+  if (status != 0 && mvhr::mpi::size() > 1) mvhr::mpi::abort(status);  // the other ranks may be in a collective
+  mvhr::mpi::finalize();
+  return status;
+}
+
+namespace {
+int dispatch(int argc, char** argv) {
   std::vector<std::string> args(argv + 1, argv + argc);
   if (args.empty()) {
     print_overview(std::cerr);
@@ -99,6 +134,13 @@ int main(int argc, char** argv) {
                     "; run 'mvhr --help' for the list of commands",
                 2);
   }
+  if (mvhr::mpi::size() > 1 && !runs_on_ranks(cmd->name))
+    return fail("mvhr " + std::string(cmd->name),
+                "runs in one process, not on the " + std::to_string(mvhr::mpi::size()) +
+                    " ranks of this MPI job (train, infer and eval divide their work among ranks); start it without "
+                    "mpirun/srun",
+                2);
   args.erase(args.begin());
   return run(*cmd, args);
 }
+}  // namespace

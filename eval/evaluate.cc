@@ -9,6 +9,7 @@
 #include "util/atomic_file.h"
 #include "util/json_file.h"
 #include "util/log.h"
+#include "util/mpi.h"
 
 namespace mvhr::eval {
 
@@ -101,7 +102,8 @@ nlohmann::json evaluate_scene(const scene::Predictions& pred, const std::string&
   return m;
 }
 
-nlohmann::json evaluate(const std::string& pred_path, const std::string& gt_path, const ScoreOptions& options) {
+nlohmann::json evaluate(const std::string& pred_path, const std::string& gt_path, const ScoreOptions& options,
+                        bool across_ranks) {
   std::map<std::string, scene::Predictions> preds;
   for (const std::string& f : scene::find_predictions(pred_path)) {
     scene::Predictions p = scene::read_predictions(f);
@@ -123,13 +125,30 @@ nlohmann::json evaluate(const std::string& pred_path, const std::string& gt_path
   std::string joint_set;
   std::map<std::string, std::vector<double>> all, severe, non_severe;
   std::vector<std::string> missing;
+  // In a job of several ranks each rank scores every N-th predicted scene and the scores are gathered on every
+  // rank; the means below run over all of them in the bundles' order, as in one process.
+  std::map<std::string, nlohmann::json> scored;
+  {
+    const int ranks = across_ranks ? mpi::size() : 1, rank = across_ranks ? mpi::rank() : 0;
+    nlohmann::json mine = nlohmann::json::object();
+    int k = 0;
+    for (const auto& [name, dir] : bundles) {
+      auto it = preds.find(name);
+      if (it == preds.end()) continue;
+      if (k++ % ranks == rank) mine[name] = evaluate_scene(it->second, dir, options);
+    }
+    for (const std::string& t : ranks > 1 ? mpi::allgather(mine.dump()) : std::vector<std::string>{mine.dump()}) {
+      const nlohmann::json j = nlohmann::json::parse(t);
+      for (const auto& [name, m] : j.items()) scored[name] = m;
+    }
+  }
   for (const auto& [name, dir] : bundles) {
     auto it = preds.find(name);
     if (it == preds.end()) {
       missing.push_back(name);
       continue;
     }
-    nlohmann::json m = evaluate_scene(it->second, dir, options);
+    nlohmann::json m = scored.at(name);
     if (joint_set.empty()) joint_set = m["joint_set"];
     if (m["joint_set"] != joint_set)
       throw std::runtime_error(it->second.path + ": joint_set differs from the other scenes' (" + joint_set + ")");

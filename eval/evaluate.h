@@ -44,6 +44,9 @@ nlohmann::json evaluate_scene(const scene::Predictions& pred, const std::string&
 // naming the file; bundles without predictions (other splits of a dataset folder) are listed in
 // provenance.unevaluated; provenance.protocol names the scoring choices. Means skip null values; the occlusion subsets
 // use gt/occlusion.json "severe".
-nlohmann::json evaluate(const std::string& pred_path, const std::string& gt_path, const ScoreOptions& options = {});
+// across_ranks: called by every rank of an MPI job, which divide the scenes among them (each rank returns the
+// whole result); otherwise this process scores every scene.
+nlohmann::json evaluate(const std::string& pred_path, const std::string& gt_path, const ScoreOptions& options = {},
+                        bool across_ranks = false);
 
 }  // namespace mvhr::eval

@@ -9,6 +9,7 @@ packages=(
   libeigen3-dev libomp-dev
   libopencv-dev libopenexr-dev libceres-dev libyaml-cpp-dev nlohmann-json3-dev zlib1g-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  libopenmpi-dev openmpi-bin  # data-parallel runs (mpirun -np N mvhr train ...) and their tests
   python3-numpy  # tests read real np.savez / np.savez_compressed files
   python3-scipy  # scripts/smpl_to_npz.py densifies the sparse J_regressor of official SMPL files (and its test)
   python3-opencv  # scripts/convert_{egohumans,ocmotion}.py: fisheye undistortion, image I/O (and tests/scripts)

@@ -430,6 +430,9 @@ void hash_file_fingerprint(std::uint64_t& h, const fs::path& p, const std::strin
 
 }  // namespace
 
+nlohmann::json prepared_summary_json(const PreparedSummary& s) { return summary_json(s); }
+PreparedSummary prepared_summary_from_json(const nlohmann::json& j) { return summary_from_json(j); }
+
 PreparedSummary summarise(const Stage3Scene& s, double tau_h) {
   PreparedSummary out;
   out.name = s.name;

@@ -38,6 +38,9 @@ struct PreparedSummary {
 };
 // Of a prepared scene; token_features and sample_features are the caller's (they are the stage-2 scene's).
 PreparedSummary summarise(const Stage3Scene& s, double tau_h);
+// A summary as JSON and back (std::out_of_range / std::runtime_error on a malformed one).
+nlohmann::json prepared_summary_json(const PreparedSummary& s);
+PreparedSummary prepared_summary_from_json(const nlohmann::json& j);
 
 // A prepared scene as bytes (a versioned little-endian layout of every field) and back. Throws std::runtime_error
 // naming `source` on a truncated or inconsistent blob.

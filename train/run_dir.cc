@@ -21,12 +21,22 @@
 #include "mvhr_git_revision.h"  // generated at build time (cmake/git_revision.cmake)
 #include "util/atomic_file.h"
 #include "util/log.h"
+#include "util/mpi.h"
 
 namespace mvhr::train {
 
 namespace fs = std::filesystem;
 
-RunDir::RunDir(std::string path, bool resume) : path_(std::move(path)) {
+RunDir::RunDir(std::string path, bool resume) : path_(std::move(path)), follower_(!mpi::is_root()) {
+  if (follower_) {  // rank 0 owns the folder; the others only read its checkpoint
+    const bool has_checkpoint = fs::exists(checkpoint_path());
+    if (!resume && has_checkpoint)
+      throw std::runtime_error(path_ +
+                               ": holds an earlier run (checkpoint.ckpt exists); pass --resume to continue it, or "
+                               "choose another name/out_dir");
+    resuming_ = resume && has_checkpoint;
+    return;
+  }
   std::error_code ec;
   fs::create_directories(path_, ec);
   if (ec) throw std::runtime_error(path_ + ": cannot create the run folder: " + ec.message());
@@ -58,7 +68,11 @@ RunDir::RunDir(std::string path, bool resume) : path_(std::move(path)) {
 }
 
 RunDir::RunDir(RunDir&& other) noexcept
-    : path_(std::move(other.path_)), log_(std::move(other.log_)), lock_fd_(other.lock_fd_), resuming_(other.resuming_) {
+    : path_(std::move(other.path_)),
+      log_(std::move(other.log_)),
+      lock_fd_(other.lock_fd_),
+      resuming_(other.resuming_),
+      follower_(other.follower_) {
   other.lock_fd_ = -1;
 }
 
@@ -129,6 +143,7 @@ void RunDir::start_log_afresh() {
 }
 
 void RunDir::truncate_log(std::int64_t step) {
+  if (follower_) return;
   const std::string log_path = file("log.jsonl");
   log_.close();
   std::string text;
@@ -158,10 +173,12 @@ std::string RunDir::last_checkpoint_note() const {
 }
 
 void RunDir::write_config(const std::string& resolved_yaml, const std::string& config_hash) const {
+  if (follower_) return;
   write_file_atomic(file("config.yaml"), "# resolved config, hash " + config_hash + "\n" + resolved_yaml);
 }
 
 void RunDir::write_provenance(std::int64_t seed, int threads, const nlohmann::json& extra) const {
+  if (follower_) return;
   const auto now = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
   char when[64];
   std::strftime(when, sizeof when, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&now));
@@ -169,6 +186,7 @@ void RunDir::write_provenance(std::int64_t seed, int threads, const nlohmann::js
                       {"seed", seed},
                       {"threads", threads},
                       {"omp_max_threads", omp_get_max_threads()},
+                      {"ranks", mpi::size()},
                       {"compiler", std::string("gcc ") + __VERSION__},
                       {"eigen", std::to_string(EIGEN_WORLD_VERSION) + "." + std::to_string(EIGEN_MAJOR_VERSION) + "." +
                                     std::to_string(EIGEN_MINOR_VERSION)},
@@ -181,6 +199,7 @@ void RunDir::write_provenance(std::int64_t seed, int threads, const nlohmann::js
 }
 
 void RunDir::log(const nlohmann::json& record) {
+  if (follower_) return;
   log_ << record.dump() << '\n';
   log_.flush();
 }

@@ -19,6 +19,8 @@ class RunDir {
   // resume = true continues from checkpoint.ckpt, appending to log.jsonl; when there is no checkpoint yet the run
   // starts afresh (with a warning) and resuming() is false. resume = false refuses a folder that holds a checkpoint
   // (refusing to mix runs); a folder with a log but no checkpoint starts afresh, saying so.
+  // In a job of several ranks only rank 0 owns the folder (creates and locks it, writes config, provenance, log
+  // and checkpoints); on the other ranks a RunDir only answers where its files are and whether it resumes.
   RunDir(std::string path, bool resume);
   ~RunDir();
   RunDir(RunDir&& other) noexcept;
@@ -34,7 +36,7 @@ class RunDir {
   std::string last_checkpoint_note() const;
   const std::string& path() const { return path_; }
   std::string file(const std::string& name) const { return path_ + "/" + name; }
-  // config.yaml (atomic) and provenance.json: git commit, seed, threads, compiler, library versions, time.
+  // config.yaml (atomic) and provenance.json: git commit, seed, threads, ranks, compiler, library versions, time.
   void write_config(const std::string& resolved_yaml, const std::string& config_hash) const;
   void write_provenance(std::int64_t seed, int threads, const nlohmann::json& extra = {}) const;
   // One JSON object per line in log.jsonl, flushed.
@@ -50,6 +52,7 @@ class RunDir {
   std::ofstream log_;
   int lock_fd_ = -1;
   bool resuming_ = false;
+  bool follower_ = false;  // a rank other than 0
 };
 
 // The source revision the binary was built from ("unknown" outside a git checkout).

@@ -19,6 +19,7 @@
 #include "train/trainer.h"
 #include "util/atomic_file.h"
 #include "util/log.h"
+#include "util/mpi.h"
 #include "util/text.h"
 
 namespace mvhr::train {
@@ -31,14 +32,19 @@ using ad::Varf;
 
 using CachedScene = Stage1Scene;
 
-std::vector<CachedScene> load_split(const Stage1Options& o, const std::string& split, int max, bool with_labels,
+std::vector<CachedScene> load_names(const Stage1Options& o, const std::vector<std::string>& names, bool with_labels,
                                     const smpl::BodyModel<double>* model) {
-  return load_scenes_parallel<CachedScene>(o.data.dir, read_split(o.data.dir, split, max), [&](const std::string& dir) {
+  return load_scenes_parallel<CachedScene>(o.data.dir, names, [&](const std::string& dir) {
     CachedScene c = make_stage1_scene(load_scene_sample(dir, o.data, o.model.fusion));
     if (with_labels)
       c.labels = token_human_labels(c.sample, scene::read_scene_ground_truth(c.sample.dir), *model, o.eval.distance);
     return c;
   });
+}
+
+std::vector<CachedScene> load_split(const Stage1Options& o, const std::string& split, int max, bool with_labels,
+                                    const smpl::BodyModel<double>* model) {
+  return load_names(o, read_split(o.data.dir, split, max), with_labels, model);
 }
 
 struct Losses {
@@ -218,27 +224,40 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
 
   const smpl::BodyModel<double> body(smpl::load_smpl_model(o.data.body_model_path()));
   MVHR_LOG(INFO) << "stage1: loading " << o.data.dir;
-  std::vector<CachedScene> train_scenes = load_split(o, "train", o.data.max_train_scenes, false, nullptr);
-  std::vector<CachedScene> val_scenes = load_split(o, "val", o.data.max_val_scenes, true, &body);
-  double tokens = 0;
-  for (const CachedScene& c : train_scenes) tokens += double(c.f.rows());
-  const double mean_tokens = tokens / double(train_scenes.size());
-  MVHR_LOG(INFO) << "stage1: " << train_scenes.size() << " training scenes, " << val_scenes.size()
-                 << " validation scenes, " << mean_tokens << " tokens per scene on average";
+  // Each rank loads the scenes of its shard; rank 0 alone validates.
+  const std::vector<std::string> all_train = read_split(o.data.dir, "train", o.data.max_train_scenes);
+  const ShardedNames mine = shard_names(all_train, current_sharding(int(all_train.size()), "stage1"));
+  std::vector<CachedScene> train_scenes = load_names(o, mine.names, false, nullptr);
+  std::vector<CachedScene> val_scenes;
+  if (mpi::is_root()) val_scenes = load_split(o, "val", o.data.max_val_scenes, true, &body);
+  double tokens_counts[2] = {0, double(train_scenes.size())};
+  for (const CachedScene& c : train_scenes) tokens_counts[0] += double(c.f.rows());
+  mpi::sum_in_rank_order(std::span<double>(tokens_counts));
+  const double mean_tokens = tokens_counts[0] / tokens_counts[1];
+  MVHR_LOG(INFO) << "stage1: " << all_train.size() << " training scenes"
+                 << (mpi::size() > 1 ? " (" + std::to_string(train_scenes.size()) + " on rank 0)" : std::string())
+                 << ", " << val_scenes.size() << " validation scenes, " << mean_tokens
+                 << " tokens per scene on average";
   const Index F = train_scenes[0].f.cols();
   for (const CachedScene& c : train_scenes)
     if (c.f.cols() != F)
       throw std::runtime_error(c.sample.dir + ": token features have " + std::to_string(c.f.cols()) +
                                " channels, the first training scene " + std::to_string(F) +
                                " (all scenes need the same geo.* channel count)");
+  if (mpi::max(double(F)) != double(F))
+    throw std::runtime_error("stage1: the training scenes of " + mpi::rank_label() + " have " + std::to_string(F) +
+                             " token feature channels, another rank's more (all scenes need the same geo.* channel "
+                             "count)");
 
   ad::ParameterStore<float> store;
   const fusion::GaussianHead<float> head(store, "gaussian_head", F, o.model.head, o.model.fusion.sigma,
                                          std::uint64_t(o.train.seed));
-  TrainLoop loop("stage1", o.train, run, store, store.all(), hash, int(train_scenes.size()), resume, o.clip_grad_norm);
+  TrainLoop loop("stage1", o.train, run, store, store.all(), hash, int(all_train.size()), resume, o.clip_grad_norm);
   loop.set_meta("model_spec", model_spec_json(stage_model_spec(o.model, 1, "")));
   ad::Tapef tape;
-  auto step_fn = [&](int k, std::int64_t) { return stage1_step(tape, head, train_scenes[std::size_t(k)], o, true); };
+  auto step_fn = [&](int k, std::int64_t) {
+    return stage1_step(tape, head, train_scenes[std::size_t(mine.local[std::size_t(k)])], o, true);
+  };
   auto validate = [&](std::int64_t) {
     std::map<std::string, double> mean;
     std::vector<double> scores;
@@ -262,6 +281,10 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
   res.take(run, lr);
   res.mean_tokens = mean_tokens;
   if (lr.interrupted) return res;
+  if (!mpi::is_root()) {  // rank 0 evaluates and writes the stage's record; the others wait for it
+    mpi::barrier();
+    return res;
+  }
   run.log({{"step", lr.steps_done}, {"val", validate(lr.steps_done)}});
 
   // Human awareness on the held-out split: learned h vs 2D mask fusion, over all tokens of all scenes.
@@ -325,6 +348,7 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
                      {{result::kHumanConfidence, "human_confidence.json"},
                       {"human_confidence_md", "human_confidence.md"},
                       {"report_md", "report.md"}});
+  mpi::barrier();
   return res;
 }
 

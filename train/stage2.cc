@@ -27,6 +27,7 @@
 #include "util/atomic_file.h"
 #include "util/hungarian.h"
 #include "util/log.h"
+#include "util/mpi.h"
 #include "util/text.h"
 
 namespace mvhr::train {
@@ -113,7 +114,13 @@ Stage2Scene make_stage2_scene(const ModelSpec& spec, SceneSample sample, const s
 
 std::vector<Stage2Scene> load_stage2_scenes(const ModelSpec& spec, const DataOptions& data, const std::string& split,
                                             int max, const smpl::BodyModel<double>* model, double person_distance) {
-  return load_scenes_parallel<Stage2Scene>(data.dir, read_split(data.dir, split, max), [&](const std::string& dir) {
+  return load_stage2_names(spec, data, read_split(data.dir, split, max), model, person_distance);
+}
+
+std::vector<Stage2Scene> load_stage2_names(const ModelSpec& spec, const DataOptions& data,
+                                           const std::vector<std::string>& names, const smpl::BodyModel<double>* model,
+                                           double person_distance) {
+  return load_scenes_parallel<Stage2Scene>(data.dir, names, [&](const std::string& dir) {
     return make_stage2_scene(spec, data, dir, model, person_distance);
   });
 }
@@ -417,9 +424,15 @@ Stage2Result run_stage2(const Stage2Options& options, const std::string& resolve
   const std::string& hash = opened.hash;
   const smpl::BodyModel<double> body(smpl::load_smpl_model(o.data.body_model_path()));
   MVHR_LOG(INFO) << "stage2: loading " << o.data.dir;
-  std::vector<Stage2Scene> train_scenes =
-      load_stage2_scenes(o.model, o.data, "train", o.data.max_train_scenes, nullptr);
+  // Each rank loads the scenes of its shard.
+  const std::vector<std::string> all_train = read_split(o.data.dir, "train", o.data.max_train_scenes);
+  const ShardedNames mine = shard_names(all_train, current_sharding(int(all_train.size()), "stage2"));
+  std::vector<Stage2Scene> train_scenes = load_stage2_names(o.model, o.data, mine.names, nullptr);
   const Index F = train_scenes[0].s1.f.cols(), G = train_scenes[0].samples.g.cols();
+  if (mpi::max(double(F)) != double(F) || mpi::max(double(G)) != double(G))
+    throw std::runtime_error("stage2: the training scenes of " + mpi::rank_label() + " have " + std::to_string(F) +
+                             " token and " + std::to_string(G) +
+                             " sampled feature channels, another rank's more (all scenes need the same maps)");
   Stage2Model m(o.model, F, G, std::uint64_t(o.train.seed));
   if (!resume) {
     const ad::Checkpoint c = ad::Checkpoint::load(o.init_from);
@@ -428,14 +441,13 @@ Stage2Result run_stage2(const Stage2Options& options, const std::string& resolve
                    << r.new_in_model.size() << " new";
     check_checkpoint_parts(o.model, 1, r.new_in_model, o.init_from);
   }
-  TrainLoop loop("stage2", o.train, run, m.store, m.store.all(), hash, int(train_scenes.size()), resume,
-                 o.clip_grad_norm);
+  TrainLoop loop("stage2", o.train, run, m.store, m.store.all(), hash, int(all_train.size()), resume, o.clip_grad_norm);
   loop.set_meta("model_spec", model_spec_json(o.model));
   ad::Tapef tape;
   auto step_fn = [&](int k, std::int64_t step) {
     tape.reset();
     const double ramp = o.loss.ramp_steps > 0 ? std::min(1.0, double(step + 1) / o.loss.ramp_steps) : 1.0;
-    Losses L = stage2_loss(tape, m, train_scenes[std::size_t(k)], o, ramp, loop.rng());
+    Losses L = stage2_loss(tape, m, train_scenes[std::size_t(mine.local[std::size_t(k)])], o, ramp, loop.rng());
     tape.backward(L.total);
     return L.values;
   };
@@ -443,6 +455,10 @@ Stage2Result run_stage2(const Stage2Options& options, const std::string& resolve
   Stage2Result res;
   res.take(run, lr);
   if (lr.interrupted) return res;
+  if (!mpi::is_root()) {  // rank 0 evaluates and writes the stage's record; the others wait for it
+    mpi::barrier();
+    return res;
+  }
 
   train_scenes.clear();
   const int max_eval = o.eval_split == "test"
@@ -525,6 +541,7 @@ Stage2Result run_stage2(const Stage2Options& options, const std::string& resolve
                      {{result::kAssociation, "association.json"},
                       {"association_md", "association.md"},
                       {result::kPredictions, "predictions"}});
+  mpi::barrier();
   return res;
 }
 

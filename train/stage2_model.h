@@ -35,6 +35,10 @@ Stage2Scene make_stage2_scene(const ModelSpec& spec, SceneSample sample, const s
                               double person_distance = 0);
 std::vector<Stage2Scene> load_stage2_scenes(const ModelSpec& spec, const DataOptions& data, const std::string& split,
                                             int max, const smpl::BodyModel<double>* model, double person_distance = 0);
+// The same for the named scenes of data.dir.
+std::vector<Stage2Scene> load_stage2_names(const ModelSpec& spec, const DataOptions& data,
+                                           const std::vector<std::string>& names,
+                                           const smpl::BodyModel<double>* model = nullptr, double person_distance = 0);
 
 // The "w/o SCL" baseline as token labels: each view's instance ids shuffled independently (seeded; what a
 // per-image instance segmenter gives), lifted onto the human tokens at their visible projections, views linked by

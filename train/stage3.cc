@@ -40,6 +40,7 @@
 #include "util/atomic_file.h"
 #include "util/log.h"
 #include "util/memory.h"
+#include "util/mpi.h"
 #include "util/text.h"
 
 #include "train/prepared_cache.h"
@@ -96,19 +97,29 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
   std::vector<PreparedSummary> summaries(N);
   const bool cached = o.prepared.cache && o.ablation != Stage3Ablation::kNoUnified;
   std::unique_ptr<PreparedCache> cache;
-  std::vector<std::size_t> missing;  // indices into train_names
+  // Each rank prepares (and, in memory, holds) the scenes of its shard; the summaries of all come to every rank.
+  const Sharding sharding = current_sharding(int(N), "stage3");
+  std::vector<std::size_t> missing;         // indices into train_names: the scenes this rank prepares
+  std::vector<std::size_t> others_missing;  // the ones other ranks prepare (cached)
+  std::vector<int> local(N, -1);            // in memory: the position of a held scene in `scenes`
   if (cached) {
     cache = std::make_unique<PreparedCache>(o.prepared.dir.empty() ? o.train.out_dir + "/prepared" : o.prepared.dir,
                                             prepared_cache_key(o, train_names));
+    std::size_t absent = 0;
     for (std::size_t k = 0; k < N; ++k)
-      if (auto sm = cache->summary(train_names[k]))
+      if (auto sm = cache->summary(train_names[k])) {
         summaries[k] = std::move(*sm);
-      else
-        missing.push_back(k);
-    MVHR_LOG(INFO) << "stage3: prepared scenes in " << cache->dir() << ": " << N - missing.size() << " of " << N
-                   << " read from the cache, " << missing.size() << " to prepare";
+      } else {
+        ++absent;
+        (sharding.owns_scene(int(k)) ? missing : others_missing).push_back(k);
+      }
+    MVHR_LOG(INFO) << "stage3: prepared scenes in " << cache->dir() << ": " << N - absent << " of " << N
+                   << " read from the cache, " << absent << " to prepare"
+                   << (sharding.ranks > 1 ? " (" + std::to_string(missing.size()) + " by rank 0)" : std::string());
   } else {
-    for (std::size_t k = 0; k < N; ++k) missing.push_back(k);
+    for (std::size_t k = 0; k < N; ++k)
+      if (sharding.owns_scene(int(k)) || o.ablation == Stage3Ablation::kNoUnified)  // (a scene per view: all)
+        local[k] = int(missing.size()), missing.push_back(k);
   }
   auto make_model = [&](Index token_features, Index sample_features) {
     model = std::make_unique<Stage3Model>(o, token_features, sample_features);
@@ -188,7 +199,24 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
   }
   if (prep) prep->finish();
   tapes.clear();
-  if (!cached) summaries = std::move(held);
+  if (cached) {
+    mpi::barrier();  // every rank's scenes are in the cache
+    for (std::size_t k : others_missing) {
+      std::optional<PreparedSummary> sm = cache->summary(train_names[k]);
+      if (!sm)
+        throw std::runtime_error(cache->dir() + ": " + train_names[k] + " is missing after the rank of its shard (" +
+                                 std::to_string(int(k) % sharding.shards) + ") prepared it; was it removed?");
+      summaries[k] = std::move(*sm);
+    }
+  } else if (sharding.ranks == 1 || o.ablation == Stage3Ablation::kNoUnified) {
+    summaries = std::move(held);
+  } else {  // the other ranks' summaries, in the scenes' order
+    nlohmann::json mine = nlohmann::json::array();
+    for (std::size_t i = 0; i < held.size(); ++i) mine.push_back({missing[i], prepared_summary_json(held[i])});
+    for (const std::string& t : mpi::allgather(mine.dump()))
+      for (const nlohmann::json& e : nlohmann::json::parse(t))
+        summaries[e.at(0).get<std::size_t>()] = prepared_summary_from_json(e.at(1));
+  }
   if (!model) make_model(summaries[0].token_features, summaries[0].sample_features);
   Stage3Model& m = *model;
   {  // how many tokens a person is pooled over: the 3D labels (training) vs the human tokens (h > τ_h)
@@ -245,7 +273,12 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
                  o.clip_grad_norm);
   loop.set_meta("model_spec", model_spec_json(o.model));
   auto scene_at = [&](int k) -> std::shared_ptr<const Stage3Scene> {
-    if (!streamed) return std::shared_ptr<const Stage3Scene>(std::shared_ptr<void>(), &scenes[std::size_t(k)]);
+    if (!streamed) {
+      const std::size_t at = sharding.ranks == 1 || o.ablation == Stage3Ablation::kNoUnified
+                                 ? std::size_t(k)
+                                 : std::size_t(local[std::size_t(k)]);
+      return std::shared_ptr<const Stage3Scene>(std::shared_ptr<void>(), &scenes[at]);
+    }
     return streamed->get(k);
   };
   auto step_fn = [&](int k, std::int64_t) {
@@ -268,6 +301,10 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
   Stage3Result res;
   res.take(run, lr);
   if (lr.interrupted) return res;
+  if (!mpi::is_root()) {  // rank 0 evaluates and writes the stage's record; the others wait for it
+    mpi::barrier();
+    return res;
+  }
 
   // Training-time camera corrections against the ground truth of the training scenes (reported, not trained on).
   {
@@ -275,6 +312,8 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
     int n = 0;
     for (std::size_t k = 0; k < summaries.size(); ++k) {
       if (!corr[k]) continue;
+      if (!streamed && sharding.ranks > 1 && o.ablation != Stage3Ablation::kNoUnified && local[k] < 0)
+        continue;  // held by another rank
       const std::shared_ptr<const Stage3Scene> sc = scene_at(int(k));
       if (sc->gt_cameras.size() != sc->views.size()) continue;
       std::vector<geom::Camera> est, fixed;
@@ -297,6 +336,7 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
   scenes.clear();
   streamed.reset();
   evaluate_stage3(o, m, body, body_data, run, lr.steps_done, tape, res);
+  mpi::barrier();
   return res;
 }
 

@@ -44,6 +44,7 @@
 #include "util/atomic_file.h"
 #include "util/log.h"
 #include "util/memory.h"
+#include "util/mpi.h"
 #include "util/text.h"
 #include "util/threads.h"
 
@@ -482,17 +483,22 @@ InferResult run_inference(const Stage3Options& o, const std::string& checkpoint,
   Pipeline pipe(o, checkpoint);
   InferResult res;
   res.out_dir = out_dir;
-  for (std::size_t k = 0; k < bundle_dirs.size(); ++k) {
+  // In a job of several ranks, rank r runs every N-th scene from the r-th (each writes its scenes' folders) and
+  // the times are summed over the ranks.
+  double sums[3] = {0, 0, 0};  // total, feed-forward, scenes
+  for (std::size_t k = std::size_t(mpi::rank()); k < bundle_dirs.size(); k += std::size_t(mpi::size())) {
     const PipelineOutput r = pipe.run(Pipeline::read(bundle_dirs[k]), bundle_dirs[k], out_dir);
     const double total = r.timing["total_s"].get<double>();
-    res.mean_total_s += total;
-    res.mean_feedforward_s += total - r.timing["stages_s"]["refinement"].get<double>();
-    ++res.scenes;
+    sums[0] += total;
+    sums[1] += total - r.timing["stages_s"]["refinement"].get<double>();
+    sums[2] += 1;
     MVHR_LOG(INFO) << "infer " << k + 1 << "/" << bundle_dirs.size() << " " << r.scene << ": " << r.persons
                    << (r.persons == 1 ? " person, " : " persons, ") << total << " s";
   }
-  res.mean_total_s /= res.scenes;
-  res.mean_feedforward_s /= res.scenes;
+  mpi::sum_in_rank_order(std::span<double>(sums));
+  res.scenes = int(sums[2]);
+  res.mean_total_s = sums[0] / sums[2];
+  res.mean_feedforward_s = sums[1] / sums[2];
   return res;
 }
 

@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <numeric>
 #include <optional>
@@ -11,6 +12,7 @@
 #include "train/config.h"
 #include "train/training.h"
 #include "util/log.h"
+#include "util/mpi.h"
 #include "util/progress.h"
 
 namespace mvhr::train {
@@ -65,11 +67,19 @@ TrainLoop::TrainLoop(std::string task, const TrainOptions& o, RunDir& run, ad::P
       schedule_(make_schedule(o)),
       hash_(hash),
       num_scenes_(num_scenes),
-      clip_(clip),
-      data_rng_(std::uint64_t(o.seed) * 0x9e3779b97f4a7c15ull + 11),
-      rng_(std::uint64_t(o.seed) * 104729 + 5) {
+      clip_(clip) {
   if (num_scenes < 1) throw std::invalid_argument(task_ + ": no training scenes");
   if (std::string e = schedule_.validate(); !e.empty()) throw ConfigError("train: " + e);
+  sharding_ = current_sharding(num_scenes, task_);
+  // Shard 0's seeds are the single process's of old, so a run of one shard draws what it always drew.
+  for (int shard : sharding_.owned()) {
+    Stream st;
+    st.shard = shard;
+    for (int k = shard; k < num_scenes; k += sharding_.shards) st.scenes.push_back(k);
+    st.data_rng.seed(std::uint64_t(o.seed) * 0x9e3779b97f4a7c15ull + 11 + std::uint64_t(shard) * 0xd1b54a32d192ed03ull);
+    st.rng.seed(std::uint64_t(o.seed) * 104729 + 5 + std::uint64_t(shard) * 0x94d049bb133111ebull);
+    streams_.push_back(std::move(st));
+  }
   if (!resume) return;
   const std::string ck = run.checkpoint_path();
   if (!std::filesystem::exists(ck)) throw std::runtime_error(ck + ": no checkpoint to resume from");
@@ -82,50 +92,159 @@ TrainLoop::TrainLoop(std::string task, const TrainOptions& o, RunDir& run, ad::P
   if (step_ > o.steps)
     throw std::runtime_error(ck + ": meta.trainer.step = " + std::to_string(step_) + " is beyond train.steps (" +
                              std::to_string(o.steps) + ") of the config it was written with");
-  for (const char* name : {"data", "stage"})
-    if (!st.rng.count(name)) throw std::runtime_error(ck + ": trainer state has no '" + std::string(name) + "' RNG");
-  data_rng_ = ad::rng_from_state(st.rng.at("data"));
-  rng_ = ad::rng_from_state(st.rng.at("stage"));
-  order_ = st.data_order;
-  cursor_ = st.data_cursor;
-  for (std::int64_t k : order_)
-    if (k < 0 || k >= num_scenes_)
-      throw std::runtime_error(ck + ": data order holds scene " + std::to_string(k) + " but the run has " +
-                               std::to_string(num_scenes_) + " training scenes");
+  const int written_shards = st.extra.contains("data_shards") && st.extra["data_shards"].is_number_integer()
+                                 ? st.extra["data_shards"].get<int>()
+                                 : 1;
+  if (written_shards != sharding_.shards)
+    throw std::runtime_error(ck + ": was written by a run of " + std::to_string(written_shards) +
+                             " data shard(s) (ranks), this one has " + std::to_string(sharding_.shards) +
+                             "; resume it with the same rank count (mpirun -np " + std::to_string(written_shards) +
+                             "), or with --shards " + std::to_string(written_shards) + " in one process");
+  for (Stream& s : streams_) {
+    nlohmann::json j;
+    if (s.shard == 0) {
+      for (const char* name : {"data", "stage"})
+        if (!st.rng.count(name))
+          throw std::runtime_error(ck + ": trainer state has no '" + std::string(name) + "' RNG");
+      j = {{"data_rng", st.rng.at("data")},
+           {"stage_rng", st.rng.at("stage")},
+           {"order", st.data_order},
+           {"cursor", st.data_cursor}};
+    } else {
+      const nlohmann::json& all = st.extra.contains("shards") ? st.extra["shards"] : nlohmann::json();
+      if (!all.is_array() || all.size() < std::size_t(s.shard))
+        throw std::runtime_error(ck + ": meta.trainer.extra.shards has no state for shard " + std::to_string(s.shard));
+      j = all[std::size_t(s.shard - 1)];
+    }
+    load_stream_state(s, j, ck + ": shard " + std::to_string(s.shard));
+  }
   run_.truncate_log(step_);
   MVHR_LOG(INFO) << "resumed " << run.path() << " at step " << step_;
 }
 
-void TrainLoop::save_checkpoint() {
-  ad::Checkpoint c;
-  ad::save_parameters(c, store_);
-  ad::save_optimizer(c, adam_);
-  c.meta["config_hash"] = hash_;
-  c.meta["task"] = task_;
-  for (const auto& [k, v] : meta_.items()) c.meta[k] = v;
-  ad::TrainerState st;
-  st.step = step_;
-  st.rng["data"] = ad::rng_state(data_rng_);
-  st.rng["stage"] = ad::rng_state(rng_);
-  st.data_order = order_;
-  st.data_cursor = cursor_;
-  st.schedule = {{"kind", ad::to_string(schedule_.kind)},
-                 {"base_lr", schedule_.base_lr},
-                 {"warmup_steps", schedule_.warmup_steps},
-                 {"total_steps", schedule_.total_steps}};
-  ad::save_trainer_state(c, st);
-  c.save(run_.checkpoint_path());
+nlohmann::json TrainLoop::stream_state(const Stream& s) const {
+  return {{"shard", s.shard},
+          {"data_rng", ad::rng_state(s.data_rng)},
+          {"stage_rng", ad::rng_state(s.rng)},
+          {"order", s.order},
+          {"cursor", s.cursor}};
 }
 
-int TrainLoop::next_scene() { return next_in_order(order_, cursor_, data_rng_, num_scenes_); }
+void TrainLoop::load_stream_state(Stream& s, const nlohmann::json& j, const std::string& where) {
+  try {
+    s.data_rng = ad::rng_from_state(j.at("data_rng").get<std::string>());
+    s.rng = ad::rng_from_state(j.at("stage_rng").get<std::string>());
+    s.order = j.at("order").get<std::vector<std::int64_t>>();
+    s.cursor = j.at("cursor").get<std::int64_t>();
+  } catch (const std::exception& e) {
+    throw std::runtime_error(where + ": malformed trainer state: " + e.what());
+  }
+  for (std::int64_t k : s.order)
+    if (k < 0 || k >= std::int64_t(s.scenes.size()))
+      throw std::runtime_error(where + ": data order holds scene " + std::to_string(k) + " but the shard has " +
+                               std::to_string(s.scenes.size()) + " training scenes");
+  if (s.cursor < 0 || s.cursor > std::int64_t(s.order.size()))
+    throw std::runtime_error(where + ": data cursor " + std::to_string(s.cursor) + " is outside its order");
+}
+
+void TrainLoop::save_checkpoint() {
+  // Every shard's state, at rank 0 (each rank holds its own).
+  std::vector<nlohmann::json> states;
+  if (sharding_.ranks == 1) {
+    for (const Stream& s : streams_) states.push_back(stream_state(s));
+  } else {
+    for (const std::string& t : mpi::gather(stream_state(streams_[0]).dump()))
+      states.push_back(nlohmann::json::parse(t));
+    // The ranks must hold the same parameters: they took the same steps from the same start.
+    std::uint64_t h = 1469598103934665603ull;
+    for (const ad::Parameter<float>* p : store_.all())
+      for (float v : p->value.span()) {
+        std::uint32_t b;
+        std::memcpy(&b, &v, 4);
+        h = (h ^ b) * 1099511628211ull;
+      }
+    const std::vector<std::string> hashes = mpi::allgather(std::to_string(h));
+    for (std::size_t r = 1; r < hashes.size(); ++r)
+      if (hashes[r] != hashes[0])
+        throw std::logic_error(task_ + ": the parameters of rank " + std::to_string(r) +
+                               " differ from rank 0's at step " + std::to_string(step_) + " (the ranks diverged)");
+  }
+  if (mpi::is_root()) {
+    ad::Checkpoint c;
+    ad::save_parameters(c, store_);
+    ad::save_optimizer(c, adam_);
+    c.meta["config_hash"] = hash_;
+    c.meta["task"] = task_;
+    for (const auto& [k, v] : meta_.items()) c.meta[k] = v;
+    ad::TrainerState st;
+    st.step = step_;
+    const nlohmann::json& first = states.at(0);
+    st.rng["data"] = first.at("data_rng").get<std::string>();
+    st.rng["stage"] = first.at("stage_rng").get<std::string>();
+    st.data_order = first.at("order").get<std::vector<std::int64_t>>();
+    st.data_cursor = first.at("cursor").get<std::int64_t>();
+    if (sharding_.shards > 1) {
+      st.extra["data_shards"] = sharding_.shards;
+      st.extra["shards"] = nlohmann::json::array();
+      for (std::size_t k = 1; k < states.size(); ++k) st.extra["shards"].push_back(states[k]);
+    }
+    st.schedule = {{"kind", ad::to_string(schedule_.kind)},
+                   {"base_lr", schedule_.base_lr},
+                   {"warmup_steps", schedule_.warmup_steps},
+                   {"total_steps", schedule_.total_steps}};
+    ad::save_trainer_state(c, st);
+    c.save(run_.checkpoint_path());
+  }
+  mpi::barrier();  // the checkpoint exists for every rank once this returns
+}
+
+int TrainLoop::next_scene(Stream& s) {
+  return s.scenes[std::size_t(next_in_order(s.order, s.cursor, s.data_rng, int(s.scenes.size())))];
+}
 
 std::vector<int> TrainLoop::upcoming(std::size_t n) const {
-  std::vector<std::int64_t> order = order_;
-  std::int64_t cursor = cursor_;
-  std::mt19937_64 rng = data_rng_;
+  std::vector<Stream> copy = streams_;
   std::vector<int> out;
-  for (std::size_t i = 0; i < n; ++i) out.push_back(next_in_order(order, cursor, rng, num_scenes_));
+  while (out.size() < n)
+    for (Stream& s : copy)
+      if (out.size() < n) out.push_back(next_scene(s));
   return out;
+}
+
+void TrainLoop::reduce_over_ranks(std::map<std::string, double>& losses) {
+  if (sharding_.ranks == 1) return;
+  std::size_t n = 0;
+  for (const ad::Parameter<float>* p : store_.all()) n += p->grad.span().size();
+  std::vector<float> flat;
+  flat.reserve(n);
+  for (const ad::Parameter<float>* p : store_.all())
+    for (float g : p->grad.span()) flat.push_back(g);
+  mpi::sum_in_rank_order(std::span<float>(flat));
+  std::size_t at = 0;
+  for (ad::Parameter<float>* p : store_.all())
+    for (float& g : p->grad.span()) g = flat[at++];
+  // The loss terms by name (a rank may lack a term its scenes did not have), summed in rank order at rank 0.
+  // JSON has no NaN or infinity: those travel as text, so that the check after the reduction names the term.
+  auto encode = [](const std::map<std::string, double>& m) {
+    nlohmann::json j = nlohmann::json::object();
+    for (const auto& [k, v] : m) j[k] = std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(std::to_string(v));
+    return j.dump();
+  };
+  auto decode = [](const std::string& text) {
+    const nlohmann::json j = nlohmann::json::parse(text);  // (a temporary would end before the loop's body)
+    std::map<std::string, double> m;
+    for (const auto& [k, v] : j.items()) m[k] = v.is_string() ? std::stod(v.get<std::string>()) : v.get<double>();
+    return m;
+  };
+  const std::vector<std::string> all = mpi::gather(encode(losses));
+  std::string merged;
+  if (mpi::is_root()) {
+    std::map<std::string, double> sum;
+    for (const std::string& t : all)
+      for (const auto& [k, v] : decode(t)) sum[k] += v;
+    merged = encode(sum);
+  }
+  losses = decode(mpi::broadcast(merged));
 }
 
 LoopResult TrainLoop::run(const StepFn& step_fn, const ValidateFn& validate, int val_every, std::int64_t stop_after) {
@@ -140,24 +259,31 @@ LoopResult TrainLoop::run(const StepFn& step_fn, const ValidateFn& validate, int
   const auto t0 = std::chrono::steady_clock::now();
   const std::int64_t first = step_;
   while (step_ < o_.steps) {
-    if (stop.requested() || (stop_after >= 0 && step_ >= stop_after)) {
+    bool stop_now = stop.requested() || (stop_after >= 0 && step_ >= stop_after);
+    if (sharding_.ranks > 1) stop_now = mpi::max(stop_now ? 1.0 : 0.0) > 0;  // one rank's Ctrl-C stops all
+    if (stop_now) {
       save_checkpoint();
       res.interrupted = true;
       MVHR_LOG(WARN) << task_ << ": interrupted at step " << step_ << "; checkpoint written to "
                      << run_.checkpoint_path() << "; continue with --resume";
       break;
     }
-    // batch_size scenes per step: gradients accumulate over the scenes and are averaged, as the losses are.
+    // batch_size scenes per step from every shard: gradients accumulate over the scenes (and the ranks) and are
+    // averaged, as the losses are.
     store_.zero_grad();
     std::map<std::string, double> losses;
     int scene = -1;
-    for (int b = 0; b < o_.batch_size; ++b) {
-      scene = next_scene();
-      for (const auto& [name, value] : step_fn(scene, step_)) losses[name] += value / o_.batch_size;
-    }
-    if (o_.batch_size > 1)
+    const int global_batch = o_.batch_size * sharding_.shards;
+    for (int b = 0; b < o_.batch_size; ++b)
+      for (current_ = 0; current_ < streams_.size(); ++current_) {
+        scene = next_scene(streams_[current_]);
+        for (const auto& [name, value] : step_fn(scene, step_)) losses[name] += value / global_batch;
+      }
+    current_ = 0;
+    reduce_over_ranks(losses);
+    if (global_batch > 1)
       for (ad::Parameter<float>* p : store_.all())
-        for (float& g : p->grad.span()) g /= float(o_.batch_size);
+        for (float& g : p->grad.span()) g /= float(global_batch);
     for (const auto& [name, value] : losses)
       if (!std::isfinite(value))
         throw std::runtime_error(task_ + ": loss term '" + name + "' is " + std::to_string(value) + " at step " +
@@ -175,12 +301,12 @@ LoopResult TrainLoop::run(const StepFn& step_fn, const ValidateFn& validate, int
                             {"lr", lr},
                             {"grad_norm", gnorm},
                             {"time_s", secs},
-                            {"scenes_per_s", secs > 0 ? double(step_ - first) * o_.batch_size / secs : 0.0},
+                            {"scenes_per_s", secs > 0 ? double(step_ - first) * global_batch / secs : 0.0},
                             {"scene", scene}};
       for (const auto& [name, value] : losses) rec[name] = value;
       run_.log(rec);
     }
-    if (validate && val_every > 0 && step_ % val_every == 0 && step_ < o_.steps) {
+    if (validate && val_every > 0 && step_ % val_every == 0 && step_ < o_.steps && mpi::is_root()) {
       nlohmann::json rec = {{"step", step_}, {"val", validate(step_)}};
       run_.log(rec);
       // The progress line shows the validation's first figure until the next one.

@@ -2,6 +2,9 @@
 // gradient clipping, checkpoints every N steps and at the end (atomic), exact --resume (parameters, optimiser,
 // step, data order and cursor, RNG states), a JSONL log line of every loss term, progress, Ctrl-C and
 // non-finite-loss handling. A stage supplies the step (forward + backward) and optional validation.
+// Data parallel (train/sharding.h): each rank steps the scenes of its shard, the gradients and loss terms are
+// summed over the ranks in rank order every step, and every rank takes the same optimiser step; rank 0 logs,
+// validates and writes the checkpoints.
 #pragma once
 
 #include <cstdint>
@@ -15,6 +18,7 @@
 #include "autodiff/optim.h"
 #include "train/options.h"
 #include "train/run_dir.h"
+#include "train/sharding.h"
 
 namespace mvhr::train {
 
@@ -66,15 +70,31 @@ class TrainLoop {
   LoopResult run(const StepFn& step, const ValidateFn& validate = {}, int val_every = 0, std::int64_t stop_after = -1);
 
   std::int64_t step() const { return step_; }
-  // The next n scene indices the loop will ask the step function for, in order (the loop's state is unchanged).
+  // The next n scene indices this process will ask the step function for, in order (the state is unchanged).
   std::vector<int> upcoming(std::size_t n) const;
-  std::mt19937_64& rng() { return rng_; }  // for the stage's own sampling (saved in checkpoints)
+  // For the stage's own sampling inside the step function: the RNG of the shard of the scene being stepped
+  // (saved in checkpoints).
+  std::mt19937_64& rng() { return streams_[current_].rng; }
+  const Sharding& sharding() const { return sharding_; }
+  // Collective in a job of several ranks (rank 0 writes; the others send it their shard's state and wait).
   void save_checkpoint();
   // Extra checkpoint metadata (e.g. "model_spec": the networks the checkpoint holds, checked by mvhr infer).
   void set_meta(const std::string& key, nlohmann::json value) { meta_[key] = std::move(value); }
 
  private:
-  int next_scene();
+  // One data shard's scene order and RNGs.
+  struct Stream {
+    int shard = 0;
+    std::vector<int> scenes;  // the shard's scenes (indices into the training list)
+    std::vector<std::int64_t> order;
+    std::int64_t cursor = 0;
+    std::mt19937_64 data_rng, rng;
+  };
+  static int next_scene(Stream& s);
+  nlohmann::json stream_state(const Stream& s) const;
+  void load_stream_state(Stream& s, const nlohmann::json& j, const std::string& where);
+  // The gradients and the loss terms summed over the ranks (and whether any rank was asked to stop).
+  void reduce_over_ranks(std::map<std::string, double>& losses);
 
   std::string task_;
   TrainOptions o_;
@@ -86,9 +106,9 @@ class TrainLoop {
   int num_scenes_;
   double clip_;
   std::int64_t step_ = 0;
-  std::mt19937_64 data_rng_, rng_;
-  std::vector<std::int64_t> order_;
-  std::int64_t cursor_ = 0;
+  Sharding sharding_;
+  std::vector<Stream> streams_;  // the owned shards'
+  std::size_t current_ = 0;      // the stream of the scene being stepped
   nlohmann::json meta_ = nlohmann::json::object();
 };
 

@@ -55,7 +55,26 @@ class CliTest : public ::testing::Test {
   // posix_spawn with stdout and stderr redirected to files in the temp folder; `env` entries ("K=V") are added to
   // (or replace) the test's environment.
   Result run(const std::vector<std::string>& args, const std::vector<std::string>& env = {}) {
-    const std::string bin = binary_path();
+    return run_program(binary_path(), args, env);
+  }
+
+  // The same for any program (e.g. mpirun).
+  Result run_program(const std::string& bin, const std::vector<std::string>& args,
+                     const std::vector<std::string>& env = {}) {
+    const pid_t pid = start_program(bin, args, env);
+    Result r;
+    if (pid <= 0) return r;
+    int wstatus = 0;
+    waitpid(pid, &wstatus, 0);
+    r.status = WIFEXITED(wstatus) ? WEXITSTATUS(wstatus) : 128 + WTERMSIG(wstatus);
+    r.out = read_file((dir_ / "stdout.txt").string());
+    r.err = read_file((dir_ / "stderr.txt").string());
+    return r;
+  }
+
+  // Starts `bin` without waiting (stdout and stderr to the temp folder's stdout.txt / stderr.txt); the pid, or −1.
+  pid_t start_program(const std::string& bin, const std::vector<std::string>& args,
+                      const std::vector<std::string>& env = {}) {
     const std::string out_path = (dir_ / "stdout.txt").string(), err_path = (dir_ / "stderr.txt").string();
     posix_spawn_file_actions_t actions;
     posix_spawn_file_actions_init(&actions);
@@ -67,7 +86,6 @@ class CliTest : public ::testing::Test {
     for (std::string& s : argv_s) argv.push_back(s.data());
     argv.push_back(nullptr);
     pid_t pid = 0;
-    Result r;
     std::vector<std::string> env_s;
     for (char** e = environ; *e != nullptr; ++e) {
       const std::string kv = *e;
@@ -84,14 +102,9 @@ class CliTest : public ::testing::Test {
     posix_spawn_file_actions_destroy(&actions);
     if (rc != 0) {
       ADD_FAILURE() << "posix_spawn " << bin << " failed: " << rc;
-      return r;
+      return -1;
     }
-    int wstatus = 0;
-    waitpid(pid, &wstatus, 0);
-    r.status = WIFEXITED(wstatus) ? WEXITSTATUS(wstatus) : 128 + WTERMSIG(wstatus);
-    r.out = read_file(out_path);
-    r.err = read_file(err_path);
-    return r;
+    return pid;
   }
 
   fs::path dir_;

@@ -1,0 +1,61 @@
+#include "train/sharding.h"
+
+#include <atomic>
+#include <stdexcept>
+
+#include "util/mpi.h"
+
+namespace mvhr::train {
+
+namespace {
+std::atomic<int> g_shards{0};
+}
+
+std::vector<int> Sharding::owned() const {
+  if (ranks == 1) {
+    std::vector<int> all;
+    for (int s = 0; s < shards; ++s) all.push_back(s);
+    return all;
+  }
+  return {rank};
+}
+
+bool Sharding::owns_scene(int k) const { return ranks == 1 || k % shards == rank; }
+
+std::vector<int> Sharding::owned_scenes(int num_scenes) const {
+  std::vector<int> out;
+  for (int k = 0; k < num_scenes; ++k)
+    if (owns_scene(k)) out.push_back(k);
+  return out;
+}
+
+void set_data_shards(int shards) {
+  if (shards < 0) throw std::invalid_argument("set_data_shards: shards must be >= 0");
+  g_shards = shards;
+}
+
+Sharding current_sharding(int num_scenes, const std::string& who) {
+  Sharding s;
+  s.rank = mpi::rank();
+  s.ranks = mpi::size();
+  s.shards = g_shards > 0 ? int(g_shards) : s.ranks;
+  if (s.ranks > 1 && s.shards != s.ranks)
+    throw std::runtime_error(who + ": --shards " + std::to_string(s.shards) + " on " + std::to_string(s.ranks) +
+                             " ranks; a job of several ranks trains one shard per rank (leave --shards out)");
+  if (num_scenes < s.shards)
+    throw std::runtime_error(who + ": " + std::to_string(num_scenes) + " training scenes for " +
+                             std::to_string(s.shards) + " data shards (ranks); every shard needs at least one");
+  return s;
+}
+
+ShardedNames shard_names(const std::vector<std::string>& all, const Sharding& sharding) {
+  ShardedNames r;
+  r.local.assign(all.size(), -1);
+  for (int k : sharding.owned_scenes(int(all.size()))) {
+    r.local[std::size_t(k)] = int(r.names.size());
+    r.names.push_back(all[std::size_t(k)]);
+  }
+  return r;
+}
+
+}  // namespace mvhr::train
