@@ -9,11 +9,13 @@
 #include <algorithm>
 #include <cerrno>
 #include <chrono>
+#include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <map>
+#include <optional>
 #include <set>
 #include <thread>
 
@@ -23,6 +25,7 @@
 #include "train/run_dir.h"
 #include "train/sweep.h"
 #include "util/atomic_file.h"
+#include "util/mpi.h"
 
 extern char** environ;
 
@@ -80,21 +83,37 @@ std::string describe(const SweepTask& t) {
   return t.id + " (" + runs + ")";
 }
 
-// Runs one task's commands in this process; the exit status (0, or the failing command's).
+// Runs one task's commands in this process; the exit status (0, or the failing command's). In a job of several
+// ranks (mpirun -np N mvhr sweep --run NAME / --task ID) rank 0 takes the task's lock, judges whether it is done
+// and readies its folders, and tells the others; every rank then runs the commands that divide their work among
+// ranks (train, infer, eval), rank 0 alone the others (synth), and rank 0 records the task as finished.
 int run_task_here(const SweepPlan& plan, const SweepTask& t) {
-  TaskLock lock(plan, t);
-  if (train::task_done(plan, t)) return 0;
+  std::optional<TaskLock> lock;
+  std::string decided;  // "done", or the commands as JSON
+  if (mpi::is_root()) {
+    lock.emplace(plan, t);
+    decided = train::task_done(plan, t) ? std::string("done") : nlohmann::json(train::task_commands(t)).dump();
+  }
+  decided = mpi::broadcast(decided);
+  if (decided == "done") return 0;
+  const auto cmds = nlohmann::json::parse(decided).get<std::vector<std::vector<std::string>>>();
   const double t0 = now_s();
-  for (const std::vector<std::string>& cmd : train::task_commands(t)) {
+  for (const std::vector<std::string>& cmd : cmds) {
     const CommandInfo* c = find_command(cmd[0]);
     if (c == nullptr) throw std::logic_error("sweep: unknown command " + cmd[0]);
-    std::cout << "sweep: mvhr";
-    for (const std::string& a : cmd) std::cout << " " << a;
-    std::cout << "\n" << std::flush;
-    const int rc = c->run(std::span<const std::string>(cmd.data() + 1, cmd.size() - 1));
+    if (mpi::is_root()) {
+      std::cout << "sweep: mvhr";
+      for (const std::string& a : cmd) std::cout << " " << a;
+      std::cout << "\n" << std::flush;
+    }
+    const bool on_ranks = cmd[0] == "train" || cmd[0] == "infer" || cmd[0] == "eval";
+    int rc = 0;
+    if (on_ranks || mpi::is_root()) rc = c->run(std::span<const std::string>(cmd.data() + 1, cmd.size() - 1));
+    if (!on_ranks) rc = int(std::llround(mpi::max(double(rc))));  // the others wait for rank 0's command
     if (rc != 0) return rc;
   }
-  train::finish_task(plan, t, now_s() - t0);
+  if (mpi::is_root()) train::finish_task(plan, t, now_s() - t0);
+  mpi::barrier();
   return 0;
 }
 
@@ -252,6 +271,9 @@ int cmd_sweep(std::span<const std::string> args) {
       .option("emit-jobs", "FILE",
               "write one command per run to FILE (GNU parallel) and FILE.slurm (a Slurm array "
               "script), then exit")
+      .option("ranks", "N",
+              "with --emit-jobs: each run on N MPI ranks (mpirun -np N in FILE, srun -n N with --ntasks=N in "
+              "FILE.slurm)")
       .flag("dry-run", "print the plan (runs, tasks, which are done) as JSON and exit")
       .flag("no-report", "do not write <out>/report.md at the end");
   const ParsedArgs a = p.parse(args);
@@ -275,8 +297,19 @@ int cmd_sweep(std::span<const std::string> args) {
     return 0;
   }
   train::write_task_configs(plan);
+  if (a.has("ranks") && !a.has("emit-jobs")) throw UsageError("--ranks is for --emit-jobs");
+  if (mpi::size() > 1 && !a.has("run") && !a.has("task"))
+    throw UsageError(
+        "on several MPI ranks a sweep runs one --run NAME or --task ID (mvhr sweep --emit-jobs FILE "
+        "--ranks N writes such commands)");
   if (auto f = a.get_optional("emit-jobs")) {
-    train::emit_jobs(plan, *f, program_path());
+    int ranks = 1;
+    if (a.has("ranks")) {
+      const long long n = a.get_int("ranks");
+      if (n < 1 || n > 4096) throw UsageError("--ranks " + a.get("ranks") + ": expected an integer in 1..4096");
+      ranks = int(n);
+    }
+    train::emit_jobs(plan, *f, program_path(), ranks);
     std::cout << "sweep: " << plan.runs.size() << " runs: " << *f << " (GNU parallel: parallel -j J < " << *f << "), "
               << *f << ".slurm (sbatch " << *f << ".slurm)\n";
     return 0;
@@ -295,6 +328,13 @@ int cmd_sweep(std::span<const std::string> args) {
     for (const train::SweepRun& r : plan.runs) runs.insert(r.name);
   }
   const std::vector<const SweepTask*> tasks = tasks_for(plan, runs);
+  if (mpi::size() > 1) {  // --run NAME on several ranks: its tasks in order, in this job (no child processes)
+    for (const SweepTask* t : tasks)
+      if (const int rc = run_task_here(plan, *t); rc != 0) return rc;
+    if (mpi::is_root())
+      std::cout << "sweep: " << *a.get_optional("run") << " finished on " << mpi::size() << " ranks\n";
+    return 0;
+  }
   const int cores = int(std::max(1u, std::thread::hardware_concurrency()));
   int jobs = a.has("jobs") ? int(a.get_int("jobs")) : std::max(1, cores / spec.threads);
   if (jobs < 1) throw UsageError("--jobs must be at least 1");

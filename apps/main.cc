@@ -50,7 +50,9 @@ int fail(const std::string& who, const std::string& message, int status) {
 }
 
 // The commands that divide their work among the ranks of an MPI job; the others run in one process.
-bool runs_on_ranks(std::string_view command) { return command == "train" || command == "infer" || command == "eval"; }
+bool runs_on_ranks(std::string_view command) {
+  return command == "train" || command == "infer" || command == "eval" || command == "sweep";
+}
 
 int run(const CommandInfo& cmd, const std::vector<std::string>& args) {
   const std::string who = "mvhr " + std::string(cmd.name);
@@ -135,11 +137,13 @@ int dispatch(int argc, char** argv) {
                 2);
   }
   if (mvhr::mpi::size() > 1 && !runs_on_ranks(cmd->name))
-    return fail("mvhr " + std::string(cmd->name),
-                "runs in one process, not on the " + std::to_string(mvhr::mpi::size()) +
-                    " ranks of this MPI job (train, infer and eval divide their work among ranks); start it without "
-                    "mpirun/srun",
-                2);
+    return fail(
+        "mvhr " + std::string(cmd->name),
+        "runs in one process, not on the " + std::to_string(mvhr::mpi::size()) +
+            " ranks of this MPI job (train, infer, eval and sweep --run divide their work among ranks); start it "
+            "without "
+            "mpirun/srun",
+        2);
   args.erase(args.begin());
   return run(*cmd, args);
 }

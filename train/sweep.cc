@@ -422,12 +422,13 @@ void finish_task(const SweepPlan& plan, const SweepTask& task, double seconds) {
   write_sweep_run_record(run);
 }
 
-void emit_jobs(const SweepPlan& plan, const std::string& file, const std::string& program) {
+void emit_jobs(const SweepPlan& plan, const std::string& file, const std::string& program, int ranks) {
   std::string list;
   std::string extra;
   for (const std::string& x : plan.spec.cli_args) extra += " " + x;
+  const std::string launch = ranks > 1 ? "mpirun -np " + std::to_string(ranks) + " " : "";
   for (const SweepRun& r : plan.runs)
-    list += program + " sweep --config " + plan.spec.source + extra + " --run " + r.name + "\n";
+    list += launch + program + " sweep --config " + plan.spec.source + extra + " --run " + r.name + "\n";
   write_file_atomic(file, std::string_view(list));
   const std::string slurm =
       "#!/bin/bash\n"
@@ -436,11 +437,14 @@ void emit_jobs(const SweepPlan& plan, const std::string& file, const std::string
       ": one array task per run; runs that share a stage wait for each other through lock files in " + plan.spec.cache +
       ".\n"
       "# Submit from the working directory the sweep's paths are relative to:  sbatch " +
-      file + ".slurm\n#SBATCH --job-name=mvhr-sweep\n#SBATCH --array=0-" + std::to_string(plan.runs.size() - 1) +
-      "\n#SBATCH --cpus-per-task=" + std::to_string(plan.spec.threads) + "\n#SBATCH --output=" + plan.spec.cache +
+      file + ".slurm\n#SBATCH --job-name=mvhr-sweep\n#SBATCH --array=0-" + std::to_string(plan.runs.size() - 1) + "\n" +
+      (ranks > 1 ? "#SBATCH --ntasks=" + std::to_string(ranks) + "\n" : std::string()) +
+      "#SBATCH --cpus-per-task=" + std::to_string(plan.spec.threads) + "\n#SBATCH --output=" + plan.spec.cache +
       "/logs/slurm_%A_%a.log\nset -euo pipefail\nexport OMP_NUM_THREADS=" + std::to_string(plan.spec.threads) +
-      "\nmkdir -p " + plan.spec.cache + "/logs\ncmd=$(sed -n \"$((SLURM_ARRAY_TASK_ID + 1))p\" " + file +
-      ")\necho \"$cmd\"\neval \"$cmd\"\n";
+      "\nmkdir -p " + plan.spec.cache + "/logs\ncmd=$(sed -n \"$((SLURM_ARRAY_TASK_ID + 1))p\" " + file + ")\n" +
+      (ranks > 1 ? "cmd=\"srun -n " + std::to_string(ranks) + " ${cmd#" + launch + "}\"  # the array task's ranks\n"
+                 : std::string()) +
+      "echo \"$cmd\"\neval \"$cmd\"\n";
   write_file_atomic(file + ".slurm", std::string_view(slurm));
 }
 

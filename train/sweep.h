@@ -106,7 +106,8 @@ void finish_task(const SweepPlan& plan, const SweepTask& task, double seconds);
 
 // --emit-jobs: FILE (one `mvhr sweep --config S --run NAME` per line, for GNU parallel) and FILE.slurm (a Slurm
 // array script running line $SLURM_ARRAY_TASK_ID + 1). Runs that share stages coordinate through lock files.
-void emit_jobs(const SweepPlan& plan, const std::string& file, const std::string& program);
+// ranks > 1: every run on that many MPI ranks (mpirun -np N in FILE; --ntasks=N and srun -n N in FILE.slurm).
+void emit_jobs(const SweepPlan& plan, const std::string& file, const std::string& program, int ranks = 1);
 
 // A plan's summary for --dry-run and the log: runs, tasks by kind, which are done.
 nlohmann::json describe_plan(const SweepPlan& plan);

@@ -12,6 +12,7 @@
 #include "train/config.h"
 #include "train/training.h"
 #include "util/log.h"
+#include "util/memory.h"
 #include "util/mpi.h"
 #include "util/progress.h"
 
@@ -329,6 +330,11 @@ LoopResult TrainLoop::run(const StepFn& step_fn, const ValidateFn& validate, int
     res.last_losses = std::move(losses);
   }
   progress.finish();
+  {  // the peak memory of every rank, for the log (what a rank holds falls with the ranks)
+    nlohmann::json rss = nlohmann::json::array();
+    for (const std::string& t : mpi::gather(std::to_string(peak_rss_mb()))) rss.push_back(std::stod(t));
+    if (mpi::is_root()) run_.log({{"step", step_}, {"ranks", sharding_.ranks}, {"peak_rss_mb_per_rank", rss}});
+  }
   res.steps_done = step_;
   res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (!res.interrupted) save_checkpoint();

@@ -114,10 +114,22 @@ void sum_in_rank_order(std::span<double> x) {
 }
 
 void sum_in_rank_order(std::span<float> x) {
+#ifdef MVHR_HAVE_MPI
   if (g_size == 1 || x.empty()) return;
-  std::vector<double> d(x.begin(), x.end());
-  sum_in_rank_order(std::span<double>(d));
-  for (std::size_t i = 0; i < x.size(); ++i) x[i] = float(d[i]);
+  // Sent as floats (half the bytes of doubles), added in double at rank 0, rounded once.
+  const int n = count_of(x.size(), "sum_in_rank_order");
+  std::vector<float> all(g_rank == 0 ? x.size() * std::size_t(g_size) : 0);
+  check(MPI_Gather(x.data(), n, MPI_FLOAT, all.data(), n, MPI_FLOAT, 0, MPI_COMM_WORLD), "MPI_Gather");
+  if (g_rank == 0)
+    for (std::size_t i = 0; i < x.size(); ++i) {
+      double s = all[i];
+      for (int r = 1; r < g_size; ++r) s += all[std::size_t(r) * x.size() + i];
+      x[i] = float(s);
+    }
+  check(MPI_Bcast(x.data(), n, MPI_FLOAT, 0, MPI_COMM_WORLD), "MPI_Bcast");
+#else
+  (void)x;
+#endif
 }
 
 double max(double v) {

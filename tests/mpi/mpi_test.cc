@@ -242,14 +242,68 @@ TEST_F(MpiTest, PipelineInferAndEvalOnTwoRanksMatchOneProcess) {
   EXPECT_EQ(a, b);
 }
 
-// The pids of the mvhr processes whose environment says they are rank `rank` of an Open MPI job.
-std::vector<pid_t> ranks_with(int rank, const std::string& binary) {
+// A sweep's runs on 2 ranks (what --emit-jobs --ranks 2 writes): the shared stages train on both ranks, the run's
+// inference and evaluation divide the scenes; the ablation without the unified space too. A sweep without --run
+// refuses several ranks.
+TEST_F(MpiTest, SweepRunsOnTwoRanksAndEmitsMultiRankJobs) {
+  const std::string synth = write("synth.yaml",
+                                  "synth:\n  scenes: 6\n  width: 64\n  height: 64\n  stride: 4\n  max_persons: 2\n"
+                                  "  geo_channels: 4\n  pose_channels: 4\n  app_channels: 4\n"
+                                  "  split: [0.5, 0.25, 0.25]\n");
+  const std::string common = "  train:\n    steps: 3\n";
+  const std::string base =
+      write("base.yaml", "synth: " + synth + "\nstages: [1, 2, 3]\nstage1:\n  val_every: 0\n" + common +
+                             "  fusion:\n    sigma: 0.04\n    min_weight: 0.05\n  head:\n    hidden: [8]\n"
+                             "stage2:\n  loss:\n    pixels_per_view: 16\n" +
+                             common +
+                             "  sampling:\n    tau_h: 0.3\n  embed:\n    hidden: [8]\n  projection:\n    hidden: [8]\n"
+                             "  cross_modal:\n    hidden: [8]\nstage3:\n" +
+                             common +
+                             "  pooling:\n    hidden: [8]\n    token_dim: 8\n    s_min: 0.1\n"
+                             "  smpl_head:\n    hidden: [8]\n");
+  const std::string out = (dir_ / "sw").string();
+  const std::string sweep = write("sweep.yaml", "base: " + base + "\nout: " + out +
+                                                    "\nthreads: 1\nvariants:\n  full: {}\n"
+                                                    "  no_unified: {stage3.ablation: no_unified}\n");
+  Result r = mpirun(2, {"sweep", "--config", sweep, "--run", "full_seed0"});
+  ASSERT_EQ(r.status, 0) << r.out << r.err;
+  EXPECT_THAT(r.out, HasSubstr("full_seed0 finished on 2 ranks"));
+  r = mpirun(2, {"sweep", "--config", sweep, "--run", "no_unified_seed0"});
+  ASSERT_EQ(r.status, 0) << r.out << r.err;
+  for (const char* run : {"full_seed0", "no_unified_seed0"})
+    for (const char* f : {"metrics.json", "association.json", "human_confidence.json", "sweep_run.json"})
+      EXPECT_TRUE(fs::exists(dir_ / "sw" / run / f)) << run << "/" << f;
+  r = run({"sweep", "--config", sweep});  // one process: everything is done
+  ASSERT_EQ(r.status, 0) << r.out << r.err;
+  EXPECT_THAT(r.out, HasSubstr("0 tasks run, 7 already done, 0 failed"));
+  r = mpirun(2, {"sweep", "--config", sweep});
+  EXPECT_NE(r.status, 0);
+  EXPECT_THAT(r.err, HasSubstr("--run NAME or --task ID"));
+  const std::string jobs = (dir_ / "jobs.txt").string();
+  r = run({"sweep", "--config", sweep, "--emit-jobs", jobs, "--ranks", "2"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  const std::string list = read_file(jobs), slurm = read_file(jobs + ".slurm");
+  EXPECT_EQ(list.rfind("mpirun -np 2 ", 0), 0u) << list;
+  EXPECT_THAT(list, HasSubstr("--run no_unified_seed0"));
+  EXPECT_THAT(slurm, HasSubstr("#SBATCH --ntasks=2"));
+  EXPECT_THAT(slurm, HasSubstr("srun -n 2 "));
+  r = run({"sweep", "--config", sweep, "--ranks", "2"});
+  EXPECT_EQ(r.status, 2);
+  EXPECT_THAT(r.err, HasSubstr("--ranks is for --emit-jobs"));
+}
+
+// The pids of the mvhr processes that `job` (the launcher) started as its rank `rank` (its children whose
+// environment names the rank; other tests' jobs may run beside this one).
+std::vector<pid_t> ranks_with(int rank, pid_t job) {
   std::vector<pid_t> out;
   for (const auto& e : fs::directory_iterator("/proc")) {
     const std::string name = e.path().filename().string();
     if (name.find_first_not_of("0123456789") != std::string::npos) continue;
-    std::error_code ec;
-    if (fs::read_symlink(e.path() / "exe", ec).string() != fs::weakly_canonical(binary).string()) continue;
+    std::ifstream status(e.path() / "status");
+    pid_t parent = -1;
+    for (std::string line; std::getline(status, line);)
+      if (line.rfind("PPid:", 0) == 0) parent = pid_t(std::stol(line.substr(5)));
+    if (parent != job) continue;
     std::ifstream in(e.path() / "environ", std::ios::binary);
     const std::string env((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
     if (env.find(std::string("OMPI_COMM_WORLD_RANK=") + std::to_string(rank) + '\0') != std::string::npos)
@@ -268,9 +322,11 @@ TEST_F(MpiTest, AKilledRankEndsTheJob) {
   std::vector<pid_t> victims;
   for (int i = 0; i < 600 && (victims.empty() || !fs::exists(log) || fs::file_size(log) < 200); ++i) {
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    victims = ranks_with(1, binary_path());
+    victims = ranks_with(1, job);
   }
   ASSERT_EQ(victims.size(), 1u) << "rank 1 not found";
+  const std::vector<pid_t> survivor = ranks_with(0, job);
+  ASSERT_EQ(survivor.size(), 1u) << "rank 0 not found";
   ASSERT_TRUE(fs::exists(log)) << "training did not start";
   const auto t0 = std::chrono::steady_clock::now();
   ::kill(victims[0], SIGKILL);
@@ -287,7 +343,15 @@ TEST_F(MpiTest, AKilledRankEndsTheJob) {
   ASSERT_EQ(done, job) << "the job was still running " << secs << " s after its rank 1 was killed";
   EXPECT_LT(secs, 20);
   EXPECT_FALSE(WIFEXITED(wstatus) && WEXITSTATUS(wstatus) == 0);
-  EXPECT_TRUE(ranks_with(0, binary_path()).empty()) << "rank 0 outlived the job";
+  bool gone = false;  // rank 0 ended with the job (its pid is free, or a zombie nobody waits for)
+  for (int i = 0; i < 100 && !gone; ++i) {
+    std::ifstream st("/proc/" + std::to_string(survivor[0]) + "/stat");
+    std::string stat;
+    std::getline(st, stat);
+    gone = !st || stat.find(") Z") != std::string::npos;
+    if (!gone) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  EXPECT_TRUE(gone) << "rank 0 (pid " << survivor[0] << ") outlived the job";
 }
 
 // Commands that do not divide their work run in one process only; rank 0 alone writes the run folder.
