@@ -89,14 +89,19 @@ std::string describe(const SweepTask& t) {
 // ranks (train, infer, eval), rank 0 alone the others (synth), and rank 0 records the task as finished.
 int run_task_here(const SweepPlan& plan, const SweepTask& t) {
   std::optional<TaskLock> lock;
-  std::string decided;  // "done", or the commands as JSON
+  std::vector<std::vector<std::string>> cmds;
+  bool done = false;
   if (mpi::is_root()) {
     lock.emplace(plan, t);
-    decided = train::task_done(plan, t) ? std::string("done") : nlohmann::json(train::task_commands(t)).dump();
+    done = train::task_done(plan, t);
+    if (!done) cmds = train::task_commands(t);
   }
-  decided = mpi::broadcast(decided);
-  if (decided == "done") return 0;
-  const auto cmds = nlohmann::json::parse(decided).get<std::vector<std::vector<std::string>>>();
+  if (mpi::size() > 1) {  // rank 0's verdict and commands, to the others
+    const std::string decided = mpi::broadcast(done ? std::string("done") : nlohmann::json(cmds).dump());
+    done = decided == "done";
+    if (!done) cmds = nlohmann::json::parse(decided).get<std::vector<std::vector<std::string>>>();
+  }
+  if (done) return 0;
   const double t0 = now_s();
   for (const std::vector<std::string>& cmd : cmds) {
     const CommandInfo* c = find_command(cmd[0]);
@@ -296,7 +301,8 @@ int cmd_sweep(std::span<const std::string> args) {
     std::cout << train::describe_plan(plan).dump(1) << "\n";
     return 0;
   }
-  train::write_task_configs(plan);
+  if (mpi::is_root()) train::write_task_configs(plan);
+  mpi::barrier();
   if (a.has("ranks") && !a.has("emit-jobs")) throw UsageError("--ranks is for --emit-jobs");
   if (mpi::size() > 1 && !a.has("run") && !a.has("task"))
     throw UsageError(

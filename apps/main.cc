@@ -86,7 +86,10 @@ int main(int argc, char** argv) {
   if (mvhr::mpi::size() > 1 && !mvhr::mpi::is_root() && std::getenv("MVHR_LOG_LEVEL") == nullptr)
     mvhr::set_log_level(mvhr::LogLevel::kWarn);
   const int status = dispatch(argc, argv);
-  if (status != 0 && mvhr::mpi::size() > 1) mvhr::mpi::abort(status);  // the other ranks may be in a collective
+  std::cout.flush();
+  // A stop after a checkpoint (130) happens on every rank at the same step: a normal end. Any other failure may
+  // leave the other ranks in a collective: end them.
+  if (status != 0 && status != 130 && mvhr::mpi::size() > 1) mvhr::mpi::abort(status);
   mvhr::mpi::finalize();
   return status;
 }

@@ -1,5 +1,6 @@
 #include "eval/evaluate.h"
 
+#include <cmath>
 #include <filesystem>
 #include <set>
 #include <stdexcept>
@@ -102,6 +103,26 @@ nlohmann::json evaluate_scene(const scene::Predictions& pred, const std::string&
   return m;
 }
 
+namespace {
+// JSON text has no NaN or infinity (they would arrive as null): they travel between ranks as {"nonfinite": "nan"}.
+nlohmann::json nonfinite_as_text(const nlohmann::json& j) {
+  if (j.is_number_float() && !std::isfinite(j.get<double>()))
+    return nlohmann::json{{"nonfinite", std::to_string(j.get<double>())}};
+  if (!j.is_structured()) return j;
+  nlohmann::json out = j;
+  for (auto it = out.begin(); it != out.end(); ++it) *it = nonfinite_as_text(*it);
+  return out;
+}
+nlohmann::json nonfinite_from_text(const nlohmann::json& j) {
+  if (j.is_object() && j.size() == 1 && j.contains("nonfinite") && j["nonfinite"].is_string())
+    return std::stod(j["nonfinite"].get<std::string>());
+  if (!j.is_structured()) return j;
+  nlohmann::json out = j;
+  for (auto it = out.begin(); it != out.end(); ++it) *it = nonfinite_from_text(*it);
+  return out;
+}
+}  // namespace
+
 nlohmann::json evaluate(const std::string& pred_path, const std::string& gt_path, const ScoreOptions& options,
                         bool across_ranks) {
   std::map<std::string, scene::Predictions> preds;
@@ -135,12 +156,17 @@ nlohmann::json evaluate(const std::string& pred_path, const std::string& gt_path
     for (const auto& [name, dir] : bundles) {
       auto it = preds.find(name);
       if (it == preds.end()) continue;
-      if (k++ % ranks == rank) mine[name] = evaluate_scene(it->second, dir, options);
+      if (k++ % ranks != rank) continue;
+      if (ranks == 1)
+        scored[name] = evaluate_scene(it->second, dir, options);
+      else
+        mine[name] = evaluate_scene(it->second, dir, options);
     }
-    for (const std::string& t : ranks > 1 ? mpi::allgather(mine.dump()) : std::vector<std::string>{mine.dump()}) {
-      const nlohmann::json j = nlohmann::json::parse(t);
-      for (const auto& [name, m] : j.items()) scored[name] = m;
-    }
+    if (ranks > 1)
+      for (const std::string& t : mpi::allgather(nonfinite_as_text(mine).dump())) {
+        const nlohmann::json j = nonfinite_from_text(nlohmann::json::parse(t));
+        for (const auto& [name, m] : j.items()) scored[name] = m;
+      }
   }
   for (const auto& [name, dir] : bundles) {
     auto it = preds.find(name);

@@ -217,6 +217,13 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
       for (const nlohmann::json& e : nlohmann::json::parse(t))
         summaries[e.at(0).get<std::size_t>()] = prepared_summary_from_json(e.at(1));
   }
+  for (const PreparedSummary& sm : summaries)  // every rank sees every summary: the same verdict on each
+    if (sm.token_features != summaries[0].token_features || sm.sample_features != summaries[0].sample_features)
+      throw std::runtime_error(o.data.dir + "/" + sm.name + ": " + std::to_string(sm.token_features) + " token and " +
+                               std::to_string(sm.sample_features) + " sampled feature channels, " + summaries[0].name +
+                               " " + std::to_string(summaries[0].token_features) + " and " +
+                               std::to_string(summaries[0].sample_features) +
+                               " (all training scenes need the same maps)");
   if (!model) make_model(summaries[0].token_features, summaries[0].sample_features);
   Stage3Model& m = *model;
   {  // how many tokens a person is pooled over: the 3D labels (training) vs the human tokens (h > τ_h)

@@ -204,8 +204,10 @@ int TrainLoop::next_scene(Stream& s) {
 }
 
 std::vector<int> TrainLoop::upcoming(std::size_t n) const {
+  // In the loop's order: the streams after the one being stepped, then round again from the first.
   std::vector<Stream> copy = streams_;
   std::vector<int> out;
+  for (std::size_t i = current_ + 1; i < copy.size() && out.size() < n; ++i) out.push_back(next_scene(copy[i]));
   while (out.size() < n)
     for (Stream& s : copy)
       if (out.size() < n) out.push_back(next_scene(s));
@@ -265,8 +267,9 @@ LoopResult TrainLoop::run(const StepFn& step_fn, const ValidateFn& validate, int
     if (stop_now) {
       save_checkpoint();
       res.interrupted = true;
-      MVHR_LOG(WARN) << task_ << ": interrupted at step " << step_ << "; checkpoint written to "
-                     << run_.checkpoint_path() << "; continue with --resume";
+      if (mpi::is_root())
+        MVHR_LOG(WARN) << task_ << ": interrupted at step " << step_ << "; checkpoint written to "
+                       << run_.checkpoint_path() << "; continue with --resume";
       break;
     }
     // batch_size scenes per step from every shard: gradients accumulate over the scenes (and the ranks) and are

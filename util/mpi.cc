@@ -1,7 +1,9 @@
 #include "util/mpi.h"
 
+#include <chrono>
 #include <cstdlib>
 #include <stdexcept>
+#include <thread>
 
 #ifdef MVHR_HAVE_MPI
 #include <mpi.h>
@@ -58,6 +60,19 @@ void init(int& argc, char**& argv) {
   MPI_Comm_set_errhandler(MPI_COMM_WORLD, MPI_ERRORS_RETURN);
   check(MPI_Comm_rank(MPI_COMM_WORLD, &g_rank), "MPI_Comm_rank");
   check(MPI_Comm_size(MPI_COMM_WORLD, &g_size), "MPI_Comm_size");
+  // A launcher that started N tasks whose MPI does not join them (e.g. srun without a PMI plugin) would give N
+  // independent runs of one folder: refused.
+  for (const char* v : {"OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "SLURM_NTASKS"})
+    if (const char* e = std::getenv(v); e != nullptr && std::atoi(e) > 1 && std::atoi(e) != g_size) {
+      const std::string what = std::string("the launcher started ") + e + " tasks (" + v +
+                               ") but MPI joined them into a group of " + std::to_string(g_size) +
+                               ": each would train alone. Under Slurm give srun its MPI plugin (srun --mpi=pmix, or "
+                               "pmi2), or start the job with mpirun";
+      MPI_Finalize();
+      g_started = false;
+      g_rank = 0, g_size = 1;
+      throw std::runtime_error(what);
+    }
 #else
   (void)argc;
   (void)argv;
@@ -91,7 +106,16 @@ void abort(int status) {
 
 void barrier() {
 #ifdef MVHR_HAVE_MPI
-  if (g_size > 1) check(MPI_Barrier(MPI_COMM_WORLD), "MPI_Barrier");
+  if (g_size == 1) return;
+  // Polled with a pause rather than MPI_Barrier, which spins: the ranks waiting for rank 0 (its evaluation, a
+  // checkpoint) leave their cores to it.
+  MPI_Request req;
+  check(MPI_Ibarrier(MPI_COMM_WORLD, &req), "MPI_Ibarrier");
+  for (int done = 0;;) {
+    check(MPI_Test(&req, &done, MPI_STATUS_IGNORE), "MPI_Test");
+    if (done) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
 #endif
 }
 
