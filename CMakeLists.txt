@@ -93,6 +93,8 @@ if(MVHR_WITH_MPI)
   set_source_files_properties(${PROJECT_SOURCE_DIR}/util/mpi.cc PROPERTIES COMPILE_DEFINITIONS MVHR_HAVE_MPI)
 endif()
 mvhr_module(autodiff DEPS mvhr_util Eigen3::Eigen)
+# sqrt without errno, so that the optimisers' update loops vectorise (the results are the same: sqrt is exact).
+set_source_files_properties(${PROJECT_SOURCE_DIR}/autodiff/optim.cc PROPERTIES COMPILE_OPTIONS -fno-math-errno)
 mvhr_module(geom DEPS mvhr_autodiff)
 mvhr_module(splat DEPS mvhr_geom)
 mvhr_module(smpl DEPS mvhr_geom Ceres::ceres)

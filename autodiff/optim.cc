@@ -1,5 +1,7 @@
 #include "autodiff/optim.h"
 
+#include <type_traits>
+
 #include <cmath>
 #include <stdexcept>
 
@@ -67,24 +69,30 @@ void Adam<T>::step(double lr) {
     const T* pg = p.grad.data();
     T* pm = this->state_[0][k].data();
     T* pv = this->state_[1][k].data();
-    parallel_for(p.value.numel(), 12, [=](Index s, Index e) {
-      T* __restrict w = pw;
-      const T* __restrict g = pg;
-      T* __restrict m = pm;
-      T* __restrict v = pv;
-      for (Index i = s; i < e; ++i) {
-        T gi = g[i];
-        if (wd != T(0)) {
-          if (decoupled)
-            w[i] -= lr_t * wd * w[i];
-          else
-            gi += wd * w[i];
+    // One branch-free loop per weight-decay mode, so that it vectorises (with sqrt and division exact in every
+    // lane, the updates are the same to the bit as element by element; optim.cc is built with -fno-math-errno).
+    auto update = [=](auto mode) {
+      parallel_for(p.value.numel(), 12, [=](Index s, Index e) {
+        T* __restrict w = pw;
+        const T* __restrict g = pg;
+        T* __restrict m = pm;
+        T* __restrict v = pv;
+        for (Index i = s; i < e; ++i) {
+          T gi = g[i];
+          if constexpr (decltype(mode)::value == 1) w[i] -= lr_t * wd * w[i];  // decoupled
+          if constexpr (decltype(mode)::value == 2) gi += wd * w[i];           // L2 in the gradient
+          m[i] = b1 * m[i] + (T(1) - b1) * gi;
+          v[i] = b2 * v[i] + (T(1) - b2) * gi * gi;
+          w[i] -= lr_t * (m[i] / c1) / (std::sqrt(v[i] / c2) + eps);
         }
-        m[i] = b1 * m[i] + (T(1) - b1) * gi;
-        v[i] = b2 * v[i] + (T(1) - b2) * gi * gi;
-        w[i] -= lr_t * (m[i] / c1) / (std::sqrt(v[i] / c2) + eps);
-      }
-    });
+      });
+    };
+    if (wd == T(0))
+      update(std::integral_constant<int, 0>{});
+    else if (decoupled)
+      update(std::integral_constant<int, 1>{});
+    else
+      update(std::integral_constant<int, 2>{});
   }
 }
 
