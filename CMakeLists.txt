@@ -102,11 +102,30 @@ mvhr_module(fusion DEPS mvhr_geom Ceres::ceres)
 mvhr_module(contrastive DEPS mvhr_autodiff)
 mvhr_module(scene DEPS mvhr_geom mvhr_smpl ${OpenCV_LIBS} OpenEXR::OpenEXR)
 mvhr_module(eval DEPS mvhr_scene Ceres::ceres)
-mvhr_module(train DEPS mvhr_eval mvhr_fusion mvhr_contrastive mvhr_splat yaml-cpp)
+set(MVHR_GENERATED_DIR ${CMAKE_BINARY_DIR}/generated)
+mvhr_module(viewer DEPS mvhr_eval mvhr_splat ${OpenCV_LIBS})
+# The viewer's page parts, compiled in (cmake/embed_text.cmake); three.js is read at run time from libjs-three.
+set(MVHR_THREE_DIR /usr/share/javascript/three CACHE PATH
+    "Folder of three.min.js and examples/js/controls/OrbitControls.js for mvhr view (Debian: libjs-three)")
+set(viewer_assets kViewerCss=${PROJECT_SOURCE_DIR}/viewer/assets/viewer.css
+                  kViewerErrorsJs=${PROJECT_SOURCE_DIR}/viewer/assets/errors.js
+                  kViewerBodyHtml=${PROJECT_SOURCE_DIR}/viewer/assets/body.html
+                  kViewerJs=${PROJECT_SOURCE_DIR}/viewer/assets/viewer.js)
+set(viewer_asset_files ${viewer_assets})
+list(TRANSFORM viewer_asset_files REPLACE "^[^=]*=" "")
+add_custom_command(OUTPUT ${MVHR_GENERATED_DIR}/mvhr_viewer_assets.h
+                   COMMAND ${CMAKE_COMMAND} -DOUT=${MVHR_GENERATED_DIR}/mvhr_viewer_assets.h "-DINPUTS=${viewer_assets}"
+                           -P ${PROJECT_SOURCE_DIR}/cmake/embed_text.cmake
+                   DEPENDS ${viewer_asset_files} ${PROJECT_SOURCE_DIR}/cmake/embed_text.cmake
+                   COMMENT "embedding the viewer's page parts" VERBATIM)
+add_custom_target(mvhr_viewer_assets DEPENDS ${MVHR_GENERATED_DIR}/mvhr_viewer_assets.h)
+add_dependencies(mvhr_viewer mvhr_viewer_assets)
+set_source_files_properties(${PROJECT_SOURCE_DIR}/viewer/page.cc PROPERTIES INCLUDE_DIRECTORIES ${MVHR_GENERATED_DIR}
+                            COMPILE_DEFINITIONS "MVHR_THREE_DIR_DEFAULT=\"${MVHR_THREE_DIR}\"")
+mvhr_module(train DEPS mvhr_eval mvhr_fusion mvhr_contrastive mvhr_splat mvhr_viewer yaml-cpp)
 mvhr_module(report DEPS mvhr_train)
 # The source revision, for provenance.json: re-read at every build (cmake/git_revision.cmake), so a binary names
 # the commit it was built from, with "-dirty" when the tracked files had changes.
-set(MVHR_GENERATED_DIR ${CMAKE_BINARY_DIR}/generated)
 add_custom_target(mvhr_git_revision
                   COMMAND ${CMAKE_COMMAND} -DSRC=${PROJECT_SOURCE_DIR} -DOUT=${MVHR_GENERATED_DIR}/mvhr_git_revision.h
                           -P ${PROJECT_SOURCE_DIR}/cmake/git_revision.cmake
@@ -137,7 +156,7 @@ endif()
 # ---- install: the binary, the libraries, the headers and a CMake package (find_package(mvhr)) -------------------
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
-set(mvhr_modules util autodiff geom splat smpl fusion contrastive scene eval train report)
+set(mvhr_modules util autodiff geom splat smpl fusion contrastive scene eval viewer train report)
 # mvhr::mvhr: every module (report depends on all of them).
 add_library(mvhr_all INTERFACE)
 target_link_libraries(mvhr_all INTERFACE mvhr_report)
@@ -195,6 +214,7 @@ if(MVHR_BUILD_TESTS)
   mvhr_test(contrastive DEPS mvhr_contrastive)
   mvhr_test(scene DEPS mvhr_scene)
   mvhr_test(eval DEPS mvhr_eval)
+  mvhr_test(viewer DEPS mvhr_viewer)
   mvhr_test(train DEPS mvhr_train)
   mvhr_test(learning DEPS mvhr_train)  # each stage learns (tens of seconds each): ctest -LE learning skips them
   mvhr_test(report DEPS mvhr_report)
@@ -248,6 +268,12 @@ if(MVHR_BUILD_TESTS)
   # The dataset converters (scripts/convert_*.py) on fixtures in the real layouts, and the backbone exporter's core. They need the Debian python3 with
   # python3-numpy and python3-opencv; a pyenv or venv python3 earlier in PATH usually has neither.
   set(MVHR_PYTHON3 /usr/bin/python3 CACHE FILEPATH "python3 with numpy and cv2, for tests/scripts")
+  # The viewer's page in headless Chromium (tests/browser): Debian chromium + chromium-driver, numpy, cv2.
+  if(TARGET mvhr)
+    add_test(NAME browser.viewer COMMAND ${MVHR_PYTHON3} ${PROJECT_SOURCE_DIR}/tests/browser/viewer_browser_test.py)
+    set_tests_properties(browser.viewer PROPERTIES LABELS browser TIMEOUT 600
+                         ENVIRONMENT "MVHR_SOURCE_DIR=${PROJECT_SOURCE_DIR};MVHR_BINARY=${PROJECT_BINARY_DIR}/mvhr")
+  endif()
   foreach(script convert_egohumans convert_ocmotion export_backbone)
     add_test(NAME scripts.${script} COMMAND ${MVHR_PYTHON3} ${PROJECT_SOURCE_DIR}/tests/scripts/${script}_test.py)
     set_tests_properties(scripts.${script} PROPERTIES LABELS scripts TIMEOUT 600

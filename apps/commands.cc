@@ -16,6 +16,8 @@ constexpr std::array kCommands = {
     CommandInfo{"check", "validate scene bundles and write preview pictures", &cmd_check},
     CommandInfo{"infer", "feed-forward inference of a trained model on bundles (predictions, meshes, overlays)",
                 &cmd_infer},
+    CommandInfo{"view", "a self-contained HTML page of inference outputs in 3D (tokens, meshes, cameras, overlays)",
+                &cmd_view},
     CommandInfo{"sweep", "ablation sweeps: variants × seeds, datasets and stages cached by config hash, a report",
                 &cmd_sweep},
     CommandInfo{"report", "the paper's tables (Markdown + CSV) from run folders, mean ± std over seeds", &cmd_report},

@@ -39,6 +39,7 @@ int cmd_synth(std::span<const std::string> args);
 int cmd_train(std::span<const std::string> args);
 int cmd_sweep(std::span<const std::string> args);
 int cmd_masks(std::span<const std::string> args);
+int cmd_view(std::span<const std::string> args);
 
 // Every subcommand, in the order "mvhr --help" lists them (defined in apps/commands.cc). An explicit table, not
 // static self-registration: the commands live in a static library, whose unreferenced objects the linker drops.

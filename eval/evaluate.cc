@@ -28,28 +28,44 @@ nlohmann::json protocol_json(const ScoreOptions& options) {
           {"AIDP", "MvMHAT's MVIDP per scene, averaged over scenes (AIDP_strict: every person's pair)"}};
 }
 
-nlohmann::json evaluate_scene(const scene::Predictions& pred, const std::string& bundle_dir,
-                              const ScoreOptions& options) {
-  const scene::SceneGroundTruth gt = scene::read_scene_ground_truth(bundle_dir);
-  if (gt.joint_set != pred.joint_set)
+SceneScore score_scene(const scene::Predictions& pred, const std::string& bundle_dir, const ScoreOptions& options) {
+  SceneScore r;
+  r.gt = scene::read_scene_ground_truth(bundle_dir);
+  if (r.gt.joint_set != pred.joint_set)
     throw std::runtime_error(pred.path + ": joint_set '" + pred.joint_set + "' differs from " + bundle_dir +
-                             "/gt/persons.json's '" + gt.joint_set + "'");
-  // Cameras paired by name, in the ground truth's order.
-  std::vector<geom::Camera> pc, gc;
-  for (const geom::Camera& g : gt.cameras) {
+                             "/gt/persons.json's '" + r.gt.joint_set + "'");
+  for (const geom::Camera& g : r.gt.cameras) {
     auto it =
         std::find_if(pred.cameras.begin(), pred.cameras.end(), [&](const geom::Camera& c) { return c.name == g.name; });
     if (it == pred.cameras.end())
       throw std::runtime_error(pred.path + ": \"cameras\": no camera named '" + g.name + "' (in " + bundle_dir +
                                "/gt/cameras.json)");
-    pc.push_back(*it);
-    gc.push_back(g);
+    r.pred_cameras.push_back(*it);
+    r.gt_cameras.push_back(g);
   }
-  const CameraAlignment align = align_cameras(pc, gc, options.camera_alignment);
-  const CameraMetrics cm = camera_metrics(pc, gc, align);
+  r.align = align_cameras(r.pred_cameras, r.gt_cameras, options.camera_alignment);
+  r.cameras = camera_metrics(r.pred_cameras, r.gt_cameras, r.align);
+  if (pred.persons) {
+    std::vector<Joints> pj, gj;
+    std::vector<JointMask> valid;
+    for (const auto& q : *pred.persons) pj.push_back(q.joints3d);
+    for (const auto& g : r.gt.persons) {
+      gj.push_back(g.joints3d);
+      valid.push_back(g.joints_valid);
+    }
+    r.persons = person_metrics(pj, gj, r.align.sim, options.match_gate, valid);
+  }
+  return r;
+}
+
+nlohmann::json evaluate_scene(const scene::Predictions& pred, const std::string& bundle_dir,
+                              const ScoreOptions& options) {
+  const SceneScore sc = score_scene(pred, bundle_dir, options);
+  const CameraAlignment& align = sc.align;
+  const CameraMetrics& cm = sc.cameras;
   nlohmann::json m;
-  m["cameras"] = int(gc.size());
-  m["joint_set"] = gt.joint_set;
+  m["cameras"] = int(sc.gt_cameras.size());
+  m["joint_set"] = sc.gt.joint_set;
   m["AE"] = cm.pairs ? nlohmann::json(cm.AE) : nlohmann::json(nullptr);
   m["RRA@10"] = cm.pairs ? nlohmann::json(cm.RRA10) : nlohmann::json(nullptr);
   m["AUC@10"] = cm.pairs ? nlohmann::json(cm.AUC10) : nlohmann::json(nullptr);
@@ -57,17 +73,10 @@ nlohmann::json evaluate_scene(const scene::Predictions& pred, const std::string&
   m["s-CCA@10"] = cm.sCCA10;
   m["alignment"] = {
       {"s", align.sim.s}, {"init", align.init}, {"cost", align.final_cost}, {"scene_scale", align.scene_scale}};
-  if (pred.persons) {
-    std::vector<Joints> pj, gj;
-    std::vector<JointMask> valid;
-    for (const auto& q : *pred.persons) pj.push_back(q.joints3d);
+  if (sc.persons) {
+    const PersonMetrics& pm = *sc.persons;
     int invalid_joints = 0;
-    for (const auto& g : gt.persons) {
-      gj.push_back(g.joints3d);
-      valid.push_back(g.joints_valid);
-      invalid_joints += int(g.joints3d.rows()) - g.valid_joint_count();
-    }
-    const PersonMetrics pm = person_metrics(pj, gj, align.sim, options.match_gate, valid);
+    for (const auto& g : sc.gt.persons) invalid_joints += int(g.joints3d.rows()) - g.valid_joint_count();
     m["gt_invalid_joints"] = invalid_joints;
     m["CA-MPJPE"] = opt(pm.CA_MPJPE);
     m["GA-MPJPE"] = opt(pm.GA_MPJPE);

@@ -7,8 +7,10 @@
 #include <string>
 #include <vector>
 
+#include "eval/alignment.h"
 #include "eval/metrics.h"
 #include "geom/camera.h"
+#include "scene/ground_truth.h"
 #include "scene/predictions.h"
 #include "util/options.h"
 
@@ -32,6 +34,18 @@ struct ScoreOptions {
 
 // metrics.json's provenance.protocol: the scoring choices by name.
 nlohmann::json protocol_json(const ScoreOptions& options);
+
+// One scene scored the way `mvhr eval` scores it: the cameras paired by name (in the ground truth's order), the
+// similarity taking the predicted frame to the true one, and the person matching in that frame.
+struct SceneScore {
+  scene::SceneGroundTruth gt;
+  std::vector<geom::Camera> pred_cameras, gt_cameras;  // paired by index
+  CameraAlignment align;                               // x_gt ≈ align.sim(x_pred)
+  CameraMetrics cameras;
+  std::optional<PersonMetrics> persons;  // when the predictions have persons
+};
+// Throws std::runtime_error naming the file when the joint sets differ or a true camera has no predicted one.
+SceneScore score_scene(const scene::Predictions& pred, const std::string& bundle_dir, const ScoreOptions& options = {});
 
 // The metrics of one scene as JSON (keys: AE, RRA@10, s-TE, s-CCA@10, AUC@10, CA-MPJPE, GA-MPJPE, PA-MPJPE,
 // persons_matched, persons_missed, persons_extra, AIDP, AIDR, AIDP_strict, id_coverage, cameras, joint_set); person

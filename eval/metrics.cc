@@ -150,6 +150,8 @@ PersonMetrics person_metrics(std::span<const Joints> pred, std::span<const Joint
     if (q >= 0 && !(cost(p, q) <= match_gate)) q = -1;
   }
   double ca = 0, pa = 0;
+  r.CA_per_gt.assign(std::size_t(P), std::numeric_limits<double>::quiet_NaN());
+  r.PA_per_gt = r.CA_per_gt;
   Eigen::MatrixX3d all_pred(0, 3), all_gt(0, 3);
   int joints = 0;
   for (int p = 0; p < P; ++p) {
@@ -159,8 +161,12 @@ PersonMetrics person_metrics(std::span<const Joints> pred, std::span<const Joint
     const JointMask& m = mask_of(gt_valid, std::size_t(p));
     const Joints& g = g_valid[std::size_t(p)];
     const Joints x = valid_rows(pred[std::size_t(q)], m), xa = valid_rows(aligned[std::size_t(q)], m);
-    ca += (xa - g).rowwise().norm().sum();
-    pa += (similarity_fitted(x, g, xa) - g).rowwise().norm().sum();
+    const double ca_p = (xa - g).rowwise().norm().sum(),
+                 pa_p = (similarity_fitted(x, g, xa) - g).rowwise().norm().sum();
+    ca += ca_p;
+    pa += pa_p;
+    r.CA_per_gt[std::size_t(p)] = ca_p / double(g.rows());
+    r.PA_per_gt[std::size_t(p)] = pa_p / double(g.rows());
     all_pred.conservativeResize(all_pred.rows() + g.rows(), 3);
     all_gt.conservativeResize(all_gt.rows() + g.rows(), 3);
     all_pred.bottomRows(g.rows()) = x;

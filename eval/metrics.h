@@ -42,6 +42,8 @@ struct PersonMetrics {
   std::vector<int> gt_to_pred;  // matched predicted index per ground-truth person, −1 when missed
   int missed = 0, extra = 0, matched = 0;
   std::optional<double> CA_MPJPE, GA_MPJPE, PA_MPJPE;  // metres; nullopt without matches
+  // Per ground-truth person: its own CA- and PA-MPJPE (metres, over its valid joints); NaN when it was missed.
+  std::vector<double> CA_per_gt, PA_per_gt;
 };
 
 // The person-matching gate (metres): a ground-truth person and a prediction whose mean joint distance after the

@@ -19,6 +19,12 @@ void require_bgr8(const cv::Mat& img, const char* who) {
 
 }  // namespace
 
+cv::Scalar id_colour(int id) {
+  static const cv::Scalar kColours[] = {{66, 135, 245}, {245, 96, 66},  {80, 200, 120},  {30, 190, 230},
+                                        {180, 90, 220}, {200, 200, 40}, {140, 140, 255}, {90, 160, 90}};
+  return kColours[std::size_t(std::max(0, id)) % 8];
+}
+
 void draw_label(cv::Mat& img, const std::string& text, cv::Point at, double scale, const cv::Scalar& colour) {
   const int thickness = std::max(1, int(std::lround(scale * 1.5)));
   cv::putText(img, text, at, kFont, scale, cv::Scalar(0, 0, 0), thickness + 2, cv::LINE_AA);

@@ -7,6 +7,10 @@
 
 namespace mvhr::scene {
 
+// The colour of person id `id` (BGR), the same in every picture and in the 3D viewer: eight distinct colours,
+// repeating; ids below 0 take the first.
+cv::Scalar id_colour(int id);
+
 // Text in `colour` with a dark outline, readable over any background; `at` is the baseline's left end.
 void draw_label(cv::Mat& img, const std::string& text, cv::Point at, double scale, const cv::Scalar& colour);
 

@@ -24,6 +24,8 @@ echo "== mvhr infer (test split) + mvhr eval =="
 ./build/mvhr infer --config runs/demo_stage3/config.yaml --checkpoint runs/demo_stage3/checkpoint.ckpt \
   --dataset data/demo --split test --out runs/demo_infer
 ./build/mvhr eval --pred runs/demo_infer --gt data/demo --out runs/demo_infer/metrics.json > /dev/null
+# One page over every test scene, against the ground truth, in the frame eval scores in.
+./build/mvhr view runs/demo_infer --gt data/demo --out runs/demo_infer/viewer.html
 echo
 echo "== runs/demo/human_confidence.md (stage 1, test split) =="
 cat runs/demo/human_confidence.md
@@ -41,3 +43,5 @@ echo "demo done in $(($(date +%s) - start)) s after the build; reports: runs/dem
   "runs/demo/report.md," \
   "runs/demo_stage2/association.md, runs/demo_stage3/metrics.md; predictions with meshes and overlays:" \
   "runs/demo_infer/<scene>/"
+echo "3D view (open in a browser): file://$PWD/runs/demo_infer/viewer.html — every test scene with its ground truth;" \
+  "runs/demo_infer/<scene>/viewer.html holds one scene"

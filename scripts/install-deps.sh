@@ -15,6 +15,8 @@ packages=(
   python3-opencv  # scripts/convert_{egohumans,ocmotion}.py: fisheye undistortion, image I/O (and tests/scripts)
   python3-yaml  # scripts/convert_egohumans.py reads the official sequence configs
   clang libclang-rt-dev  # scripts/fuzz.sh and scripts/sanitize.sh: libFuzzer, clang's ASan/UBSan runtimes
+  libjs-three  # mvhr view and mvhr infer's viewer.html inline three.js from /usr/share/javascript/three
+  chromium chromium-driver  # the viewer's browser tests (tests/browser) and scripts/bench_viewer.py, headless
 )
 if [[ "${1:-}" == "--bench" ]]; then
   packages+=(python3-torch libopenblas0-pthread)

@@ -1,6 +1,9 @@
 #include "smpl/mesh_io.h"
 
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <sstream>
 #include <stdexcept>
 
 #include "util/atomic_file.h"
@@ -51,6 +54,56 @@ void write_ply(const std::string& path, std::span<const double> vertices, std::s
       out.write(reinterpret_cast<const char*>(&faces[f]), 3 * sizeof(std::int32_t));
     }
   });
+}
+
+ObjMesh read_obj(const std::string& path) {
+  const std::string text = read_file(path);
+  ObjMesh m;
+  std::istringstream in(text);
+  std::string line;
+  std::size_t number = 0;
+  const auto fail = [&](const std::string& what) {
+    throw std::runtime_error(path + ":" + std::to_string(number) + ": " + what);
+  };
+  std::vector<long long> face_refs;
+  while (std::getline(in, line)) {
+    ++number;
+    if (line.size() < 2 || line[1] != ' ' || (line[0] != 'v' && line[0] != 'f')) continue;
+    const char* p = line.c_str() + 2;
+    if (line[0] == 'v') {
+      for (int k = 0; k < 3; ++k) {
+        char* end = nullptr;
+        const double x = std::strtod(p, &end);
+        if (end == p) fail("a vertex needs three numbers (\"v x y z\")");
+        if (!std::isfinite(x)) fail("a vertex coordinate is not finite");
+        m.vertices.push_back(x);
+        p = end;
+      }
+    } else {
+      int corners = 0;
+      while (true) {
+        while (*p == ' ' || *p == '\t' || *p == '\r') ++p;
+        if (*p == '\0') break;
+        char* end = nullptr;
+        const long long idx = std::strtoll(p, &end, 10);
+        if (end == p) fail("a face corner is not a vertex index");
+        if (idx <= 0) fail("face index " + std::to_string(idx) + ": only positive (absolute) indices are read");
+        face_refs.push_back(idx - 1);
+        ++corners;
+        p = end;
+        while (*p != '\0' && *p != ' ' && *p != '\t' && *p != '\r') ++p;  // "/t/n" parts
+      }
+      if (corners != 3) fail("a face has " + std::to_string(corners) + " corners; only triangles are read");
+    }
+  }
+  if (m.vertices.empty()) throw std::runtime_error(path + ": no vertex (\"v x y z\" lines)");
+  for (const long long r : face_refs) {
+    if (r >= (long long)m.vertex_count())
+      throw std::runtime_error(path + ": a face uses vertex " + std::to_string(r + 1) + " of " +
+                               std::to_string(m.vertex_count()));
+    m.faces.push_back(std::int32_t(r));
+  }
+  return m;
 }
 
 }  // namespace mvhr::smpl

@@ -227,16 +227,18 @@ struct Stage3Result : RunOutcome {
 struct InferResult {
   std::string out_dir;
   int scenes = 0;
-  double mean_total_s = 0;        // per scene, feed-forward + refinement (reading and writing excluded)
-  double mean_feedforward_s = 0;  // without the test-time refinement
+  double mean_total_s = 0;           // per scene, feed-forward + refinement (reading and writing excluded)
+  double mean_feedforward_s = 0;     // without the test-time refinement
+  std::vector<std::string> viewers;  // the viewer.html pages this rank wrote
 };
 
 // `mvhr infer`: the model the stage-3 `checkpoint`'s spec describes, with its parameters, on each bundle (the
 // options give everything but the model: instances, test-time steps, data.registration):
 // out_dir/<scene>/ predictions.json, views/<v>/instances.png, meshes/person_<id>.obj, gaussians.ply,
-// overlays/<v>.png and timing.json. Reads nothing under gt/.
+// overlays/<v>.png, timing.json and, with `viewer` (when three.js is installed; else a warning), viewer.html
+// (viewer/page.h). Reads nothing under gt/.
 InferResult run_inference(const Stage3Options& options, const std::string& checkpoint,
-                          const std::vector<std::string>& bundle_dirs, const std::string& out_dir);
+                          const std::vector<std::string>& bundle_dirs, const std::string& out_dir, bool viewer = true);
 
 struct PipelineOutput {
   std::string scene;

@@ -47,6 +47,7 @@
 #include "util/mpi.h"
 #include "util/text.h"
 #include "util/threads.h"
+#include "viewer/page.h"
 
 namespace mvhr::train {
 
@@ -265,13 +266,6 @@ InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& bo
 
 namespace {
 
-// Colours of person ids (BGR), shared by the prediction and ground-truth panels.
-cv::Scalar id_colour(int id) {
-  static const cv::Scalar kColours[] = {{66, 135, 245}, {245, 96, 66},  {80, 200, 120},  {30, 190, 230},
-                                        {180, 90, 220}, {200, 200, 40}, {140, 140, 255}, {90, 160, 90}};
-  return kColours[std::size_t(std::max(0, id)) % 8];
-}
-
 // A skeleton of 2D joints (nullopt: not drawn) with the body model's parents when the joint count matches.
 void draw_skeleton(cv::Mat& img, const std::vector<std::optional<cv::Point2d>>& uv, const std::array<int, 24>& parents,
                    const cv::Scalar& colour, int thickness) {
@@ -313,7 +307,7 @@ cv::Mat overlay_image(const InferredScene& r, const scene::SceneBundle& bundle, 
     for (int j = 0; j < pred.cols; ++j) {
       const int q = owner[std::size_t(i) * std::size_t(pred.cols) + std::size_t(j)];
       if (q < 0) continue;
-      const cv::Scalar c = id_colour(r.persons[std::size_t(q)].id);
+      const cv::Scalar c = scene::id_colour(r.persons[std::size_t(q)].id);
       cv::Vec3b& px = pred.at<cv::Vec3b>(i, j);
       const bool edge = (i > 0 && owner[std::size_t(i - 1) * pred.cols + j] != q) ||
                         (j > 0 && owner[std::size_t(i) * pred.cols + j - 1] != q) ||
@@ -328,10 +322,11 @@ cv::Mat overlay_image(const InferredScene& r, const scene::SceneBundle& bundle, 
       const std::optional<Eigen::Vector2d> q = cam.project(p.joints.row(j).transpose());
       uv.push_back(q ? std::optional<cv::Point2d>(cv::Point2d(q->x(), q->y())) : std::nullopt);
     }
-    draw_skeleton(pred, uv, body.parents, id_colour(p.id), std::max(1, s));
+    draw_skeleton(pred, uv, body.parents, scene::id_colour(p.id), std::max(1, s));
     const std::size_t head = uv.size() > 15 ? 15 : 0;
     if (!uv.empty() && uv[head])
-      scene::draw_label(pred, "id " + std::to_string(p.id), *uv[head] + cv::Point2d(6, -6), font, id_colour(p.id));
+      scene::draw_label(pred, "id " + std::to_string(p.id), *uv[head] + cv::Point2d(6, -6), font,
+                        scene::id_colour(p.id));
   }
   scene::draw_label(
       pred, "prediction (" + std::to_string(r.persons.size()) + (r.persons.size() == 1 ? " person)" : " persons)"),
@@ -344,10 +339,10 @@ cv::Mat overlay_image(const InferredScene& r, const scene::SceneBundle& bundle, 
     std::vector<std::optional<cv::Point2d>> uv;
     for (const scene::Keypoint2d& k : joints)
       uv.push_back(k.visible ? std::optional<cv::Point2d>(cv::Point2d(k.u * s, k.v * s)) : std::nullopt);
-    draw_skeleton(truth, uv, body.parents, id_colour(id), std::max(1, s));
+    draw_skeleton(truth, uv, body.parents, scene::id_colour(id), std::max(1, s));
     const std::size_t head = uv.size() > 15 ? 15 : 0;
     if (!uv.empty() && uv[head])
-      scene::draw_label(truth, "id " + std::to_string(id), *uv[head] + cv::Point2d(6, -6), font, id_colour(id));
+      scene::draw_label(truth, "id " + std::to_string(id), *uv[head] + cv::Point2d(6, -6), font, scene::id_colour(id));
   }
   scene::draw_label(truth, "ground truth: 2D joints (ids are the dataset's)", {8, int(22 * font / 0.55)}, font,
                     cv::Scalar(255, 255, 255));
@@ -472,7 +467,7 @@ PipelineOutput Pipeline::run(const scene::SceneBundle& bundle, const std::string
 }
 
 InferResult run_inference(const Stage3Options& o, const std::string& checkpoint,
-                          const std::vector<std::string>& bundle_dirs, const std::string& out_dir) {
+                          const std::vector<std::string>& bundle_dirs, const std::string& out_dir, bool viewer) {
   if (bundle_dirs.empty()) throw std::runtime_error("mvhr infer: no scenes to run");
   if (checkpoint.empty()) throw std::runtime_error("mvhr infer: no checkpoint given");
   if (o.ablation == Stage3Ablation::kNoUnified)
@@ -486,8 +481,16 @@ InferResult run_inference(const Stage3Options& o, const std::string& checkpoint,
   // In a job of several ranks, rank r runs every N-th scene from the r-th (each writes its scenes' folders) and
   // the times are summed over the ranks.
   double sums[3] = {0, 0, 0};  // total, feed-forward, scenes
+  if (viewer && !std::filesystem::exists(viewer::three_js_dir() + "/three.min.js")) {
+    MVHR_LOG(WARN) << "infer: no viewer.html: three.js is not at " << viewer::three_js_dir()
+                   << " (Debian package libjs-three: bash scripts/install-deps.sh; --no-viewer silences this)";
+    viewer = false;
+  }
   for (std::size_t k = std::size_t(mpi::rank()); k < bundle_dirs.size(); k += std::size_t(mpi::size())) {
     const PipelineOutput r = pipe.run(Pipeline::read(bundle_dirs[k]), bundle_dirs[k], out_dir);
+    if (viewer)
+      res.viewers.push_back(
+          viewer::write_viewer(out_dir + "/" + r.scene, out_dir + "/" + r.scene + "/viewer.html").path);
     const double total = r.timing["total_s"].get<double>();
     sums[0] += total;
     sums[1] += total - r.timing["stages_s"]["refinement"].get<double>();

@@ -105,9 +105,24 @@ TEST_F(CliTest, PipelineRunsTheStagesInARowThenInferAndEval) {
   r = run({"infer", "--config", runs + "/p3/config.yaml", "--checkpoint", runs + "/p3/checkpoint.ckpt", "--dataset",
            data, "--out", pred});
   ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("3D view: " + pred + "/"));
+  for (const auto& e : fs::directory_iterator(pred))
+    if (e.is_directory()) {
+      EXPECT_TRUE(fs::exists(e.path() / "viewer.html")) << e.path();
+    }
   r = run({"eval", "--pred", pred, "--gt", data});
   ASSERT_EQ(r.status, 0) << r.err;
   EXPECT_THAT(r.out, HasSubstr("CA-MPJPE"));
+  // The page of every scene against the truth; infer --no-viewer writes none.
+  r = run({"view", pred, "--gt", data, "--out", (dir_ / "all.html").string()});
+  ASSERT_EQ(r.status, 0) << r.err;
+  r = run({"infer", "--config", runs + "/p3/config.yaml", "--checkpoint", runs + "/p3/checkpoint.ckpt", "--dataset",
+           data, "--out", pred + "_bare", "--no-viewer"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  for (const auto& e : fs::directory_iterator(pred + "_bare"))
+    if (e.is_directory()) {
+      EXPECT_FALSE(fs::exists(e.path() / "viewer.html")) << e.path();
+    }
   // A model that differs from the checkpoint's is refused, naming the key.
   r = run({"infer", "--config", runs + "/p3/config.yaml", "--checkpoint", runs + "/p3/checkpoint.ckpt", "--dataset",
            data, "--out", pred, "pooling.token_dim=4"});

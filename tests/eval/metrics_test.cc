@@ -4,6 +4,7 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <cmath>
 #include <functional>
 #include <numeric>
 #include <random>
@@ -150,6 +151,40 @@ TEST(PersonMetrics, PaAndGaByHand) {
 
 // Joints the dataset did not measure (stored at the origin) are left out of matching and of every MPJPE: the
 // scores equal those of the valid joints alone, computed on the reduced persons.
+// Each person's own errors: one person scored alone gives the same figures, the pooled CA and PA are the
+// joint-weighted means of them, and a missed person has NaN.
+TEST(PersonMetrics, PerPersonErrorsAreThoseOfThePersonScoredAlone) {
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> n(0, 0.3);
+  const int J = 24;
+  std::vector<Joints> gt, pred;
+  for (int p = 0; p < 3; ++p) {
+    Joints g(J, 3);
+    for (int j = 0; j < J; ++j) g.row(j) = Eigen::RowVector3d(2.5 * p + n(rng), n(rng), 4 + n(rng));
+    gt.push_back(g);
+    if (p < 2) {  // the third person is missed
+      Joints q = g;
+      for (int j = 0; j < J; ++j) q.row(j) += 0.05 * (p + 1) * Eigen::RowVector3d(n(rng), n(rng), n(rng));
+      pred.push_back(q);
+    }
+  }
+  std::swap(pred[0], pred[1]);
+  const PersonMetrics m = person_metrics(pred, gt, geom::Sim3(), 1.0);
+  ASSERT_EQ(m.CA_per_gt.size(), 3u);
+  ASSERT_EQ(m.PA_per_gt.size(), 3u);
+  for (int p = 0; p < 2; ++p) {
+    const PersonMetrics alone =
+        person_metrics(std::span(&pred[std::size_t(1 - p)], 1), std::span(&gt[std::size_t(p)], 1), geom::Sim3(), 1.0);
+    EXPECT_NEAR(m.CA_per_gt[std::size_t(p)], *alone.CA_MPJPE, 1e-12);
+    EXPECT_NEAR(m.PA_per_gt[std::size_t(p)], *alone.PA_MPJPE, 1e-12);
+  }
+  EXPECT_GT(m.CA_per_gt[1], m.CA_per_gt[0]);  // person 1's prediction is twice as noisy
+  EXPECT_TRUE(std::isnan(m.CA_per_gt[2]));
+  EXPECT_TRUE(std::isnan(m.PA_per_gt[2]));
+  EXPECT_NEAR(*m.CA_MPJPE, (m.CA_per_gt[0] + m.CA_per_gt[1]) / 2, 1e-12);
+  EXPECT_NEAR(*m.PA_MPJPE, (m.PA_per_gt[0] + m.PA_per_gt[1]) / 2, 1e-12);
+}
+
 TEST(PersonMetrics, InvalidJointsAreNotScored) {
   std::mt19937_64 rng(5);
   std::normal_distribution<double> n(0, 0.3);

@@ -86,5 +86,42 @@ TEST(MeshIo, ObjAndPlyHoldEveryVertexAndFace) {
   EXPECT_THROW(write_obj(obj, m.v_template.span(), std::vector<std::int32_t>{0, 1, 99999}), std::invalid_argument);
 }
 
+TEST(MeshIo, ObjReadsBackWhatWasWritten) {
+  const SmplModelData m = make_test_body();
+  const auto dir = std::filesystem::temp_directory_path();
+  const std::string obj = (dir / "mvhr_body_back.obj").string();
+  write_obj(obj, m.v_template.span(), m.faces);
+  const ObjMesh r = read_obj(obj);
+  ASSERT_EQ(r.vertex_count(), std::size_t(m.num_vertices()));
+  EXPECT_EQ(r.faces, m.faces);
+  for (std::size_t i = 0; i < r.vertices.size(); ++i)
+    ASSERT_NEAR(r.vertices[i], m.v_template.span()[i], 5e-7) << i;  // written with 6 decimals
+}
+
+TEST(MeshIo, ObjReaderNamesTheLineOfAFault) {
+  const auto dir = std::filesystem::temp_directory_path();
+  const auto fails = [&](const std::string& text, const std::string& what) {
+    const std::string p = (dir / "mvhr_bad.obj").string();
+    write_file_atomic(p, std::string_view(text));
+    try {
+      read_obj(p);
+      ADD_FAILURE() << "accepted: " << text;
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(p), std::string::npos) << e.what();
+    }
+  };
+  fails("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n", "uses vertex 4 of 3");
+  fails("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3 4\n", ":5: a face has 4 corners");
+  fails("v 0 0\n", ":1: a vertex needs three numbers");
+  fails("v 0 nan 0\n", ":1: a vertex coordinate is not finite");
+  fails("v 0 0 0\nf -1 -2 -3\n", ":2: face index -1");
+  fails("# nothing\n", "no vertex");
+  // Texture and normal indices are read past.
+  const std::string p = (dir / "mvhr_ok.obj").string();
+  write_file_atomic(p, std::string_view("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1/1/1 2/2/1 3//1\n"));
+  EXPECT_EQ(read_obj(p).faces, (std::vector<std::int32_t>{0, 1, 2}));
+}
+
 }  // namespace
 }  // namespace mvhr::smpl
