@@ -257,16 +257,16 @@
     }
     world.add(root);
 
-    // Home: behind the mean camera, raised along the cameras' mean up direction, looking at the centre.
-    var meanC = new THREE.Vector3(), up = new THREE.Vector3();
-    s.cameras.forEach(function (c) { var a = axes(c); meanC.add(a.centre); up.sub(a.y); });
-    if (s.cameras.length) meanC.divideScalar(s.cameras.length);
+    // Home: behind the first camera, further out and raised along the cameras' mean up direction, looking at the
+    // centre (the people), so that the first view's side of the scene faces the user.
+    var up = new THREE.Vector3();
+    s.cameras.forEach(function (c) { up.sub(axes(c).y); });
     if (up.lengthSq() < 1e-12) up.set(0, 1, 0);
     up.normalize();
-    var back = meanC.clone().sub(centre);
-    if (back.lengthSq() < 1e-12) back.set(0, 0, 1);
+    var back = s.cameras.length ? axes(s.cameras[0]).centre.sub(centre) : new THREE.Vector3(0, 0, 1);
+    var dist = Math.max(back.length(), radius * 0.5);
     back.normalize();
-    var home = { position: centre.clone().addScaledVector(back, radius * 1.6).addScaledVector(up, radius * 0.7), up: up };
+    var home = { position: centre.clone().addScaledVector(back, dist * 1.45).addScaledVector(up, dist * 0.55), up: up };
 
     current = { data: s, root: root, layers: layers, meshes: meshes, centre: centre, radius: radius, home: home,
                 selected: null };
