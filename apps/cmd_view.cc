@@ -19,6 +19,7 @@ int cmd_view(std::span<const std::string> args) {
   p.positional("PRED_DIR", "one scene's folder of mvhr infer's output, or a folder of them (a scene picker)")
       .option("gt", "BUNDLE", "the scene bundle, or the dataset folder (paired by scene name)")
       .option("out", "FILE", "the page to write (default PRED_DIR/viewer.html)")
+      .option("model", "SMPL.npz", "with --gt: a body model posing the true persons' SMPL parameters into meshes")
       .option("camera-alignment", "P", "with --gt: centres (default) | joint, as mvhr eval")
       .option("match-gate", "M", "with --gt: metres, as mvhr eval (default 1)")
       .option("overlay-size", "PX", "overlays shrunk to this long side, as JPEG; 0 leaves them out (default 384)");
@@ -26,6 +27,10 @@ int cmd_view(std::span<const std::string> args) {
   if (a.help_requested()) return print_help(p);
   viewer::ViewerOptions o;
   if (auto gt = a.get_optional("gt")) o.gt = *gt;
+  if (auto m = a.get_optional("model")) {
+    if (o.gt.empty()) throw UsageError("--model poses the true persons: give --gt too");
+    o.body_model = *m;
+  }
   if (auto c = a.get_optional("camera-alignment"))
     if (!from_string(*c, o.score.camera_alignment))
       throw UsageError("--camera-alignment: expected centres or joint, got '" + *c + "'");

@@ -25,7 +25,7 @@ echo "== mvhr infer (test split) + mvhr eval =="
   --dataset data/demo --split test --out runs/demo_infer
 ./build/mvhr eval --pred runs/demo_infer --gt data/demo --out runs/demo_infer/metrics.json > /dev/null
 # One page over every test scene, against the ground truth, in the frame eval scores in.
-./build/mvhr view runs/demo_infer --gt data/demo --out runs/demo_infer/viewer.html
+./build/mvhr view runs/demo_infer --gt data/demo --model data/demo/test_body.npz --out runs/demo_infer/viewer.html
 echo
 echo "== runs/demo/human_confidence.md (stage 1, test split) =="
 cat runs/demo/human_confidence.md

@@ -123,12 +123,15 @@ def write_scene(out, name, cameras, persons, tokens, found_in, overlays=True):
 
 
 def write_bundle(out, name, cameras, persons):
-    """A ground-truth bundle as mvhr eval reads it: scene.json, gt/cameras.json, gt/persons.json."""
+    """A ground-truth bundle as mvhr eval reads it: scene.json, gt/cameras.json, gt/persons.json (persons: [{"id",
+    "joints"[, "smpl"]}])."""
     os.makedirs(os.path.join(out, "gt"), exist_ok=True)
     with open(os.path.join(out, "scene.json"), "w") as f:
         json.dump({"name": name, "views": [c["name"] for c in cameras]}, f)
     with open(os.path.join(out, "gt", "cameras.json"), "w") as f:
         json.dump({"cameras": cameras}, f)
     with open(os.path.join(out, "gt", "persons.json"), "w") as f:
-        json.dump({"joint_set": "smpl24", "persons": [{"id": p["id"], "joints3d": np.asarray(p["joints"]).tolist()}
-                                                      for p in persons]}, f)
+        json.dump({"joint_set": "smpl24", "persons": [
+            dict({"id": p["id"], "joints3d": np.asarray(p["joints"]).tolist()}, **({"smpl": p["smpl"]} if "smpl" in p
+                                                                                   else {}))
+            for p in persons]}, f)

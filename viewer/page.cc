@@ -7,6 +7,7 @@
 #include <map>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 #include <set>
 #include <stdexcept>
 
@@ -156,7 +157,10 @@ std::vector<std::string> find_scene_dirs(const std::string& pred_dir) {
   return dirs;
 }
 
-json scene_json(const std::string& dir, const std::string& gt_bundle, const ViewerOptions& o) {
+TrueBodies::TrueBodies(const std::string& npz) : data(smpl::load_smpl_model(npz)), model(data) {}
+
+json scene_json(const std::string& dir, const std::string& gt_bundle, const ViewerOptions& o,
+                const TrueBodies* bodies) {
   const std::string pred_path = dir + "/predictions.json";
   if (!fs::exists(pred_path))
     throw std::runtime_error(dir + ": no predictions.json (expected a scene folder of mvhr infer's output)");
@@ -197,6 +201,13 @@ json scene_json(const std::string& dir, const std::string& gt_bundle, const View
   // Persons: meshes (faces shared between persons with one topology), joints, matches and errors.
   json faces = json::array(), persons = json::array();
   std::vector<std::vector<std::int32_t>> face_sets;
+  const auto face_index_of = [&](const std::vector<std::int32_t>& f) {  // each distinct face list stored once
+    auto same = std::find(face_sets.begin(), face_sets.end(), f);
+    if (same != face_sets.end()) return std::size_t(same - face_sets.begin());
+    face_sets.push_back(f);
+    faces.push_back(base64_of(std::span<const std::int32_t>(f)));
+    return face_sets.size() - 1;
+  };
   const auto& plist = pred.persons ? *pred.persons : std::vector<scene::PredictedPerson>{};
   std::map<int, int> pred_to_gt;  // predicted index → gt index
   if (score && score->persons)
@@ -215,12 +226,7 @@ json scene_json(const std::string& dir, const std::string& gt_bundle, const View
           to_frame.apply(Eigen::Vector3d(mesh.vertices[i * 3], mesh.vertices[i * 3 + 1], mesh.vertices[i * 3 + 2]));
       for (int k = 0; k < 3; ++k) v[i * 3 + std::size_t(k)] = float(x[k]);
     }
-    auto same = std::find(face_sets.begin(), face_sets.end(), mesh.faces);
-    const auto face_index = std::size_t(same - face_sets.begin());
-    if (same == face_sets.end()) {
-      face_sets.push_back(mesh.faces);
-      faces.push_back(base64_of(std::span<const std::int32_t>(mesh.faces)));
-    }
+    const std::size_t face_index = face_index_of(mesh.faces);
     json pj = {{"id", person.id},
                {"colour", rgb_of_id(person.id)},
                {"vertices", f32(v)},
@@ -240,7 +246,6 @@ json scene_json(const std::string& dir, const std::string& gt_bundle, const View
     }
     persons.push_back(std::move(pj));
   }
-  s["faces"] = std::move(faces);
   s["persons"] = std::move(persons);
 
   // Cameras, each with its overlay.
@@ -262,10 +267,29 @@ json scene_json(const std::string& dir, const std::string& gt_bundle, const View
     for (std::size_t p = 0; p < score->gt.persons.size(); ++p) {
       const scene::GtPerson& gp = score->gt.persons[p];
       const int q = score->persons ? score->persons->gt_to_pred[p] : -1;
-      g["persons"].push_back({{"id", gp.id},
-                              {"joints", joints_json(gp.joints3d)},
-                              {"valid", gp.joints_valid},
-                              {"matched_pred_id", q >= 0 ? json(plist[std::size_t(q)].id) : json(nullptr)}});
+      json gj = {{"id", gp.id},
+                 {"joints", joints_json(gp.joints3d)},
+                 {"valid", gp.joints_valid},
+                 {"matched_pred_id", q >= 0 ? json(plist[std::size_t(q)].id) : json(nullptr)},
+                 {"vertices", nullptr}};
+      if (bodies && gp.smpl) {
+        if (int(gp.smpl->betas.size()) > bodies->model.num_betas)
+          throw std::runtime_error(gt_bundle + "/gt/persons.json: person " + std::to_string(gp.id) + " has " +
+                                   std::to_string(gp.smpl->betas.size()) + " betas; the body model has " +
+                                   std::to_string(bodies->model.num_betas));
+        smpl::SmplParams sp;
+        sp.pose = gp.smpl->global_orient;
+        sp.pose.insert(sp.pose.end(), gp.smpl->body_pose.begin(), gp.smpl->body_pose.end());
+        sp.betas = gp.smpl->betas;
+        sp.transl = {gp.smpl->transl[0], gp.smpl->transl[1], gp.smpl->transl[2]};
+        sp.scale = gp.smpl->scale.value_or(1.0);
+        const smpl::PosedBody posed = smpl::pose_body(bodies->model, sp);
+        std::vector<float> v(std::size_t(posed.vertices.numel()));
+        for (std::size_t i = 0; i < v.size(); ++i) v[i] = float(posed.vertices[Index(i)]);
+        gj["vertices"] = f32(v);
+        gj["faces"] = face_index_of(bodies->data.faces);
+      }
+      g["persons"].push_back(std::move(gj));
     }
     const auto opt_mm = [](const std::optional<double>& v) { return v ? json(1000 * *v) : json(nullptr); };
     g["metrics"] = {{"AE_deg", score->cameras.pairs ? json(score->cameras.AE) : json(nullptr)},
@@ -278,6 +302,7 @@ json scene_json(const std::string& dir, const std::string& gt_bundle, const View
   } else {
     s["gt"] = nullptr;
   }
+  s["faces"] = std::move(faces);
   const std::string timing = dir + "/timing.json";
   if (fs::exists(timing)) {
     const json t = read_json_file(timing);
@@ -324,6 +349,12 @@ ViewerWritten write_viewer(const std::string& pred_dir, const std::string& out, 
   const std::vector<std::string> dirs = find_scene_dirs(pred_dir);
   std::map<std::string, std::string> bundles;
   if (!o.gt.empty()) bundles = bundles_by_name(o.gt);
+  std::optional<TrueBodies> bodies;
+  if (!o.body_model.empty()) {
+    if (o.gt.empty())
+      throw std::runtime_error("a body model (" + o.body_model + ") poses the true persons: give --gt too");
+    bodies.emplace(o.body_model);
+  }
   std::vector<json> scenes;
   std::set<std::string> names;
   for (const std::string& d : dirs) {
@@ -335,7 +366,7 @@ ViewerWritten write_viewer(const std::string& pred_dir, const std::string& out, 
         throw std::runtime_error(d + "/predictions.json: scene '" + name + "' has no bundle under " + o.gt);
       bundle = it->second;
     }
-    scenes.push_back(scene_json(d, bundle, o));
+    scenes.push_back(scene_json(d, bundle, o, bodies ? &*bodies : nullptr));
     if (!names.insert(scenes.back()["name"].get<std::string>()).second)
       throw std::runtime_error(d + "/predictions.json: a second scene named '" +
                                scenes.back()["name"].get<std::string>() + "' under " + pred_dir);

@@ -11,6 +11,8 @@
 #include <vector>
 
 #include "eval/evaluate.h"
+#include "smpl/lbs.h"
+#include "smpl/model_io.h"
 
 namespace mvhr::viewer {
 
@@ -20,6 +22,14 @@ struct ViewerOptions {
   int overlay_long_side = 384;  // overlays are shrunk to this many pixels on the long side (0: left out)
   int jpeg_quality = 80;        // and re-encoded as JPEG of this quality
   std::string title;            // the page's title (default: "mvhr view: <scene>" or "<n> scenes")
+  std::string body_model;       // with gt: an SMPL-layout .npz that poses the true persons' "smpl" into meshes
+};
+
+// A body model and its faces, for the true meshes.
+struct TrueBodies {
+  explicit TrueBodies(const std::string& npz);
+  smpl::SmplModelData data;
+  smpl::BodyModel<double> model;
 };
 
 // The folder holding three.min.js and examples/js/controls/OrbitControls.js: $MVHR_THREE_DIR, else the path CMake
@@ -29,10 +39,11 @@ std::string three_js_dir();
 // One scene's data as the page reads it. `pred_scene_dir` holds predictions.json (required), meshes/person_<id>.obj
 // for every person (required), gaussians.ply, overlays/<view>.png and the view_instances maps (each optional);
 // `gt_bundle` (may be empty) its scene bundle. With ground truth every predicted thing is moved into the true frame
-// by the camera alignment of `mvhr eval`, and each person carries its matched true id and its CA- and PA-MPJPE.
+// by the camera alignment of `mvhr eval`, and each person carries its matched true id and its CA- and PA-MPJPE;
+// with `bodies` too, every true person with SMPL parameters gets its posed mesh.
 // Throws std::runtime_error naming the file and field on any problem.
-nlohmann::json scene_json(const std::string& pred_scene_dir, const std::string& gt_bundle,
-                          const ViewerOptions& options);
+nlohmann::json scene_json(const std::string& pred_scene_dir, const std::string& gt_bundle, const ViewerOptions& options,
+                          const TrueBodies* bodies = nullptr);
 
 // The scene folders under `pred_dir`: itself when it holds predictions.json, else every folder below it that does
 // (sorted). Throws std::runtime_error when there is none.

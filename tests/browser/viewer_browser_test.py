@@ -85,6 +85,9 @@ class ViewerInChromium(unittest.TestCase):
                       {"id": 6, "joints": s * p2["joints"] @ Rs.T + ts}]
         cls.gt = os.path.join(cls.tmp, "gt", "scene_a")
         vs.write_bundle(cls.gt, "scene_a", [vs.moved_camera(c, s, Rs, ts) for c in cams], gt_persons)
+        # The truth in the predictions' own frame, with the bodies' SMPL parameters: its meshes are the predicted ones.
+        cls.gt_same = os.path.join(cls.tmp, "gt_same", "scene_a")
+        vs.write_bundle(cls.gt_same, "scene_a", cams, [dict(p1, id=5), dict(p2, id=6)])
         # A second scene (for the picker): the first one's files under another name.
         second = os.path.join(cls.tmp, "pred", "scene_b")
         shutil.copytree(cls.pred, second)
@@ -96,6 +99,8 @@ class ViewerInChromium(unittest.TestCase):
             json.dump(d, f)
         cls.page = os.path.join(cls.tmp, "one.html")
         vs.run([MVHR, "view", cls.pred, "--gt", cls.gt, "--out", cls.page])
+        cls.page_meshes = os.path.join(cls.tmp, "meshes.html")
+        vs.run([MVHR, "view", cls.pred, "--gt", cls.gt_same, "--model", body, "--out", cls.page_meshes])
         cls.page_all = os.path.join(cls.tmp, "all.html")
         vs.run([MVHR, "view", os.path.join(cls.tmp, "pred"), "--out", cls.page_all])
         cls.b = browser.Browser(*WINDOW)
@@ -152,6 +157,20 @@ class ViewerInChromium(unittest.TestCase):
             # Nothing but the bodies changed: a corner of the canvas is the same in both.
             self.assertTrue(np.array_equal(img[int(rect[1]) + 5, int(rect[0]) + 5], off[int(rect[1]) + 5,
                                                                                          int(rect[0]) + 5]))
+
+    def test_true_meshes_lie_under_the_joints(self):
+        cam = self.cams[1]
+        rect = self.load(self.page_meshes, "view=cam01&layers=gt-meshes")
+        img = self.shot()
+        off_rect = self.load(self.page_meshes, "view=cam01&layers=")
+        off = self.shot()
+        self.assertEqual(rect, off_rect)
+        for p in self.persons:
+            for xy in self.to_canvas(rect, cam, p["joints"][INTERIOR_JOINTS]):
+                c, b = rgb_at(img, *xy), rgb_at(off, *xy)
+                self.assertLess(np.abs(b - BACKGROUND).sum(), 12)
+                self.assertGreater(c.min() - b.max(), 40, "a translucent white body at %s: %s" % (xy, c))
+                self.assertLess(np.ptp(c), 12, "grey, not a person colour: %s" % c)
 
     def test_token_colour_modes(self):
         cam = self.cams[0]

@@ -15,6 +15,7 @@
 #include "scene/ground_truth.h"
 #include "scene/predictions.h"
 #include "smpl/mesh_io.h"
+#include "smpl/test_body.h"
 #include "splat/ply.h"
 #include "util/atomic_file.h"
 #include "util/base64.h"
@@ -203,6 +204,44 @@ TEST_F(ViewerPage, APersonBeyondTheGateHasNoMatch) {
   EXPECT_TRUE(s["persons"][0]["match"].is_null());
   EXPECT_EQ(s["persons"][1]["match"]["gt_id"], 12);
   EXPECT_TRUE(s["gt"]["persons"][0]["matched_pred_id"].is_null());
+}
+
+TEST_F(ViewerPage, TruePersonsWithSmplParametersGetTheirPosedMeshes) {
+  const std::string npz = (dir_ / "body.npz").string();
+  smpl::write_smpl_model(npz, smpl::make_test_body(), false);
+  json persons = json::parse(read_file(gt_ + "/gt/persons.json"));
+  const std::vector<double> orient = {0.3, -0.2, 0.1}, transl = {0.5, -0.4, 6};
+  std::vector<double> pose(69, 0.0);
+  pose[5] = 0.4;
+  persons["persons"][1]["smpl"] = {
+      {"global_orient", orient}, {"body_pose", pose}, {"betas", {0.5, -1}}, {"transl", transl}, {"scale", 1.1}};
+  write_file_atomic(gt_ + "/gt/persons.json", persons.dump());
+  const TrueBodies bodies(npz);
+  const json s = scene_json(pred_, gt_, {}, &bodies);
+  EXPECT_TRUE(s["gt"]["persons"][0]["vertices"].is_null()) << "no smpl, no mesh";
+  smpl::SmplParams sp;
+  sp.pose = orient;
+  sp.pose.insert(sp.pose.end(), pose.begin(), pose.end());
+  sp.betas = {0.5, -1};
+  sp.transl = {transl[0], transl[1], transl[2]};
+  sp.scale = 1.1;
+  const smpl::PosedBody want = smpl::pose_body(bodies.model, sp);
+  const std::vector<float> got = decoded<float>(s["gt"]["persons"][1]["vertices"]);
+  ASSERT_EQ(got.size(), std::size_t(want.vertices.numel()));
+  for (std::size_t i = 0; i < got.size(); i += 97) EXPECT_NEAR(got[i], want.vertices[ad::Index(i)], 1e-5) << i;
+  // The body's faces are stored once, beside the predicted meshes' own.
+  ASSERT_EQ(s["faces"].size(), 2u);
+  EXPECT_EQ(s["gt"]["persons"][1]["faces"], 1);
+  EXPECT_EQ(decoded<std::int32_t>(s["faces"][1]), bodies.data.faces);
+  // More betas than the model has is refused, naming the bundle's file.
+  persons["persons"][1]["smpl"]["betas"] = std::vector<double>(11, 0.1);
+  write_file_atomic(gt_ + "/gt/persons.json", persons.dump());
+  try {
+    scene_json(pred_, gt_, {}, &bodies);
+    ADD_FAILURE() << "accepted 11 betas";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr(gt_ + "/gt/persons.json: person 12 has 11 betas; the body model has 10"));
+  }
 }
 
 TEST_F(ViewerPage, RefusesMissingOrBrokenInputNamingTheFile) {

@@ -16,7 +16,7 @@
   }
   var data = JSON.parse($("mvhr-data").textContent);
   var palette = data.palette;
-  var LAYERS = ["tokens", "meshes", "joints", "cameras", "gt-joints", "gt-cameras"];
+  var LAYERS = ["tokens", "meshes", "joints", "cameras", "gt-joints", "gt-meshes", "gt-cameras"];
 
   function decode(b64, Type) {
     var bin = atob(b64), n = bin.length, bytes = new Uint8Array(n);
@@ -153,7 +153,7 @@
     g.setAttribute("position", new THREE.Float32BufferAttribute(points, 3));
     return new THREE.LineSegments(g, new THREE.LineBasicMaterial({ color: colour }));
   }
-  function label(text, colour, size) {
+  function label(text, colour, size) {  // size: the label's height in clip units
     var cv = document.createElement("canvas"), ctx = cv.getContext("2d");
     ctx.font = "bold 40px sans-serif";
     cv.width = Math.ceil(ctx.measureText(text).width) + 16;
@@ -166,7 +166,9 @@
     ctx.fillText(text, 8, 42);
     var tex = new THREE.CanvasTexture(cv);
     tex.minFilter = THREE.LinearFilter;
-    var s = new THREE.Sprite(new THREE.SpriteMaterial({ map: tex, depthTest: false, transparent: true }));
+    // A constant size on screen, whatever the distance (sizeAttenuation off: the scale is in clip units).
+    var s = new THREE.Sprite(new THREE.SpriteMaterial({ map: tex, depthTest: false, transparent: true,
+                                                       sizeAttenuation: false }));
     s.scale.set(size * cv.width / cv.height, size, 1);
     s.center.set(0, 0);
     s.renderOrder = 10;
@@ -186,7 +188,7 @@
       }
       var mid = q[0].clone().add(q[1]).multiplyScalar(0.5);
       pts.push(mid.x, mid.y, mid.z, top.x, top.y, top.z);
-      var l = label(c.name, css, radius * 0.04);
+      var l = label(c.name, css, 0.035);
       l.position.copy(a.centre);
       group.add(l);
     });
@@ -252,7 +254,16 @@
     });
     layers.cameras.add(frusta(s.cameras, 0xffc640, radius));
     if (s.gt) {
-      s.gt.persons.forEach(function (p) { layers["gt-joints"].add(skeleton(p.joints, s.parents, 0xffffff, radius, p.valid)); });
+      s.gt.persons.forEach(function (p) {
+        layers["gt-joints"].add(skeleton(p.joints, s.parents, 0xffffff, radius, p.valid));
+        if (!p.vertices) return;
+        var g = new THREE.BufferGeometry();
+        g.setAttribute("position", new THREE.BufferAttribute(decode(p.vertices, Float32Array), 3));
+        g.setIndex(new THREE.BufferAttribute(faces[p.faces], 1));
+        g.computeVertexNormals();
+        layers["gt-meshes"].add(new THREE.Mesh(g, new THREE.MeshLambertMaterial({
+          color: 0xffffff, transparent: true, opacity: 0.35, depthWrite: false, side: THREE.DoubleSide })));
+      });
       layers["gt-cameras"].add(frusta(s.gt.cameras, 0x40d8ff, radius));
     }
     world.add(root);
@@ -312,6 +323,9 @@
     legend.push("<div><span class=\"line\" style=\"border-color:#ffc640\"></span>estimated camera</div>");
     if (s.gt) {
       legend.push("<div><span class=\"line\" style=\"border-color:#ffffff\"></span>true joints</div>");
+      if (s.gt.persons.some(function (p) { return p.vertices; }))
+        legend.push("<div><span class=\"swatch\" style=\"background:rgba(255,255,255,0.35)\"></span>" +
+          "true meshes</div>");
       legend.push("<div><span class=\"line\" style=\"border-color:#40d8ff\"></span>true camera</div>");
     }
     var mode = { rgb: "tokens: their colour", h: "tokens: human confidence, blue 0 → grey 0.5 → red 1",
