@@ -65,33 +65,42 @@ ObjMesh read_obj(const std::string& path) {
   const auto fail = [&](const std::string& what) {
     throw std::runtime_error(path + ":" + std::to_string(number) + ": " + what);
   };
+  const auto space = [](char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\v' || c == '\f'; };
   std::vector<long long> face_refs;
   while (std::getline(in, line)) {
     ++number;
-    if (line.size() < 2 || line[1] != ' ' || (line[0] != 'v' && line[0] != 'f')) continue;
-    const char* p = line.c_str() + 2;
-    if (line[0] == 'v') {
+    if (const std::size_t hash = line.find('#'); hash != std::string::npos) line.resize(hash);  // a comment
+    std::size_t at = 0;
+    while (at < line.size() && space(line[at])) ++at;
+    // The statement's keyword: "v" and "f" are read, every other one ("vn", "vt", "g", "s", "o", ...) skipped.
+    std::size_t end = at;
+    while (end < line.size() && !space(line[end])) ++end;
+    const std::string keyword = line.substr(at, end - at);
+    if (keyword != "v" && keyword != "f") continue;
+    const char* p = line.c_str() + end;
+    if (keyword == "v") {
       for (int k = 0; k < 3; ++k) {
-        char* end = nullptr;
-        const double x = std::strtod(p, &end);
-        if (end == p) fail("a vertex needs three numbers (\"v x y z\")");
+        char* stop = nullptr;
+        const double x = std::strtod(p, &stop);
+        if (stop == p || (*stop != '\0' && !space(*stop))) fail("a vertex needs three numbers (\"v x y z\")");
         if (!std::isfinite(x)) fail("a vertex coordinate is not finite");
         m.vertices.push_back(x);
-        p = end;
+        p = stop;
       }
     } else {
       int corners = 0;
       while (true) {
-        while (*p == ' ' || *p == '\t' || *p == '\r') ++p;
+        while (*p != '\0' && space(*p)) ++p;
         if (*p == '\0') break;
-        char* end = nullptr;
-        const long long idx = std::strtoll(p, &end, 10);
-        if (end == p) fail("a face corner is not a vertex index");
+        char* stop = nullptr;
+        const long long idx = std::strtoll(p, &stop, 10);
+        if (stop == p || (*stop != '\0' && *stop != '/' && !space(*stop)))
+          fail("a face corner is not a vertex index (\"f a b c\", each a or a/t or a/t/n or a//n)");
         if (idx <= 0) fail("face index " + std::to_string(idx) + ": only positive (absolute) indices are read");
         face_refs.push_back(idx - 1);
         ++corners;
-        p = end;
-        while (*p != '\0' && *p != ' ' && *p != '\t' && *p != '\r') ++p;  // "/t/n" parts
+        p = stop;
+        while (*p != '\0' && !space(*p)) ++p;  // "/t/n" parts
       }
       if (corners != 3) fail("a face has " + std::to_string(corners) + " corners; only triangles are read");
     }

@@ -481,16 +481,21 @@ InferResult run_inference(const Stage3Options& o, const std::string& checkpoint,
   // In a job of several ranks, rank r runs every N-th scene from the r-th (each writes its scenes' folders) and
   // the times are summed over the ranks.
   double sums[3] = {0, 0, 0};  // total, feed-forward, scenes
-  if (viewer && !std::filesystem::exists(viewer::three_js_dir() + "/three.min.js")) {
+  if (viewer && !viewer::three_js_installed()) {
     MVHR_LOG(WARN) << "infer: no viewer.html: three.js is not at " << viewer::three_js_dir()
                    << " (Debian package libjs-three: bash scripts/install-deps.sh; --no-viewer silences this)";
     viewer = false;
   }
   for (std::size_t k = std::size_t(mpi::rank()); k < bundle_dirs.size(); k += std::size_t(mpi::size())) {
     const PipelineOutput r = pipe.run(Pipeline::read(bundle_dirs[k]), bundle_dirs[k], out_dir);
-    if (viewer)
-      res.viewers.push_back(
-          viewer::write_viewer(out_dir + "/" + r.scene, out_dir + "/" + r.scene + "/viewer.html").path);
+    if (viewer) {  // the page is a convenience: a scene it cannot show is a warning, not the end of the run
+      const std::string dir = out_dir + "/" + r.scene;
+      try {
+        res.viewers.push_back(viewer::write_viewer(dir, dir + "/viewer.html").path);
+      } catch (const std::exception& e) {
+        MVHR_LOG(WARN) << "infer: " << dir << ": no viewer.html: " << e.what();
+      }
+    }
     const double total = r.timing["total_s"].get<double>();
     sums[0] += total;
     sums[1] += total - r.timing["stages_s"]["refinement"].get<double>();

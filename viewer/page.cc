@@ -133,9 +133,35 @@ std::map<std::string, std::string> bundles_by_name(const std::string& gt) {
   return out;
 }
 
-std::string script_safe(std::string text) {  // text inside <script>…</script> must not close it
+// Script text inside <script>…</script> must not close it: "</" becomes "<\\/" (the same in JavaScript strings,
+// regular expressions and comments; three.js and the viewer's script hold no "</" elsewhere).
+std::string script_safe(std::string text) {
   for (std::size_t p = 0; (p = text.find("</", p)) != std::string::npos; p += 3) text.replace(p, 2, "<\\/");
   return text;
+}
+
+// JSON inside a <script> element: every '<' (JSON has it only inside strings) written as \u003c, so that no text
+// of the data ("</script>", "<!--") can reach the HTML parser; text that is not UTF-8 (a path, a name) is replaced
+// by U+FFFD rather than refused.
+std::string json_in_script(const json& j) {
+  const std::string text = j.dump(-1, ' ', false, json::error_handler_t::replace);
+  std::string out;
+  out.reserve(text.size());
+  for (const char c : text) {
+    if (c == '<')
+      out += "\\u003c";
+    else
+      out += c;
+  }
+  return out;
+}
+
+// The missing three.js file, or empty when both are there.
+std::string missing_three_js() {
+  const std::string dir = three_js_dir();
+  for (const std::string& f : {dir + "/three.min.js", dir + "/examples/js/controls/OrbitControls.js"})
+    if (!fs::is_regular_file(f)) return f;
+  return "";
 }
 
 }  // namespace
@@ -149,7 +175,10 @@ std::vector<std::string> find_scene_dirs(const std::string& pred_dir) {
   if (!fs::is_directory(pred_dir)) throw std::runtime_error(pred_dir + ": not a folder (expected mvhr infer's output)");
   if (fs::exists(fs::path(pred_dir) / "predictions.json")) return {pred_dir};
   std::vector<std::string> dirs;
-  for (const std::string& f : scene::find_predictions(pred_dir)) dirs.push_back(fs::path(f).parent_path().string());
+  for (const auto& e : fs::recursive_directory_iterator(pred_dir))
+    if (e.is_regular_file() && e.path().filename() == "predictions.json")
+      dirs.push_back(e.path().parent_path().string());
+  std::sort(dirs.begin(), dirs.end());
   if (dirs.empty())
     throw std::runtime_error(pred_dir +
                              ": no predictions.json in it or below it (expected a scene folder of mvhr infer's output, "
@@ -179,7 +208,7 @@ json scene_json(const std::string& dir, const std::string& gt_bundle, const View
   } else {
     s["frame"] = "predicted";
   }
-  if (pred.joint_set == "smpl24" || pred.joint_set == "smpl")
+  if (pred.joint_set == "smpl24")
     s["parents"] = std::vector<int>(std::begin(geom::kSmplParents), std::end(geom::kSmplParents));
   else
     s["parents"] = nullptr;
@@ -306,7 +335,14 @@ json scene_json(const std::string& dir, const std::string& gt_bundle, const View
   const std::string timing = dir + "/timing.json";
   if (fs::exists(timing)) {
     const json t = read_json_file(timing);
-    s["timing"] = {{"total_s", t.value("total_s", json(nullptr))}, {"tokens", t.value("tokens", json(nullptr))}};
+    if (!t.is_object()) throw std::runtime_error(timing + ": expected a JSON object (mvhr infer's timing.json)");
+    const auto number = [&](const char* key) {
+      if (!t.contains(key) || t[key].is_null()) return json(nullptr);
+      if (!t[key].is_number())
+        throw std::runtime_error(timing + ": \"" + std::string(key) + "\": expected a number, got " + t[key].dump());
+      return t[key];
+    };
+    s["timing"] = {{"total_s", number("total_s")}, {"tokens", number("tokens")}};
   }
   return s;
 }
@@ -314,12 +350,7 @@ json scene_json(const std::string& dir, const std::string& gt_bundle, const View
 std::string page_html(const std::vector<json>& scenes, const std::string& title) {
   const std::string dir = three_js_dir();
   const std::string three = dir + "/three.min.js", orbit = dir + "/examples/js/controls/OrbitControls.js";
-  for (const std::string& f : {three, orbit})
-    if (!fs::exists(f))
-      throw std::runtime_error(f +
-                               ": three.js is not installed (Debian package libjs-three: bash scripts/install-deps.sh; "
-                               "or set MVHR_THREE_DIR to a folder holding three.min.js and "
-                               "examples/js/controls/OrbitControls.js)");
+  require_three_js();
   json palette = json::array();
   for (int id = 0; id < 8; ++id) palette.push_back(rgb_of_id(id));  // scene::id_colour repeats after eight
   const json data = {{"format", "mvhr-view 1"}, {"palette", palette}, {"scenes", scenes}};
@@ -334,7 +365,7 @@ std::string page_html(const std::vector<json>& scenes, const std::string& title)
   html += "</script>\n</head><body>\n";
   html += kViewerBodyHtml;
   html += "<script id=\"mvhr-data\" type=\"application/json\">";
-  html += script_safe(data.dump());
+  html += json_in_script(data);
   html += "</script>\n<script>\n";
   html += script_safe(read_file(three));
   html += "\n</script>\n<script>\n";
@@ -345,7 +376,18 @@ std::string page_html(const std::vector<json>& scenes, const std::string& title)
   return html;
 }
 
+void require_three_js() {
+  if (const std::string f = missing_three_js(); !f.empty())
+    throw std::runtime_error(f +
+                             ": three.js is not installed (Debian package libjs-three: bash scripts/install-deps.sh; "
+                             "or set MVHR_THREE_DIR to a folder holding three.min.js and "
+                             "examples/js/controls/OrbitControls.js)");
+}
+
+bool three_js_installed() { return missing_three_js().empty(); }
+
 ViewerWritten write_viewer(const std::string& pred_dir, const std::string& out, const ViewerOptions& o) {
+  require_three_js();
   const std::vector<std::string> dirs = find_scene_dirs(pred_dir);
   std::map<std::string, std::string> bundles;
   if (!o.gt.empty()) bundles = bundles_by_name(o.gt);

@@ -35,6 +35,9 @@ struct TrueBodies {
 // The folder holding three.min.js and examples/js/controls/OrbitControls.js: $MVHR_THREE_DIR, else the path CMake
 // found (Debian: /usr/share/javascript/three).
 std::string three_js_dir();
+// Whether both files are there; require_three_js throws std::runtime_error naming the missing one and the package.
+bool three_js_installed();
+void require_three_js();
 
 // One scene's data as the page reads it. `pred_scene_dir` holds predictions.json (required), meshes/person_<id>.obj
 // for every person (required), gaussians.ply, overlays/<view>.png and the view_instances maps (each optional);

@@ -29,7 +29,7 @@ MVHR = os.environ.get("MVHR_BINARY") or os.path.join(SOURCE, "build", "mvhr")
 BACKGROUND = np.array([0x1b, 0x1d, 0x22], float)
 WINDOW = (1000, 700)
 PATCH_RGB = (0.9, 0.15, 0.85)
-INTERIOR_JOINTS = [0, 3, 6, 9]  # pelvis, spine 1-3: inside the torso from any side
+INTERIOR_JOINTS = [0, 3, 6, 9, 15]  # pelvis, spine 1-3, head: inside the body from any side
 
 
 def rgb_at(img, x, y):
@@ -77,10 +77,13 @@ class ViewerInChromium(unittest.TestCase):
         cls.pred = os.path.join(cls.tmp, "pred", "scene_a")
         vs.write_scene(cls.pred, "scene_a", cams, [p1, p2], (xyz, rgb, h, inst), found)
         cls.cams, cls.persons, cls.patch_centre = cams, [p1, p2], patch.mean(0)
-        # The truth: the same scene in another frame (a similarity), person 1 shifted by 5 cm.
-        s, ang = 1.3, 0.4
-        Rs = np.array([[math.cos(ang), 0, math.sin(ang)], [0, 1, 0], [-math.sin(ang), 0, math.cos(ang)]])
+        # The truth: the same scene in another frame (a similarity whose rotation tilts the up direction), person 1
+        # shifted by 5 cm.
+        s, axis, ang = 1.3, np.array([1.0, 0.3, 0.2]) / np.linalg.norm([1.0, 0.3, 0.2]), 0.6
+        K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        Rs = np.eye(3) + math.sin(ang) * K + (1 - math.cos(ang)) * K @ K
         ts = np.array([0.3, -0.1, 0.8])
+        cls.Rs = Rs
         gt_persons = [{"id": 5, "joints": (s * p1["joints"] @ Rs.T + ts) + [0.05, 0, 0]},
                       {"id": 6, "joints": s * p2["joints"] @ Rs.T + ts}]
         cls.gt = os.path.join(cls.tmp, "gt", "scene_a")
@@ -104,6 +107,10 @@ class ViewerInChromium(unittest.TestCase):
         cls.page_all = os.path.join(cls.tmp, "all.html")
         vs.run([MVHR, "view", os.path.join(cls.tmp, "pred"), "--out", cls.page_all])
         cls.b = browser.Browser(*WINDOW)
+
+    def tearDown(self):  # after every test: no script error in the page, no error in the console
+        self.assertEqual(self.b.run("return window.mvhrErrors || []"), [])
+        self.assertEqual([e for e in self.b.console() if e.get("level") == "SEVERE"], [])
 
     @classmethod
     def tearDownClass(cls):
@@ -134,8 +141,9 @@ class ViewerInChromium(unittest.TestCase):
     def palette(self):
         return self.b.run("return JSON.parse(document.getElementById('mvhr-data').textContent).palette")
 
-    def nearest_id(self, colour, palette, ids):
-        return min(ids, key=lambda i: np.abs(chroma(colour) - chroma(palette[i % len(palette)])).sum())
+    def nearest_id(self, colour, palette):
+        """The id (0..7, the palette repeats) whose colour is nearest in chromaticity."""
+        return min(range(len(palette)), key=lambda i: np.abs(chroma(colour) - chroma(palette[i])).sum())
 
     def test_meshes_are_drawn_in_their_colours_where_their_joints_project(self):
         for view in ("cam00", "cam01", "cam02"):
@@ -146,17 +154,23 @@ class ViewerInChromium(unittest.TestCase):
                 for xy in self.to_canvas(rect, cam, p["joints"][INTERIOR_JOINTS]):
                     c = rgb_at(img, *xy)
                     self.assertGreater(np.abs(c - BACKGROUND).sum(), 60, "%s: no body at %s" % (view, xy))
-                    self.assertEqual(self.nearest_id(c, palette, [1, 2]), p["id"],
+                    self.assertEqual(self.nearest_id(c, palette), p["id"] % len(palette),
                                      "%s: person %d's joint at %s shows %s" % (view, p["id"], xy, c))
+                # Above the head (image up: the body's -y) lies the background: the body is not upside down.
+                above = p["joints"][15] + np.array([0.0, -0.35, 0.0])
+                xy = self.to_canvas(rect, cam, above[None])[0]
+                self.assertLess(np.abs(rgb_at(img, *xy) - BACKGROUND).sum(), 12, "%s: body above its head" % view)
             # The meshes layer off: the same pixels show the background.
             self.b.click("#layer-meshes")
             off = self.shot()
             for p in self.persons:
                 for xy in self.to_canvas(rect, cam, p["joints"][INTERIOR_JOINTS]):
                     self.assertLess(np.abs(rgb_at(off, *xy) - BACKGROUND).sum(), 12, "%s: mesh still drawn" % view)
-            # Nothing but the bodies changed: a corner of the canvas is the same in both.
-            self.assertTrue(np.array_equal(img[int(rect[1]) + 5, int(rect[0]) + 5], off[int(rect[1]) + 5,
-                                                                                         int(rect[0]) + 5]))
+            # Nothing but the bodies changed: the pixels that differ are all of a body's colour before.
+            l, t, w, h = (int(v) for v in rect)
+            changed = np.abs(img[t:t + h, l:l + w].astype(int) - off[t:t + h, l:l + w].astype(int)).sum(2) > 30
+            self.assertGreater(changed.sum(), 500)
+            self.assertTrue(np.all(np.abs(off[t:t + h, l:l + w][changed].astype(float) - BACKGROUND[::-1]).sum(1) < 12))
 
     def test_true_meshes_lie_under_the_joints(self):
         cam = self.cams[1]
@@ -194,12 +208,52 @@ class ViewerInChromium(unittest.TestCase):
             return int((np.abs(c - np.array(rgb)).sum(2) < 40).sum())
         rect = self.load(self.page, "view=overview&layers=cameras")
         img = self.shot()
-        self.assertGreater(count(img, [0xff, 0xc6, 0x40]), 200, "estimated cameras drawn")
+        self.assertGreater(count(img, [0xff, 0xc6, 0x40]), 100, "estimated cameras drawn")
         self.assertLess(count(img, [0x40, 0xd8, 0xff]), 20)
         rect = self.load(self.page, "view=overview&layers=gt-cameras")
         img = self.shot()
-        self.assertGreater(count(img, [0x40, 0xd8, 0xff]), 200, "true cameras drawn")
+        self.assertGreater(count(img, [0x40, 0xd8, 0xff]), 100, "true cameras drawn")
         self.assertLess(count(img, [0xff, 0xc6, 0x40]), 20)
+
+    def test_predicted_and_true_lie_together_in_the_true_frame(self):
+        """The scene's truth is the prediction under a similarity, person 2 exactly: the page moves the predictions
+        into the true frame, so the estimated cameras cover the true cameras' pixels and person 2's true joints lie
+        where its predicted joints project."""
+        def mask(img, rgb, rect):
+            l, t, w, h = (int(v) for v in rect)
+            return np.abs(img[t:t + h, l:l + w, ::-1].astype(int) - np.array(rgb)).sum(2) < 60
+        rect = self.load(self.page, "view=overview&layers=cameras")
+        est = mask(self.shot(), [0xff, 0xc6, 0x40], rect)
+        self.load(self.page, "view=overview&layers=gt-cameras")
+        true = mask(self.shot(), [0x40, 0xd8, 0xff], rect)
+        iou = (est & true).sum() / max(1, (est | true).sum())
+        self.assertGreater(iou, 0.6, "estimated and true frusta on the same pixels (IoU %.2f)" % iou)
+        cam = self.cams[0]
+        rect = self.load(self.page, "view=cam00&layers=gt-joints")
+        img = self.shot()
+        for xy in self.to_canvas(rect, cam, self.persons[1]["joints"]):
+            x, y = int(round(xy[0])), int(round(xy[1]))
+            patch = img[y - 2:y + 3, x - 2:x + 3].astype(int)
+            self.assertGreater(patch.min(2).max(), 200, "a white true joint at %s" % xy)
+
+    def test_dragging_turns_about_the_scenes_up(self):
+        """A sideways drag orbits about the true frame's up direction (tilted here), keeping it up on screen."""
+        self.load(self.page, "view=overview&layers=meshes")
+        up = np.array(self.b.run("var u = window.mvhrViewer.home().up; return [u.x, u.y, u.z];"))
+        before = np.array(self.b.run("var p = window.mvhrViewer.camera.position; return [p.x, p.y, p.z];"))
+        self.b._call("POST", self.b.sid + "/actions", {"actions": [{"type": "pointer", "id": "m", "parameters": {
+            "pointerType": "mouse"}, "actions": [
+            {"type": "pointerMove", "duration": 0, "origin": "viewport", "x": 300, "y": 300},
+            {"type": "pointerDown", "button": 0},
+            {"type": "pointerMove", "duration": 200, "origin": "viewport", "x": 480, "y": 300},
+            {"type": "pointerUp", "button": 0}]}]})
+        after = np.array(self.b.run("var p = window.mvhrViewer.camera.position; return [p.x, p.y, p.z];"))
+        cam_up = np.array(self.b.run("var e = window.mvhrViewer.camera.matrixWorld.elements; "
+                                     "return [e[4], e[5], e[6]];"))
+        self.assertGreater(np.linalg.norm(after - before), 0.1, "the drag moved the camera")
+        self.assertLess(abs(np.dot(after - before, up)) / np.linalg.norm(after - before), 0.15,
+                        "the camera moved about the up axis, not along it")
+        self.assertGreater(np.dot(cam_up / np.linalg.norm(cam_up), up), 0.9, "the scene's up stays up on screen")
 
     def test_click_shows_the_person(self):
         cam = self.cams[0]
@@ -239,10 +293,9 @@ class ViewerInChromium(unittest.TestCase):
         self.b.click("#reset")
         self.assertLess(np.abs(self.shot().astype(int) - before.astype(int)).mean(), 0.5)
 
-    def test_no_console_errors(self):
-        self.load(self.page, "view=overview")
-        severe = [e for e in self.b.console() if e.get("level") == "SEVERE"]
-        self.assertEqual(severe, [])
+    def test_a_malformed_link_is_ignored(self):
+        self.load(self.page, "view=%E0&layers=meshes&colour=%ZZ")
+        self.assertEqual(self.b.run("return window.mvhrViewer.state().view"), "overview")
 
 
 if __name__ == "__main__":

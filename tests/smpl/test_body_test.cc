@@ -117,10 +117,15 @@ TEST(MeshIo, ObjReaderNamesTheLineOfAFault) {
   fails("v 0 nan 0\n", ":1: a vertex coordinate is not finite");
   fails("v 0 0 0\nf -1 -2 -3\n", ":2: face index -1");
   fails("# nothing\n", "no vertex");
-  // Texture and normal indices are read past.
+  fails("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3abc\n", ":4: a face corner is not a vertex index");
+  fails("v 0 0 0x\n", ":1: a vertex needs three numbers");
+  fails("v 0 0 0\n\tf 1 2 3 4\n", ":2: a face has 4 corners");  // indented and tab-separated lines are read
+  // Texture and normal indices are read past; comments, tabs, indentation and CRLF are accepted.
   const std::string p = (dir / "mvhr_ok.obj").string();
-  write_file_atomic(p, std::string_view("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1/1/1 2/2/1 3//1\n"));
-  EXPECT_EQ(read_obj(p).faces, (std::vector<std::int32_t>{0, 1, 2}));
+  write_file_atomic(p, std::string_view("v 0 0 0\r\n  v\t1 0 0 # x\nv 0 1 0\nvn 0 0 1\nf 1/1/1 2/2/1 3//1  # tri\r\n"));
+  const ObjMesh ok = read_obj(p);
+  EXPECT_EQ(ok.faces, (std::vector<std::int32_t>{0, 1, 2}));
+  EXPECT_EQ(ok.vertices, (std::vector<double>{0, 0, 0, 1, 0, 0, 0, 1, 0}));
 }
 
 }  // namespace

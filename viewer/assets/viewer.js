@@ -60,10 +60,16 @@
   headlight.target.position.set(0, 0, -1);
   camera.add(headlight);
   camera.add(headlight.target);
-  var controls = new THREE.OrbitControls(camera, renderer.domElement);
-  controls.screenSpacePanning = true;
   function render() { renderer.render(world, camera); }
-  controls.addEventListener("change", render);
+  // OrbitControls (r111) takes the axis it orbits about from camera.up when it is made: made again whenever the
+  // view's up direction changes, so that dragging turns the scene about its own up, whatever the frame.
+  var controls = null;
+  function makeControls() {
+    if (controls) controls.dispose();
+    controls = new THREE.OrbitControls(camera, renderer.domElement);
+    controls.screenSpacePanning = true;
+    controls.addEventListener("change", render);
+  }
 
   var state = { scene: 0, view: "overview", colour: "rgb", layers: {} };
   LAYERS.forEach(function (l) { state.layers[l] = $("layer-" + l).checked; });
@@ -95,7 +101,8 @@
       0, 2 * c.fy / H, 2 * cy / H - 1, 0,
       0, 0, -(f + n) / (f - n), -2 * f * n / (f - n),
       0, 0, -1, 0);
-    camera.projectionMatrixInverse.getInverse(camera.projectionMatrix);
+    var inv = camera.projectionMatrixInverse.copy(camera.projectionMatrix);
+    if (inv.invert) inv.invert(); else inv.getInverse(camera.projectionMatrix);
     camera.fov = 2 * Math.atan(H / (2 * c.fy)) * 180 / Math.PI;  // what OrbitControls pans by
   }
   function updateProjection() {
@@ -121,17 +128,20 @@
     var c = state.view === "overview" ? null : findCamera(state.view);
     camera.near = current.radius * 0.005;
     camera.far = current.radius * 50;
+    var target;
     if (c) {
       var a = axes(c);
       camera.position.copy(a.centre);
       camera.up.copy(a.y).negate();
       var depth = Math.max(current.radius * 0.1, current.centre.clone().sub(a.centre).dot(a.z));
-      controls.target.copy(a.centre).addScaledVector(a.z, depth);
+      target = a.centre.clone().addScaledVector(a.z, depth);
     } else {
       camera.position.copy(current.home.position);
       camera.up.copy(current.home.up);
-      controls.target.copy(current.centre);
+      target = current.centre.clone();
     }
+    makeControls();
+    controls.target.copy(target);
     updateProjection();
     controls.update();
     render();
@@ -153,7 +163,7 @@
     g.setAttribute("position", new THREE.Float32BufferAttribute(points, 3));
     return new THREE.LineSegments(g, new THREE.LineBasicMaterial({ color: colour }));
   }
-  function label(text, colour, size) {  // size: the label's height in clip units
+  function label(text, colour, size) {  // size: the label's height in view-space units at unit depth
     var cv = document.createElement("canvas"), ctx = cv.getContext("2d");
     ctx.font = "bold 40px sans-serif";
     cv.width = Math.ceil(ctx.measureText(text).width) + 16;
@@ -166,7 +176,7 @@
     ctx.fillText(text, 8, 42);
     var tex = new THREE.CanvasTexture(cv);
     tex.minFilter = THREE.LinearFilter;
-    // A constant size on screen, whatever the distance (sizeAttenuation off: the scale is in clip units).
+    // The same size on screen at every distance (sizeAttenuation off: the scale is taken at unit depth).
     var s = new THREE.Sprite(new THREE.SpriteMaterial({ map: tex, depthTest: false, transparent: true,
                                                        sizeAttenuation: false }));
     s.scale.set(size * cv.width / cv.height, size, 1);
@@ -180,13 +190,13 @@
       var a = axes(c), d = radius * 0.12;
       var corner = function (u, v) { return toWorld(c, a, (u - c.cx) / c.fx * d, (v - c.cy) / c.fy * d, d); };
       var q = [corner(0, 0), corner(c.width, 0), corner(c.width, c.height), corner(0, c.height)];
-      var top = toWorld(c, a, 0, (-c.cy / c.fy - 0.25) * d, d);  // a tick above the image's top edge
+      // A tick up from the middle of the image's top edge.
+      var mid = corner(c.width / 2, 0), top = corner(c.width / 2, -0.3 * c.height);
       for (var i = 0; i < 4; i++) {
         pts.push(a.centre.x, a.centre.y, a.centre.z, q[i].x, q[i].y, q[i].z);
         var r = q[(i + 1) % 4];
         pts.push(q[i].x, q[i].y, q[i].z, r.x, r.y, r.z);
       }
-      var mid = q[0].clone().add(q[1]).multiplyScalar(0.5);
       pts.push(mid.x, mid.y, mid.z, top.x, top.y, top.z);
       var l = label(c.name, css, 0.035);
       l.position.copy(a.centre);
@@ -235,7 +245,7 @@
       var g = new THREE.BufferGeometry();
       g.setAttribute("position", new THREE.BufferAttribute(xyz, 3));
       g.setAttribute("color", new THREE.BufferAttribute(new Float32Array(xyz.length), 3));
-      var pts = new THREE.Points(g, new THREE.PointsMaterial({ vertexColors: THREE.VertexColors, size: 1 }));
+      var pts = new THREE.Points(g, new THREE.PointsMaterial({ vertexColors: true, size: 1 }));
       pts.name = "tokens";
       layers.tokens.add(pts);
     }
@@ -315,6 +325,24 @@
     }
     $("summary").innerHTML = rows.join("");
 
+    fillLegend(s);
+    $("info").textContent = "click a body";
+
+    var ov = $("overlays");
+    ov.innerHTML = "";
+    s.cameras.forEach(function (c) {
+      if (!c.overlay) return;
+      var fig = document.createElement("figure");
+      fig.innerHTML = "<img alt=\"overlay " + esc(c.name) + "\" src=\"" + c.overlay + "\"><figcaption>" + esc(c.name) +
+        " (click: look through it)</figcaption>";
+      fig.addEventListener("click", function () { state.view = c.name; applyView(); saveHash(); });
+      ov.appendChild(fig);
+    });
+    if (!ov.children.length) ov.textContent = "no overlays";
+    if (!window.mvhrErrors.length) statusEl.textContent = s.name;
+  }
+
+  function fillLegend(s) {
     var legend = [];
     s.persons.forEach(function (p) {
       legend.push("<div><span class=\"swatch\" style=\"background:#" + idColour(p.id).getHexString() +
@@ -332,20 +360,6 @@
                  instance: "tokens: person colour, grey = no person" }[state.colour];
     legend.push("<div>" + mode + "</div>");
     $("legend").innerHTML = legend.join("");
-    $("info").textContent = "click a body";
-
-    var ov = $("overlays");
-    ov.innerHTML = "";
-    s.cameras.forEach(function (c) {
-      if (!c.overlay) return;
-      var fig = document.createElement("figure");
-      fig.innerHTML = "<img alt=\"overlay " + esc(c.name) + "\" src=\"" + c.overlay + "\"><figcaption>" + esc(c.name) +
-        " (click: look through it)</figcaption>";
-      fig.addEventListener("click", function () { state.view = c.name; applyView(); saveHash(); });
-      ov.appendChild(fig);
-    });
-    if (!ov.children.length) ov.textContent = "no overlays";
-    statusEl.textContent = s.name;
   }
 
   function applyColours() {
@@ -408,9 +422,14 @@
     render();
   }
   var down = null;
-  renderer.domElement.addEventListener("mousedown", function (e) { down = { x: e.clientX, y: e.clientY }; });
-  renderer.domElement.addEventListener("mouseup", function (e) {
-    if (!down || Math.abs(e.clientX - down.x) + Math.abs(e.clientY - down.y) > 4 || !current) return;
+  renderer.domElement.addEventListener("mousedown", function (e) {
+    down = e.button === 0 ? { x: e.clientX, y: e.clientY } : null;
+  });
+  renderer.domElement.addEventListener("mouseup", function (e) {  // a left click without a drag selects
+    var start = down;
+    down = null;
+    if (!start || e.button !== 0 || Math.abs(e.clientX - start.x) + Math.abs(e.clientY - start.y) > 4 || !current)
+      return;
     var r = renderer.domElement.getBoundingClientRect();
     var ndc = new THREE.Vector2((e.clientX - r.left) / r.width * 2 - 1, -((e.clientY - r.top) / r.height) * 2 + 1);
     var ray = new THREE.Raycaster();
@@ -427,11 +446,14 @@
       "&colour=" + state.colour + "&layers=" + on.join(",");
     if (window.history && window.history.replaceState) window.history.replaceState(null, "", "#" + h);
   }
-  function readHash() {
+  function readHash() {  // a malformed part is left out
     var out = {};
     location.hash.replace(/^#/, "").split("&").forEach(function (kv) {
       var i = kv.indexOf("=");
-      if (i > 0) out[kv.slice(0, i)] = decodeURIComponent(kv.slice(i + 1));
+      if (i <= 0) return;
+      try {
+        out[kv.slice(0, i)] = decodeURIComponent(kv.slice(i + 1));
+      } catch (e) { /* not percent-encoded text: ignored */ }
     });
     return out;
   }
@@ -456,7 +478,7 @@
   $("colour").addEventListener("change", function () {
     state.colour = $("colour").value;
     applyColours();
-    fillSidePanel(current.data);
+    fillLegend(current.data);
     render();
     saveHash();
   });
@@ -483,6 +505,8 @@
     ready: true,
     loadMs: performance.now(),
     scenes: data.scenes.length,
+    camera: camera,  // the three.js camera (for tests and the console)
+    home: function () { return current.home; },
     state: function () {
       return { scene: data.scenes[state.scene].name, view: state.view, colour: state.colour,
                layers: JSON.parse(JSON.stringify(state.layers)), selected: current.selected ?
