@@ -34,6 +34,19 @@ Grid make_grid(const Eigen::MatrixX3f& x, double size) {
   return g;
 }
 
+// fn(j) for every point j of `g` in the 27 cells around `c`, cell by cell in one fixed order (dx, then dy, then dz,
+// each from −1 to 1), so that sums over them come out the same every time.
+template <class Fn>
+void for_each_near(const Grid& g, const CellKey& c, Fn&& fn) {
+  for (std::int64_t dx = -1; dx <= 1; ++dx)
+    for (std::int64_t dy = -1; dy <= 1; ++dy)
+      for (std::int64_t dz = -1; dz <= 1; ++dz) {
+        const auto it = g.find({c.x + dx, c.y + dy, c.z + dz});
+        if (it == g.end()) continue;
+        for (std::int32_t j : it->second) fn(j);
+      }
+}
+
 }  // namespace
 
 TokenSet aggregate(const LiftedPoints& pts, const AggregateOptions& o, AggregateStats* stats) {
@@ -86,21 +99,15 @@ TokenSet aggregate(const LiftedPoints& pts, const AggregateOptions& o, Aggregate
         pacc.setZero();
         if (last) facc.setZero();
         wsum = 0;
-        for (std::int64_t dx = -1; dx <= 1; ++dx)
-          for (std::int64_t dy = -1; dy <= 1; ++dy)
-            for (std::int64_t dz = -1; dz <= 1; ++dz) {
-              const auto it = coarse.find({cc.x + dx, cc.y + dy, cc.z + dz});
-              if (it == coarse.end()) continue;
-              for (std::int32_t j : it->second) {
-                const Eigen::Vector3d xj = pts.x.row(j).transpose().cast<double>();
-                const double d2 = (xj - s).squaredNorm();
-                if (d2 > r2) continue;
-                const double w = ci * double(pts.c[j]) * std::exp(-d2 * inv2s2);
-                wsum += w;
-                pacc += w * xj;
-                if (last) facc += w * pts.f.row(j).transpose().cast<double>();
-              }
-            }
+        for_each_near(coarse, cc, [&](std::int32_t j) {
+          const Eigen::Vector3d xj = pts.x.row(j).transpose().cast<double>();
+          const double d2 = (xj - s).squaredNorm();
+          if (d2 > r2) return;
+          const double w = ci * double(pts.c[j]) * std::exp(-d2 * inv2s2);
+          wsum += w;
+          pacc += w * xj;
+          if (last) facc += w * pts.f.row(j).transpose().cast<double>();
+        });
       }
       if (!(wsum >= o.min_weight) || !(wsum > 0)) continue;
       t.p.row(i) = (pacc / wsum).cast<float>().transpose();
@@ -157,17 +164,11 @@ TokenSet merge_tokens(const TokenSet& t, double radius) {
     const CellKey c = cell_of(t.p.row(i).transpose(), radius);
     std::int32_t best = -1;
     double best_d2 = r2;
-    for (std::int64_t dx = -1; dx <= 1; ++dx)
-      for (std::int64_t dy = -1; dy <= 1; ++dy)
-        for (std::int64_t dz = -1; dz <= 1; ++dz) {
-          const auto it = kept.find({c.x + dx, c.y + dy, c.z + dz});
-          if (it == kept.end()) continue;
-          for (std::int32_t j : it->second) {
-            const double d2 = (t.p.row(j) - t.p.row(i)).cast<double>().squaredNorm();
-            if (d2 < best_d2 || (d2 == best_d2 && best >= 0 && rank[std::size_t(j)] < rank[std::size_t(best)]))
-              best = j, best_d2 = d2;
-          }
-        }
+    for_each_near(kept, c, [&](std::int32_t j) {
+      const double d2 = (t.p.row(j) - t.p.row(i)).cast<double>().squaredNorm();
+      if (d2 < best_d2 || (d2 == best_d2 && best >= 0 && rank[std::size_t(j)] < rank[std::size_t(best)]))
+        best = j, best_d2 = d2;
+    });
     if (best >= 0) {
       owner[std::size_t(i)] = best;
     } else {
@@ -212,14 +213,9 @@ std::vector<std::pair<std::int32_t, std::int32_t>> neighbour_pairs(const Eigen::
   std::vector<std::pair<std::int32_t, std::int32_t>> out;
   for (Eigen::Index i = 0; i < p.rows(); ++i) {
     const CellKey c = cell_of(p.row(i).transpose(), radius);
-    for (std::int64_t dx = -1; dx <= 1; ++dx)
-      for (std::int64_t dy = -1; dy <= 1; ++dy)
-        for (std::int64_t dz = -1; dz <= 1; ++dz) {
-          const auto it = g.find({c.x + dx, c.y + dy, c.z + dz});
-          if (it == g.end()) continue;
-          for (std::int32_t j : it->second)
-            if (j > i && (p.row(j) - p.row(i)).squaredNorm() < r2) out.emplace_back(std::int32_t(i), j);
-        }
+    for_each_near(g, c, [&](std::int32_t j) {
+      if (j > i && (p.row(j) - p.row(i)).squaredNorm() < r2) out.emplace_back(std::int32_t(i), j);
+    });
   }
   std::sort(out.begin(), out.end());
   return out;

@@ -216,12 +216,10 @@ std::vector<int> TrainLoop::upcoming(std::size_t n) const {
 
 void TrainLoop::reduce_over_ranks(std::map<std::string, double>& losses) {
   if (sharding_.ranks == 1) return;
-  std::size_t n = 0;
-  for (const ad::Parameter<float>* p : store_.all()) n += p->grad.span().size();
-  std::vector<float> flat;
-  flat.reserve(n);
+  std::vector<float>& flat = flat_grads_;
+  flat.clear();
   for (const ad::Parameter<float>* p : store_.all())
-    for (float g : p->grad.span()) flat.push_back(g);
+    flat.insert(flat.end(), p->grad.span().begin(), p->grad.span().end());
   mpi::sum_in_rank_order(std::span<float>(flat));
   std::size_t at = 0;
   for (ad::Parameter<float>* p : store_.all())

@@ -12,6 +12,7 @@
 #include <map>
 #include <random>
 #include <string>
+#include <vector>
 
 #include "autodiff/checkpoint.h"
 #include "autodiff/nn.h"
@@ -107,8 +108,9 @@ class TrainLoop {
   double clip_;
   std::int64_t step_ = 0;
   Sharding sharding_;
-  std::vector<Stream> streams_;  // the owned shards'
-  std::size_t current_ = 0;      // the stream of the scene being stepped
+  std::vector<float> flat_grads_;  // reduce_over_ranks' buffer, kept across steps
+  std::vector<Stream> streams_;    // the owned shards'
+  std::size_t current_ = 0;        // the stream of the scene being stepped
   nlohmann::json meta_ = nlohmann::json::object();
 };
 

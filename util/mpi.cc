@@ -119,19 +119,30 @@ void barrier() {
 #endif
 }
 
-void sum_in_rank_order(std::span<double> x) {
+namespace {
 #ifdef MVHR_HAVE_MPI
+// Gathered at rank 0 in the element type (floats travel as floats: half the bytes of doubles), added there in
+// double in rank order, rounded once to the element type, broadcast.
+template <class T>
+void sum_gathered_in_rank_order(std::span<T> x, MPI_Datatype type) {
   if (g_size == 1 || x.empty()) return;
   const int n = count_of(x.size(), "sum_in_rank_order");
-  std::vector<double> all(g_rank == 0 ? x.size() * std::size_t(g_size) : 0);
-  check(MPI_Gather(x.data(), n, MPI_DOUBLE, all.data(), n, MPI_DOUBLE, 0, MPI_COMM_WORLD), "MPI_Gather");
+  std::vector<T> all(g_rank == 0 ? x.size() * std::size_t(g_size) : 0);
+  check(MPI_Gather(x.data(), n, type, all.data(), n, type, 0, MPI_COMM_WORLD), "MPI_Gather");
   if (g_rank == 0)
     for (std::size_t i = 0; i < x.size(); ++i) {
       double s = all[i];
       for (int r = 1; r < g_size; ++r) s += all[std::size_t(r) * x.size() + i];
-      x[i] = s;
+      x[i] = T(s);
     }
-  check(MPI_Bcast(x.data(), n, MPI_DOUBLE, 0, MPI_COMM_WORLD), "MPI_Bcast");
+  check(MPI_Bcast(x.data(), n, type, 0, MPI_COMM_WORLD), "MPI_Bcast");
+}
+#endif
+}  // namespace
+
+void sum_in_rank_order(std::span<double> x) {
+#ifdef MVHR_HAVE_MPI
+  sum_gathered_in_rank_order(x, MPI_DOUBLE);
 #else
   (void)x;
 #endif
@@ -139,18 +150,7 @@ void sum_in_rank_order(std::span<double> x) {
 
 void sum_in_rank_order(std::span<float> x) {
 #ifdef MVHR_HAVE_MPI
-  if (g_size == 1 || x.empty()) return;
-  // Sent as floats (half the bytes of doubles), added in double at rank 0, rounded once.
-  const int n = count_of(x.size(), "sum_in_rank_order");
-  std::vector<float> all(g_rank == 0 ? x.size() * std::size_t(g_size) : 0);
-  check(MPI_Gather(x.data(), n, MPI_FLOAT, all.data(), n, MPI_FLOAT, 0, MPI_COMM_WORLD), "MPI_Gather");
-  if (g_rank == 0)
-    for (std::size_t i = 0; i < x.size(); ++i) {
-      double s = all[i];
-      for (int r = 1; r < g_size; ++r) s += all[std::size_t(r) * x.size() + i];
-      x[i] = float(s);
-    }
-  check(MPI_Bcast(x.data(), n, MPI_FLOAT, 0, MPI_COMM_WORLD), "MPI_Bcast");
+  sum_gathered_in_rank_order(x, MPI_FLOAT);
 #else
   (void)x;
 #endif

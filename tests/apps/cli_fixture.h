@@ -9,6 +9,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <array>
 #include <cstdlib>
 #include <filesystem>
 #include <string>
@@ -109,5 +110,29 @@ class CliTest : public ::testing::Test {
 
   fs::path dir_;
 };
+
+// The tiniest generated dataset the stages run on: `scenes` scenes of 64 × 64 with 4-channel maps.
+inline std::string tiny_synth_yaml(int scenes) {
+  return "synth:\n  scenes: " + std::to_string(scenes) +
+         "\n  width: 64\n  height: 64\n  stride: 4\n  max_persons: 2\n"
+         "  geo_channels: 4\n  pose_channels: 4\n  app_channels: 4\n  split: [0.5, 0.25, 0.25]\n";
+}
+
+// A pipeline config of stages 1–3, each with its smallest model; `common` (keys indented by two spaces, e.g.
+// "  train:\n    steps: 3\n") goes into every stage, and names[k] (when not empty) names stage k + 1's run.
+inline std::string tiny_pipeline_yaml(const std::string& common, const std::array<std::string, 3>& names = {}) {
+  const auto name = [&](int k) {
+    return names[std::size_t(k)].empty() ? "" : "  name: " + names[std::size_t(k)] + "\n";
+  };
+  return "stages: [1, 2, 3]\nstage1:\n" + name(0) + "  val_every: 0\n" + common +
+         "  fusion:\n    sigma: 0.04\n    min_weight: 0.05\n  head:\n    hidden: [8]\n"
+         "stage2:\n" +
+         name(1) + "  loss:\n    pixels_per_view: 16\n" + common +
+         "  sampling:\n    tau_h: 0.3\n  embed:\n    hidden: [8]\n  projection:\n    hidden: [8]\n"
+         "  cross_modal:\n    hidden: [8]\n"
+         "stage3:\n" +
+         name(2) + common +
+         "  pooling:\n    hidden: [8]\n    token_dim: 8\n    s_min: 0.1\n  smpl_head:\n    hidden: [8]\n";
+}
 
 }  // namespace mvhr::cli

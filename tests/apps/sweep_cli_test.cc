@@ -10,20 +10,9 @@ namespace {
 using ::testing::HasSubstr;
 
 TEST_F(CliTest, SweepSharesStagesResumesAndReports) {
-  const std::string synth = write("synth.yaml",
-                                  "synth:\n  scenes: 4\n  width: 64\n  height: 64\n  stride: 4\n  max_persons: 2\n"
-                                  "  geo_channels: 4\n  pose_channels: 4\n  app_channels: 4\n"
-                                  "  split: [0.5, 0.25, 0.25]\n");
-  const std::string common = "  train:\n    steps: 3\n";
-  const std::string model1 = "  fusion:\n    sigma: 0.04\n    min_weight: 0.05\n  head:\n    hidden: [8]\n";
-  const std::string small =
-      "  sampling:\n    tau_h: 0.3\n  embed:\n    hidden: [8]\n  projection:\n    hidden: [8]\n"
-      "  cross_modal:\n    hidden: [8]\n";
+  const std::string synth = write("synth.yaml", tiny_synth_yaml(4));
   const std::string base =
-      write("base.yaml", "synth: " + synth + "\nstages: [1, 2, 3]\nstage1:\n  val_every: 0\n" + common + model1 +
-                             "stage2:\n  loss:\n    pixels_per_view: 16\n" + common + small + "stage3:\n" + common +
-                             "  pooling:\n    hidden: [8]\n    token_dim: 8\n    s_min: 0.1\n"
-                             "  smpl_head:\n    hidden: [8]\n");
+      write("base.yaml", "synth: " + synth + "\n" + tiny_pipeline_yaml("  train:\n    steps: 3\n"));
   const std::string out = (dir_ / "sw").string();
   const std::string sweep = write("sweep.yaml", "base: " + base + "\nout: " + out +
                                                     "\nthreads: 1\nvariants:\n  full: {}\n"

@@ -201,16 +201,7 @@ TEST_F(MpiTest, PipelineInferAndEvalOnTwoRanksMatchOneProcess) {
   auto pipeline = [&](const std::string& runs) {
     const std::string common =
         "  data:\n    dir: " + data_ + "\n  train:\n    steps: 4\n    threads: 1\n    out_dir: " + runs + "\n";
-    return write(fs::path(runs).filename().string() + ".yaml",
-                 "stages: [1, 2, 3]\nstage1:\n  name: p1\n  val_every: 0\n" + common +
-                     "  fusion:\n    sigma: 0.04\n    min_weight: 0.05\n  head:\n    hidden: [8]\n"
-                     "stage2:\n  name: p2\n  loss:\n    pixels_per_view: 16\n" +
-                     common +
-                     "  sampling:\n    tau_h: 0.3\n  embed:\n    hidden: [8]\n  projection:\n    hidden: [8]\n"
-                     "  cross_modal:\n    hidden: [8]\nstage3:\n  name: p3\n" +
-                     common +
-                     "  pooling:\n    hidden: [8]\n    token_dim: 8\n    s_min: 0.1\n"
-                     "  smpl_head:\n    hidden: [8]\n");
+    return write(fs::path(runs).filename().string() + ".yaml", tiny_pipeline_yaml(common, {"p1", "p2", "p3"}));
   };
   const std::string two = (dir_ / "two").string(), one = (dir_ / "one").string();
   Result r = mpirun(2, {"train", "--config", pipeline(two)});
@@ -246,21 +237,9 @@ TEST_F(MpiTest, PipelineInferAndEvalOnTwoRanksMatchOneProcess) {
 // inference and evaluation divide the scenes; the ablation without the unified space too. A sweep without --run
 // refuses several ranks.
 TEST_F(MpiTest, SweepRunsOnTwoRanksAndEmitsMultiRankJobs) {
-  const std::string synth = write("synth.yaml",
-                                  "synth:\n  scenes: 6\n  width: 64\n  height: 64\n  stride: 4\n  max_persons: 2\n"
-                                  "  geo_channels: 4\n  pose_channels: 4\n  app_channels: 4\n"
-                                  "  split: [0.5, 0.25, 0.25]\n");
-  const std::string common = "  train:\n    steps: 3\n";
+  const std::string synth = write("synth.yaml", tiny_synth_yaml(6));
   const std::string base =
-      write("base.yaml", "synth: " + synth + "\nstages: [1, 2, 3]\nstage1:\n  val_every: 0\n" + common +
-                             "  fusion:\n    sigma: 0.04\n    min_weight: 0.05\n  head:\n    hidden: [8]\n"
-                             "stage2:\n  loss:\n    pixels_per_view: 16\n" +
-                             common +
-                             "  sampling:\n    tau_h: 0.3\n  embed:\n    hidden: [8]\n  projection:\n    hidden: [8]\n"
-                             "  cross_modal:\n    hidden: [8]\nstage3:\n" +
-                             common +
-                             "  pooling:\n    hidden: [8]\n    token_dim: 8\n    s_min: 0.1\n"
-                             "  smpl_head:\n    hidden: [8]\n");
+      write("base.yaml", "synth: " + synth + "\n" + tiny_pipeline_yaml("  train:\n    steps: 3\n"));
   const std::string out = (dir_ / "sw").string();
   const std::string sweep = write("sweep.yaml", "base: " + base + "\nout: " + out +
                                                     "\nthreads: 1\nvariants:\n  full: {}\n"
