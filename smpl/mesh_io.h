@@ -21,8 +21,9 @@ struct ObjMesh {
   std::size_t vertex_count() const { return vertices.size() / 3; }
 };
 // Reads the "v x y z" and "f a b c" lines of an OBJ (a face's "a/t/n" forms take the vertex index; other line
-// types, '#' comments and any indentation or blank are skipped). Throws std::runtime_error naming the file and line for a malformed or non-finite vertex, a
-// face that is not a triangle or indexes no vertex (negative, relative indices are refused), or no vertex at all.
+// types, '#' comments and any indentation or blank are skipped). Throws std::runtime_error naming the file and line for
+// a malformed or non-finite vertex, a face that is not a triangle or indexes no vertex (negative, relative indices are
+// refused), or no vertex at all.
 ObjMesh read_obj(const std::string& path);
 
 }  // namespace mvhr::smpl
