@@ -308,13 +308,8 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
   Stage3Result res;
   res.take(run, lr);
   if (lr.interrupted) return res;
-  if (!mpi::is_root()) {  // rank 0 evaluates and writes the stage's record; the others wait for it
-    mpi::barrier();
-    return res;
-  }
-
   // Training-time camera corrections against the ground truth of the training scenes (reported, not trained on).
-  {
+  if (mpi::is_root()) {
     double ae0 = 0, ae1 = 0, te0 = 0, te1 = 0;
     int n = 0;
     for (std::size_t k = 0; k < summaries.size(); ++k) {
@@ -342,6 +337,8 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
   }
   scenes.clear();
   streamed.reset();
+  // Every rank runs its share of the evaluation's scenes; rank 0 scores them and writes the stage's record while
+  // the others wait.
   evaluate_stage3(o, m, body, body_data, run, lr.steps_done, tape, res);
   mpi::barrier();
   return res;

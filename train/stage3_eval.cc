@@ -46,6 +46,7 @@
 
 #include "train/stage3_infer.h"
 #include "train/stage3_loss.h"
+#include "util/mpi.h"
 
 namespace mvhr::train {
 
@@ -181,8 +182,8 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
   feed_forward.data.registration.enabled = false;
   feed_forward.test_time.person_fit.enabled = false;
   feed_forward.test_time.refine.enabled = false;
-  std::mt19937_64 rng(std::uint64_t(o.train.seed) + 31);
   if (o.ablation == Stage3Ablation::kNoUnified) {
+    if (!mpi::is_root()) return;  // scored by rank 0 alone
     // Each view's own tokens, persons by that view's 3D labels; joints averaged across views per person.
     std::map<std::string, std::map<int, std::vector<Eigen::MatrixX3d>>> joints;
     std::map<std::string, std::vector<geom::Camera>> cameras;
@@ -226,9 +227,15 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
         {{result::kMetrics, "metrics.json"}, {"metrics_md", "metrics.md"}, {result::kPredictions, "predictions"}});
     return;
   }
+  // In a job of several ranks, rank r runs every N-th scene from the r-th, writing its folders; rank 0 then gathers
+  // the timings (in scene order) and scores the whole split.
   nlohmann::json timings = nlohmann::json::array(), ff_timings = nlohmann::json::array();
-  for (const std::string& name : eval_names) {
+  for (std::size_t k = std::size_t(mpi::rank()); k < eval_names.size(); k += std::size_t(mpi::size())) {
+    const std::string& name = eval_names[k];
     const std::string dir = o.data.dir + "/" + name;
+    // The simulated detections' noise of the triangulation baseline: drawn per scene, so that the split into ranks
+    // does not change it.
+    std::mt19937_64 rng(std::uint64_t(o.train.seed) + 31 + 1000003 * std::uint64_t(k));
     const scene::SceneBundle bundle = scene::read_bundle(dir);
     if (test_time) {
       auto [c0, t0] = reconstruct(feed_forward, bundle, dir);
@@ -272,6 +279,24 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
       write_predictions(lab_dir + "/" + s.name, s, r.cameras, predicted_persons(ps), false);
       tape.reset();
     }
+  }
+  if (mpi::size() > 1) {  // every rank's timings at rank 0, in scene order (the scenes' files are written)
+    const auto in_scene_order = [&](const nlohmann::json& mine) {
+      const std::vector<std::string> parts = mpi::gather(mine.dump());
+      nlohmann::json all = nlohmann::json::array();
+      if (!mpi::is_root()) return all;
+      std::vector<nlohmann::json> per_rank;
+      for (const std::string& t : parts) per_rank.push_back(nlohmann::json::parse(t));
+      for (std::size_t k = 0; k < eval_names.size(); ++k) {
+        const nlohmann::json& from = per_rank[k % per_rank.size()];
+        const std::size_t at = k / per_rank.size();
+        if (at < from.size()) all.push_back(from[at]);
+      }
+      return all;
+    };
+    timings = in_scene_order(timings);
+    ff_timings = in_scene_order(ff_timings);
+    if (!mpi::is_root()) return;
   }
   nlohmann::json ours = eval::evaluate(pred_dir, o.data.dir, o.scoring);
   const nlohmann::json before = eval::evaluate(raw_dir, o.data.dir, o.scoring);

@@ -211,6 +211,16 @@ TEST_F(MpiTest, PipelineInferAndEvalOnTwoRanksMatchOneProcess) {
   for (const char* stage : {"p1", "p2", "p3"})
     EXPECT_EQ(parameter_gap(two + "/" + stage + "/checkpoint.ckpt", one + "/" + stage + "/checkpoint.ckpt"), 0.0)
         << stage;
+  // Stage 3's own evaluation divided its scenes between the ranks: the same figures as the single process's.
+  nlohmann::json ma = nlohmann::json::parse(read_file(two + "/p3/metrics.json"));
+  nlohmann::json mb = nlohmann::json::parse(read_file(one + "/p3/metrics.json"));
+  EXPECT_EQ(ma["provenance"]["scenes"], 3);
+  for (nlohmann::json* m : {&ma, &mb}) {
+    (*m)["provenance"].erase("predictions");
+    m->erase("seconds_per_scene");
+  }
+  EXPECT_EQ(ma, mb);
+  EXPECT_THAT(read_file(two + "/p3/metrics.md"), HasSubstr("means over the 3 scenes"));
   const std::string cfg = one + "/p3/config.yaml", ck = one + "/p3/checkpoint.ckpt";
   r = mpirun(2, {"infer", "--config", cfg, "--checkpoint", ck, "--dataset", data_, "--out", (dir_ / "pa").string()});
   ASSERT_EQ(r.status, 0) << r.err;
