@@ -19,6 +19,7 @@ int cmd_view(std::span<const std::string> args) {
   p.positional("PRED_DIR", "one scene's folder of mvhr infer's output, or a folder of them (a scene picker)")
       .option("gt", "BUNDLE", "the scene bundle, or the dataset folder (paired by scene name)")
       .option("out", "FILE", "the page to write (default PRED_DIR/viewer.html)")
+      .option("scenes", "A,B,...", "only these scenes of PRED_DIR (by name); a page holds about 0.4 MB per scene")
       .option("model", "SMPL.npz", "with --gt: a body model posing the true persons' SMPL parameters into meshes")
       .option("camera-alignment", "P", "with --gt: centres (default) | joint, as mvhr eval")
       .option("match-gate", "M", "with --gt: metres, as mvhr eval (default 1)")
@@ -43,9 +44,21 @@ int cmd_view(std::span<const std::string> args) {
     if (px < 0 || px > 4096) throw UsageError("--overlay-size: expected 0..4096 pixels, got " + std::to_string(px));
     o.overlay_long_side = int(px);
   }
+  if (auto list = a.get_optional("scenes")) {
+    std::size_t start = 0;
+    while (start <= list->size()) {
+      const std::size_t comma = std::min(list->find(',', start), list->size());
+      if (comma > start) o.scenes.push_back(list->substr(start, comma - start));
+      start = comma + 1;
+    }
+    if (o.scenes.empty()) throw UsageError("--scenes: expected scene names separated by commas");
+  }
   const std::string pred = a.positional()[0];
   const std::string out = a.get_optional("out").value_or(pred + "/viewer.html");
   const viewer::ViewerWritten w = viewer::write_viewer(pred, out, o);
+  if (w.bytes > std::size_t(200) << 20)
+    std::cerr << "mvhr view: warning: the page is " << (w.bytes >> 20)
+              << " MB, more than a browser opens comfortably; --scenes A,B,... keeps it to the scenes you look at\n";
   std::cout << "view: " << w.scenes << (w.scenes == 1 ? " scene, " : " scenes, ") << w.bytes / 1024
             << " KiB: " << w.path << "\n(open it in a browser: file://" << std::filesystem::absolute(w.path).string()
             << ")\n";

@@ -399,10 +399,13 @@ ViewerWritten write_viewer(const std::string& pred_dir, const std::string& out, 
   }
   std::vector<json> scenes;
   std::set<std::string> names;
+  std::set<std::string> wanted(o.scenes.begin(), o.scenes.end()), found;
   for (const std::string& d : dirs) {
+    const std::string name = scene::read_predictions(d + "/predictions.json").scene;
+    if (!wanted.empty() && !wanted.count(name)) continue;
+    found.insert(name);
     std::string bundle;
     if (!o.gt.empty()) {
-      const std::string name = scene::read_predictions(d + "/predictions.json").scene;
       auto it = bundles.find(name);
       if (it == bundles.end())
         throw std::runtime_error(d + "/predictions.json: scene '" + name + "' has no bundle under " + o.gt);
@@ -413,6 +416,8 @@ ViewerWritten write_viewer(const std::string& pred_dir, const std::string& out, 
       throw std::runtime_error(d + "/predictions.json: a second scene named '" +
                                scenes.back()["name"].get<std::string>() + "' under " + pred_dir);
   }
+  for (const std::string& w : wanted)
+    if (!found.count(w)) throw std::runtime_error(pred_dir + ": no scene named '" + w + "' (--scenes)");
   const std::string title = !o.title.empty()
                                 ? o.title
                                 : "mvhr view: " + (scenes.size() == 1 ? scenes[0]["name"].get<std::string>()

@@ -18,11 +18,12 @@ namespace mvhr::viewer {
 
 struct ViewerOptions {
   std::string gt;  // a scene bundle or a dataset folder of bundles (paired by scene name); empty: no ground truth
-  eval::ScoreOptions score;     // the alignment and matching gate, as `mvhr eval` takes them
-  int overlay_long_side = 384;  // overlays are shrunk to this many pixels on the long side (0: left out)
-  int jpeg_quality = 80;        // and re-encoded as JPEG of this quality
-  std::string title;            // the page's title (default: "mvhr view: <scene>" or "<n> scenes")
-  std::string body_model;       // with gt: an SMPL-layout .npz that poses the true persons' "smpl" into meshes
+  eval::ScoreOptions score;         // the alignment and matching gate, as `mvhr eval` takes them
+  int overlay_long_side = 384;      // overlays are shrunk to this many pixels on the long side (0: left out)
+  int jpeg_quality = 80;            // and re-encoded as JPEG of this quality
+  std::string title;                // the page's title (default: "mvhr view: <scene>" or "<n> scenes")
+  std::string body_model;           // with gt: an SMPL-layout .npz that poses the true persons' "smpl" into meshes
+  std::vector<std::string> scenes;  // only these scenes (by name); empty: every scene under the folder
 };
 
 // A body model and its faces, for the true meshes.

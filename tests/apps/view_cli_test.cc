@@ -47,10 +47,17 @@ TEST_F(ViewCli, WritesAPageForASceneFolder) {
   EXPECT_THAT(r.out, HasSubstr(d + "/viewer.html"));
   const std::string html = read_file(d + "/viewer.html");
   EXPECT_THAT(html, HasSubstr("<title>mvhr view: s0</title>"));
-  // The folder above it gives the page with the picker, at --out.
+  // The folder above it gives the page with the picker, at --out; --scenes picks by name.
   const Result all = run({"view", (dir_ / "pred").string(), "--out", (dir_ / "all.html").string()});
   ASSERT_EQ(all.status, 0) << all.err;
   EXPECT_TRUE(fs::exists(dir_ / "all.html"));
+  const Result some = run({"view", (dir_ / "pred").string(), "--scenes", "s0", "--out", (dir_ / "s.html").string()});
+  ASSERT_EQ(some.status, 0) << some.err;
+  EXPECT_THAT(some.out, HasSubstr("view: 1 scene"));
+  const Result none = run({"view", (dir_ / "pred").string(), "--scenes", "s9", "--out", (dir_ / "n.html").string()});
+  EXPECT_EQ(none.status, 2);
+  EXPECT_THAT(none.err, HasSubstr("no scene named 's9' (--scenes)"));
+  EXPECT_FALSE(fs::exists(dir_ / "n.html"));
 }
 
 TEST_F(ViewCli, BadInputExitsWithTwoNamingTheFile) {
