@@ -325,7 +325,8 @@ SweepPlan plan_sweep(const SweepSpec& spec) {
       if (stages.back() == 3 && !run.stage3_metrics) {
         const std::string pred = run.dir + "/predictions";
         rt.commands = {{"infer", "--config", last_stage.config_path, "--checkpoint", previous + "/checkpoint.ckpt",
-                        "--dataset", run.eval_data, "--split", "test", "--out", pred},
+                        "--dataset", run.eval_data, "--split", "test", "--out", pred,
+                        "--no-viewer"},  // pages of every test scene of every run: mvhr view makes them on demand
                        {"eval", "--pred", pred, "--gt", run.eval_data, "--out", run.dir + "/metrics.json"}};
       }
       add_task(std::move(rt), run.name);
