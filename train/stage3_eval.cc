@@ -245,7 +245,7 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
       if (registered) {  // the triangulation over the cameras the feed-forward model has
         attach_ground_truth(f.scene, bundle.persons, bundle.keypoints2d, bundle.gt_cameras, bundle.frame,
                             o.loss.targets_frame == TargetsFrame::kCameraAlignment);
-        std::mt19937_64 rng_ff(std::uint64_t(o.train.seed) + 31);
+        std::mt19937_64 rng_ff(std::uint64_t(o.train.seed) + 37 + 1000003 * std::uint64_t(k));
         write_predictions(tri_ff_dir + "/" + f.scene.name, f.scene, bundle.cameras,
                           triangulation_persons(f.scene, o.baseline.keypoints == BaselineKeypoints::kSimulated,
                                                 o.baseline.noise_px, rng_ff),
@@ -290,7 +290,10 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
       for (std::size_t k = 0; k < eval_names.size(); ++k) {
         const nlohmann::json& from = per_rank[k % per_rank.size()];
         const std::size_t at = k / per_rank.size();
-        if (at < from.size()) all.push_back(from[at]);
+        if (at >= from.size())
+          throw std::runtime_error("stage 3 evaluation: rank " + std::to_string(k % per_rank.size()) +
+                                   " sent no timing for scene " + eval_names[k] + " (the ranks disagree on the split)");
+        all.push_back(from[at]);
       }
       return all;
     };

@@ -218,8 +218,10 @@ void TrainLoop::reduce_over_ranks(std::map<std::string, double>& losses) {
   if (sharding_.ranks == 1) return;
   std::vector<float>& flat = flat_grads_;
   flat.clear();
-  for (const ad::Parameter<float>* p : store_.all())
-    flat.insert(flat.end(), p->grad.span().begin(), p->grad.span().end());
+  for (const ad::Parameter<float>* p : store_.all()) {
+    const auto g = p->grad.span();
+    flat.insert(flat.end(), g.begin(), g.end());
+  }
   mpi::sum_in_rank_order(std::span<float>(flat));
   std::size_t at = 0;
   for (ad::Parameter<float>* p : store_.all())
