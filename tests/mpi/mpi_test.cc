@@ -11,6 +11,7 @@
 #include <cstring>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <thread>
 
 #include "autodiff/checkpoint.h"
@@ -341,6 +342,41 @@ TEST_F(MpiTest, AKilledRankEndsTheJob) {
     if (!gone) std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
   EXPECT_TRUE(gone) << "rank 0 (pid " << survivor[0] << ") outlived the job";
+}
+
+// Ctrl-C on the launcher: mpirun passes SIGINT to every rank, every rank stops at the same step (a stop on any
+// rank stops all) and rank 0 writes one checkpoint; the job ends within seconds, the ranks with status 130.
+TEST_F(MpiTest, CtrlCOnTheLauncherStopsEveryRankAtOneStepWithACheckpoint) {
+  const pid_t job = start_program(mpiexec_, mpi_args(2, {"train", "--config", stage1("stopped", 1, 200000, 0)}),
+                                  {"OMPI_MCA_rmaps_base_oversubscribe=1"});
+  ASSERT_GT(job, 0);
+  const std::string log = run_dir("stopped") + "/log.jsonl";
+  for (int i = 0; i < 600 && (!fs::exists(log) || fs::file_size(log) < 400); ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  ASSERT_TRUE(fs::exists(log)) << "training did not start";
+  const auto t0 = std::chrono::steady_clock::now();
+  ::kill(job, SIGINT);
+  int wstatus = 0;
+  pid_t done = 0;
+  while ((done = ::waitpid(job, &wstatus, WNOHANG)) == 0 &&
+         std::chrono::steady_clock::now() - t0 < std::chrono::seconds(60))
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (done == 0) {
+    ::kill(job, SIGKILL);
+    ::waitpid(job, &wstatus, 0);
+  }
+  ASSERT_EQ(done, job) << "the job was still running " << secs << " s after Ctrl-C";
+  EXPECT_LT(secs, 20);
+  const std::string err = read_file((dir_ / "stderr.txt").string());
+  // Every rank that says where it stopped names the same step, and the checkpoint is there.
+  std::set<long> stopped_at;
+  for (std::size_t p = 0; (p = err.find("interrupted at step ", p)) != std::string::npos; p += 20)
+    stopped_at.insert(std::stol(err.substr(p + 20)));
+  ASSERT_EQ(stopped_at.size(), 1u) << err;
+  EXPECT_GT(*stopped_at.begin(), 0);
+  EXPECT_TRUE(fs::exists(run_dir("stopped") + "/checkpoint.ckpt")) << err;
+  EXPECT_FALSE(WIFEXITED(wstatus) && WEXITSTATUS(wstatus) == 0) << "a stopped run is not a finished one";
 }
 
 // Commands that do not divide their work run in one process only; rank 0 alone writes the run folder.
