@@ -6,6 +6,7 @@ standard library only: the viewer's browser test and scripts/bench_viewer.py dri
         b.wait_for("return window.mvhrViewer && window.mvhrViewer.ready")
         png = b.screenshot()          # PNG bytes of the viewport
         b.click_at(120, 200)          # a real pointer click at viewport pixel (x, y)
+        b.drag(300, 300, 480, 300)    # a left-button drag
         logs = b.console()            # the browser's console entries (level, message)
 """
 import base64
@@ -129,6 +130,16 @@ class Browser:
         actions = {"actions": [{"type": "pointer", "id": "mouse", "parameters": {"pointerType": "mouse"}, "actions": [
             {"type": "pointerMove", "duration": 0, "origin": "viewport", "x": int(x), "y": int(y)},
             {"type": "pointerDown", "button": 0}, {"type": "pause", "duration": 30},
+            {"type": "pointerUp", "button": 0}]}]}
+        self._call("POST", self.sid + "/actions", actions)
+        self._call("DELETE", self.sid + "/actions")
+
+    def drag(self, x0, y0, x1, y1, ms=200):
+        """A left-button drag from viewport pixel (x0, y0) to (x1, y1) over `ms` milliseconds."""
+        actions = {"actions": [{"type": "pointer", "id": "mouse", "parameters": {"pointerType": "mouse"}, "actions": [
+            {"type": "pointerMove", "duration": 0, "origin": "viewport", "x": int(x0), "y": int(y0)},
+            {"type": "pointerDown", "button": 0},
+            {"type": "pointerMove", "duration": int(ms), "origin": "viewport", "x": int(x1), "y": int(y1)},
             {"type": "pointerUp", "button": 0}]}]}
         self._call("POST", self.sid + "/actions", actions)
         self._call("DELETE", self.sid + "/actions")

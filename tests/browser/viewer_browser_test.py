@@ -241,12 +241,7 @@ class ViewerInChromium(unittest.TestCase):
         self.load(self.page, "view=overview&layers=meshes")
         up = np.array(self.b.run("var u = window.mvhrViewer.home().up; return [u.x, u.y, u.z];"))
         before = np.array(self.b.run("var p = window.mvhrViewer.camera.position; return [p.x, p.y, p.z];"))
-        self.b._call("POST", self.b.sid + "/actions", {"actions": [{"type": "pointer", "id": "m", "parameters": {
-            "pointerType": "mouse"}, "actions": [
-            {"type": "pointerMove", "duration": 0, "origin": "viewport", "x": 300, "y": 300},
-            {"type": "pointerDown", "button": 0},
-            {"type": "pointerMove", "duration": 200, "origin": "viewport", "x": 480, "y": 300},
-            {"type": "pointerUp", "button": 0}]}]})
+        self.b.drag(300, 300, 480, 300)
         after = np.array(self.b.run("var p = window.mvhrViewer.camera.position; return [p.x, p.y, p.z];"))
         cam_up = np.array(self.b.run("var e = window.mvhrViewer.camera.matrixWorld.elements; "
                                      "return [e[4], e[5], e[6]];"))
@@ -282,12 +277,7 @@ class ViewerInChromium(unittest.TestCase):
         self.assertEqual(self.b.run("return window.mvhrViewer.state().scene"), "scene_b")
         # Reset view brings back the same picture after the camera was moved by a drag.
         before = self.shot()
-        self.b._call("POST", self.b.sid + "/actions", {"actions": [{"type": "pointer", "id": "m", "parameters": {
-            "pointerType": "mouse"}, "actions": [
-            {"type": "pointerMove", "duration": 0, "origin": "viewport", "x": 300, "y": 300},
-            {"type": "pointerDown", "button": 0},
-            {"type": "pointerMove", "duration": 200, "origin": "viewport", "x": 420, "y": 340},
-            {"type": "pointerUp", "button": 0}]}]})
+        self.b.drag(300, 300, 420, 340)
         moved = self.shot()
         self.assertFalse(np.array_equal(before, moved), "the drag orbits the view")
         self.b.click("#reset")

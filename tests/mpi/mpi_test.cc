@@ -93,6 +93,19 @@ class MpiTest : public CliTest {
     return gap;
   }
 
+  // Waits up to 60 s from `t0` for the launched job to end (its status in `wstatus`); true when it did. A job still
+  // running then is killed, so that no test leaves it behind.
+  static bool wait_for_job(pid_t job, std::chrono::steady_clock::time_point t0, int& wstatus) {
+    pid_t done = 0;
+    while ((done = ::waitpid(job, &wstatus, WNOHANG)) == 0 &&
+           std::chrono::steady_clock::now() - t0 < std::chrono::seconds(60))
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    if (done == job) return true;
+    ::kill(job, SIGKILL);
+    ::waitpid(job, &wstatus, 0);
+    return false;
+  }
+
   std::string mpiexec_, data_;
 };
 
@@ -321,16 +334,9 @@ TEST_F(MpiTest, AKilledRankEndsTheJob) {
   const auto t0 = std::chrono::steady_clock::now();
   ::kill(victims[0], SIGKILL);
   int wstatus = 0;
-  pid_t done = 0;
-  while ((done = ::waitpid(job, &wstatus, WNOHANG)) == 0 &&
-         std::chrono::steady_clock::now() - t0 < std::chrono::seconds(60))
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  const bool done = wait_for_job(job, t0, wstatus);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  if (done == 0) {
-    ::kill(job, SIGKILL);
-    ::waitpid(job, &wstatus, 0);
-  }
-  ASSERT_EQ(done, job) << "the job was still running " << secs << " s after its rank 1 was killed";
+  ASSERT_TRUE(done) << "the job was still running " << secs << " s after its rank 1 was killed";
   EXPECT_LT(secs, 20);
   EXPECT_FALSE(WIFEXITED(wstatus) && WEXITSTATUS(wstatus) == 0);
   bool gone = false;  // rank 0 ended with the job (its pid is free, or a zombie nobody waits for)
@@ -357,16 +363,9 @@ TEST_F(MpiTest, CtrlCOnTheLauncherStopsEveryRankAtOneStepWithACheckpoint) {
   const auto t0 = std::chrono::steady_clock::now();
   ::kill(job, SIGINT);
   int wstatus = 0;
-  pid_t done = 0;
-  while ((done = ::waitpid(job, &wstatus, WNOHANG)) == 0 &&
-         std::chrono::steady_clock::now() - t0 < std::chrono::seconds(60))
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  const bool done = wait_for_job(job, t0, wstatus);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  if (done == 0) {
-    ::kill(job, SIGKILL);
-    ::waitpid(job, &wstatus, 0);
-  }
-  ASSERT_EQ(done, job) << "the job was still running " << secs << " s after Ctrl-C";
+  ASSERT_TRUE(done) << "the job was still running " << secs << " s after Ctrl-C";
   EXPECT_LT(secs, 20);
   const std::string err = read_file((dir_ / "stderr.txt").string());
   // Every rank that says where it stopped names the same step, and the checkpoint is there.
