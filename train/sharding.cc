@@ -1,6 +1,9 @@
 #include "train/sharding.h"
 
+#include <algorithm>
 #include <atomic>
+#include <cmath>
+#include <numeric>
 #include <stdexcept>
 
 #include "util/mpi.h"
@@ -56,6 +59,40 @@ ShardedNames shard_names(const std::vector<std::string>& all, const Sharding& sh
     r.names.push_back(all[std::size_t(k)]);
   }
   return r;
+}
+
+ShardLayout modulo_layout(int num_scenes, int shards) {
+  if (shards < 1 || num_scenes < shards) throw std::invalid_argument("modulo_layout: needs 1 <= shards <= scenes");
+  ShardLayout l;
+  l.kind = "modulo";
+  l.scenes.resize(std::size_t(shards));
+  for (int k = 0; k < num_scenes; ++k) l.scenes[std::size_t(k % shards)].push_back(k);
+  return l;
+}
+
+ShardLayout balanced_layout(const std::vector<double>& cost, int shards) {
+  const int n = int(cost.size());
+  if (shards < 1 || n < shards) throw std::invalid_argument("balanced_layout: needs 1 <= shards <= scenes");
+  for (double c : cost)
+    if (!std::isfinite(c)) throw std::invalid_argument("balanced_layout: a scene's cost is not finite");
+  if (shards == 1) return modulo_layout(n, 1);
+  std::vector<int> by_cost(std::size_t(n), 0);
+  std::iota(by_cost.begin(), by_cost.end(), 0);
+  std::stable_sort(by_cost.begin(), by_cost.end(),
+                   [&](int a, int b) { return cost[std::size_t(a)] < cost[std::size_t(b)]; });
+  ShardLayout l;
+  l.kind = "balanced";
+  l.shared_order = true;
+  const int groups = (n + shards - 1) / shards;
+  l.scenes.assign(std::size_t(shards), std::vector<int>(std::size_t(groups), -1));
+  for (int t = 0; t < groups; ++t)
+    for (int s = 0; s < shards; ++s) {
+      const int at = t * shards + s;
+      // (at >= n only in the last group, and n >= shards makes a group before it)
+      l.scenes[std::size_t(s)][std::size_t(t)] =
+          at < n ? by_cost[std::size_t(at)] : l.scenes[std::size_t(s)][std::size_t(t - 1)];
+    }
+  return l;
 }
 
 }  // namespace mvhr::train

@@ -1,9 +1,12 @@
-// How a stage's training scenes are divided among the ranks of a data-parallel job. Scene k (in the split's
-// order) belongs to shard k mod S. Each shard has its own seeded scene order, reshuffled at the end of each of its
-// epochs, and its own sampling RNG; a step takes batch_size scenes from every shard (the global batch is
-// S × batch_size), slot by slot: shard 0, 1, …, S−1, then again. With S ranks, rank r holds and trains shard r;
-// one process with S shards (mvhr train --shards S) draws the very batches an S-rank job draws. S = 1 is the
-// single process: one order over all scenes.
+// How a stage's training scenes are divided among the ranks of a data-parallel job. By default scene k (in the
+// split's order) belongs to shard k mod S, and each shard has its own seeded scene order, reshuffled at the end of
+// each of its epochs. A stage whose scenes differ in cost and can be read by any rank (stage 3 from the prepared
+// cache) lays them out by cost instead (balanced_layout): the shards walk one shared order, so that every rank's
+// share of a step costs about the same and no rank waits for a slower one. Every shard has its own sampling RNG;
+// a step takes batch_size scenes from every shard (the global batch is S × batch_size), slot by slot: shard 0,
+// 1, …, S−1, then again. With S ranks, rank r holds and trains shard r; one process with S shards
+// (mvhr train --shards S) draws the very batches an S-rank job draws. S = 1 is the single process: one order over
+// all scenes, whatever the layout.
 #pragma once
 
 #include <string>
@@ -34,5 +37,20 @@ struct ShardedNames {
   std::vector<int> local;
 };
 ShardedNames shard_names(const std::vector<std::string>& all, const Sharding& sharding);
+
+// The training scenes of every shard, in the positions its order permutes.
+struct ShardLayout {
+  std::string kind;                      // "modulo" or "balanced" (recorded in checkpoints, checked on resume)
+  std::vector<std::vector<int>> scenes;  // [shard][position]: a scene index
+  bool shared_order = false;             // every shard walks the same order of positions
+};
+// Scene k to shard k mod S, in ascending order.
+ShardLayout modulo_layout(int num_scenes, int shards);
+// Scenes of similar cost side by side: the scenes sorted by cost (ties by index) and dealt S at a time, so that
+// position t of every shard holds scenes of about the same cost, and the shards share one order. Every shard has
+// ceil(N / S) positions: a shard short of a scene in the last group takes its scene of the group before again
+// (once an epoch). S = 1 gives the scenes in their own order. std::invalid_argument when N < S or a cost is not
+// finite.
+ShardLayout balanced_layout(const std::vector<double>& cost, int shards);
 
 }  // namespace mvhr::train

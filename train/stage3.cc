@@ -276,8 +276,18 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
             &m.base.store.create("camera_refine." + summaries[k].name, ad::Shape{Index(summaries[k].views) - 1, 6});
         trainable.push_back(corr[k]);
       }
-  TrainLoop loop("stage3", o.train, run, m.base.store, trainable, hash, int(summaries.size()), resume,
-                 o.clip_grad_norm);
+  // A scene's step costs about as its persons do (pooling, the SMPL head and body, the losses are per person;
+  // then, more weakly, as its labelled tokens). Read from the cache, any rank can step any scene: the shards are
+  // balanced by persons, then by labelled tokens, so that no rank's share of a step waits for a heavier one. Held
+  // in memory, a rank steps the scenes it prepared (k mod S).
+  std::vector<double> costs;
+  if (cached) {
+    double most = 0;
+    for (const PreparedSummary& sm : summaries) most = std::max(most, sm.labelled_tokens);
+    for (const PreparedSummary& sm : summaries) costs.push_back(sm.persons + sm.labelled_tokens / (most + 1));
+  }
+  TrainLoop loop("stage3", o.train, run, m.base.store, trainable, hash, int(summaries.size()), resume, o.clip_grad_norm,
+                 costs);
   loop.set_meta("model_spec", model_spec_json(o.model));
   auto scene_at = [&](int k) -> std::shared_ptr<const Stage3Scene> {
     if (!streamed) {

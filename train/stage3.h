@@ -153,8 +153,10 @@ struct Stage3PreparedOptions {
   void visit(V& v) {
     v("cache", cache,
       "prepare each training scene once into a cache on disk (keyed by the stage-2 checkpoint, the options that shape "
-      "the preparation and the dataset's files) and stream the scenes into the loop, a few ahead; false: prepare and "
-      "hold them all in memory (results are the same)");
+      "the preparation and the dataset's files) and stream the scenes into the loop, a few ahead; any rank of a "
+      "data-parallel job then reads any scene, so the shards are balanced by persons; false: prepare and hold them "
+      "all in memory (the same results in one process; with several shards each steps the scenes it prepared, k mod "
+      "N)");
     v("dir", dir,
       "the cache's folder (\"\": <train.out_dir>/prepared); entries are never deleted, remove it to reclaim");
     v("read_ahead", read_ahead,

@@ -59,25 +59,35 @@ StageRun open_stage_run(const std::string& task, const TrainOptions& train, cons
 
 TrainLoop::TrainLoop(std::string task, const TrainOptions& o, RunDir& run, ad::ParameterStore<float>& store,
                      std::vector<ad::Parameter<float>*> trainable, const std::string& hash, int num_scenes, bool resume,
-                     double clip)
+                     double clip, const std::vector<double>& scene_costs)
     : task_(std::move(task)),
       o_(o),
       run_(run),
       store_(store),
-      adam_(std::move(trainable), make_adam_options(o)),
+      adam_(trainable, make_adam_options(o)),
       schedule_(make_schedule(o)),
       hash_(hash),
       num_scenes_(num_scenes),
-      clip_(clip) {
+      clip_(clip),
+      trainable_(std::move(trainable)) {
   if (num_scenes < 1) throw std::invalid_argument(task_ + ": no training scenes");
   if (std::string e = schedule_.validate(); !e.empty()) throw ConfigError("train: " + e);
+  if (!scene_costs.empty() && scene_costs.size() != std::size_t(num_scenes))
+    throw std::invalid_argument(task_ + ": " + std::to_string(scene_costs.size()) + " scene costs for " +
+                                std::to_string(num_scenes) + " scenes");
   sharding_ = current_sharding(num_scenes, task_);
-  // Shard 0's seeds are the single process's of old, so a run of one shard draws what it always drew.
+  const ShardLayout layout = !scene_costs.empty() && sharding_.shards > 1
+                                 ? balanced_layout(scene_costs, sharding_.shards)
+                                 : modulo_layout(num_scenes, sharding_.shards);
+  layout_ = layout.kind;
+  // Shard 0's seeds are the single process's of old, so a run of one shard draws what it always drew. Shards that
+  // share one order draw it from the same seed.
   for (int shard : sharding_.owned()) {
     Stream st;
     st.shard = shard;
-    for (int k = shard; k < num_scenes; k += sharding_.shards) st.scenes.push_back(k);
-    st.data_rng.seed(std::uint64_t(o.seed) * 0x9e3779b97f4a7c15ull + 11 + std::uint64_t(shard) * 0xd1b54a32d192ed03ull);
+    st.scenes = layout.scenes[std::size_t(shard)];
+    const std::uint64_t order_seed = layout.shared_order ? 0 : std::uint64_t(shard);
+    st.data_rng.seed(std::uint64_t(o.seed) * 0x9e3779b97f4a7c15ull + 11 + order_seed * 0xd1b54a32d192ed03ull);
     st.rng.seed(std::uint64_t(o.seed) * 104729 + 5 + std::uint64_t(shard) * 0x94d049bb133111ebull);
     streams_.push_back(std::move(st));
   }
@@ -101,6 +111,15 @@ TrainLoop::TrainLoop(std::string task, const TrainOptions& o, RunDir& run, ad::P
                              " data shard(s) (ranks), this one has " + std::to_string(sharding_.shards) +
                              "; resume it with the same rank count (mpirun -np " + std::to_string(written_shards) +
                              "), or with --shards " + std::to_string(written_shards) + " in one process");
+  // (checkpoints of one shard, and those from before layouts were recorded, lay the scenes out modulo)
+  const std::string written_layout = st.extra.contains("data_layout") && st.extra["data_layout"].is_string()
+                                         ? st.extra["data_layout"].get<std::string>()
+                                         : std::string("modulo");
+  if (sharding_.shards > 1 && written_layout != layout_)
+    throw std::runtime_error(ck + ": its " + std::to_string(written_shards) + " data shards lay the scenes out '" +
+                             written_layout + "', this run lays them out '" + layout_ +
+                             "' (a stage-3 run balances its shards by persons when it reads the prepared cache: "
+                             "resume it with the same prepared.cache)");
   for (Stream& s : streams_) {
     nlohmann::json j;
     if (s.shard == 0) {
@@ -186,6 +205,7 @@ void TrainLoop::save_checkpoint() {
     st.data_cursor = first.at("cursor").get<std::int64_t>();
     if (sharding_.shards > 1) {
       st.extra["data_shards"] = sharding_.shards;
+      st.extra["data_layout"] = layout_;
       st.extra["shards"] = nlohmann::json::array();
       for (std::size_t k = 1; k < states.size(); ++k) st.extra["shards"].push_back(states[k]);
     }
@@ -214,40 +234,36 @@ std::vector<int> TrainLoop::upcoming(std::size_t n) const {
   return out;
 }
 
-void TrainLoop::reduce_over_ranks(std::map<std::string, double>& losses) {
-  if (sharding_.ranks == 1) return;
+bool TrainLoop::reduce_over_ranks(std::map<std::string, double>& losses, bool stop) {
+  if (sharding_.ranks == 1) return stop;
+  const auto t0 = std::chrono::steady_clock::now();
   std::vector<float>& flat = flat_grads_;
   flat.clear();
-  for (const ad::Parameter<float>* p : store_.all()) {
+  for (const ad::Parameter<float>* p : trainable_) {
     const auto g = p->grad.span();
     flat.insert(flat.end(), g.begin(), g.end());
   }
   mpi::sum_in_rank_order(std::span<float>(flat));
   std::size_t at = 0;
-  for (ad::Parameter<float>* p : store_.all())
+  for (ad::Parameter<float>* p : trainable_)
     for (float& g : p->grad.span()) g = flat[at++];
-  // The loss terms by name (a rank may lack a term its scenes did not have), summed in rank order at rank 0.
-  // JSON has no NaN or infinity: those travel as text, so that the check after the reduction names the term.
-  auto encode = [](const std::map<std::string, double>& m) {
-    nlohmann::json j = nlohmann::json::object();
-    for (const auto& [k, v] : m) j[k] = std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(std::to_string(v));
-    return j.dump();
-  };
-  auto decode = [](const std::string& text) {
+  // The loss terms by name (a rank may lack a term its scenes did not have) and the stop requests, gathered at every
+  // rank and summed there in rank order: the same sums on every rank. JSON has no NaN or infinity: those travel as
+  // text, so that the check after the reduction names the term.
+  nlohmann::json mine = {{"stop", stop}, {"losses", nlohmann::json::object()}};
+  for (const auto& [k, v] : losses)
+    mine["losses"][k] = std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(std::to_string(v));
+  std::map<std::string, double> sum;
+  bool any_stop = false;
+  for (const std::string& text : mpi::allgather(mine.dump())) {
     const nlohmann::json j = nlohmann::json::parse(text);  // (a temporary would end before the loop's body)
-    std::map<std::string, double> m;
-    for (const auto& [k, v] : j.items()) m[k] = v.is_string() ? std::stod(v.get<std::string>()) : v.get<double>();
-    return m;
-  };
-  const std::vector<std::string> all = mpi::gather(encode(losses));
-  std::string merged;
-  if (mpi::is_root()) {
-    std::map<std::string, double> sum;
-    for (const std::string& t : all)
-      for (const auto& [k, v] : decode(t)) sum[k] += v;
-    merged = encode(sum);
+    any_stop = any_stop || j.at("stop").get<bool>();
+    for (const auto& [k, v] : j.at("losses").items())
+      sum[k] += v.is_string() ? std::stod(v.get<std::string>()) : v.get<double>();
   }
-  losses = decode(mpi::broadcast(merged));
+  losses = std::move(sum);
+  reduce_s_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return any_stop;
 }
 
 LoopResult TrainLoop::run(const StepFn& step_fn, const ValidateFn& validate, int val_every, std::int64_t stop_after) {
@@ -261,9 +277,12 @@ LoopResult TrainLoop::run(const StepFn& step_fn, const ValidateFn& validate, int
   std::optional<double> val_value;
   const auto t0 = std::chrono::steady_clock::now();
   const std::int64_t first = step_;
+  // One rank's Ctrl-C stops all at one step: the requests travel with each step's reduction (and, before the first
+  // step, on their own), so every rank learns of them at the same step.
+  bool stop_seen = sharding_.ranks > 1 ? mpi::max(stop.requested() ? 1.0 : 0.0) > 0 : false;
   while (step_ < o_.steps) {
-    bool stop_now = stop.requested() || (stop_after >= 0 && step_ >= stop_after);
-    if (sharding_.ranks > 1) stop_now = mpi::max(stop_now ? 1.0 : 0.0) > 0;  // one rank's Ctrl-C stops all
+    const bool stop_now =
+        (sharding_.ranks > 1 ? stop_seen : stop.requested()) || (stop_after >= 0 && step_ >= stop_after);
     if (stop_now) {
       save_checkpoint();
       res.interrupted = true;
@@ -278,21 +297,23 @@ LoopResult TrainLoop::run(const StepFn& step_fn, const ValidateFn& validate, int
     std::map<std::string, double> losses;
     int scene = -1;
     const int global_batch = o_.batch_size * sharding_.shards;
+    const auto c0 = std::chrono::steady_clock::now();
     for (int b = 0; b < o_.batch_size; ++b)
       for (current_ = 0; current_ < streams_.size(); ++current_) {
         scene = next_scene(streams_[current_]);
         for (const auto& [name, value] : step_fn(scene, step_)) losses[name] += value / global_batch;
       }
     current_ = 0;
-    reduce_over_ranks(losses);
+    compute_s_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - c0).count();
+    stop_seen = reduce_over_ranks(losses, stop.requested());
     if (global_batch > 1)
-      for (ad::Parameter<float>* p : store_.all())
+      for (ad::Parameter<float>* p : trainable_)
         for (float& g : p->grad.span()) g /= float(global_batch);
     for (const auto& [name, value] : losses)
       if (!std::isfinite(value))
         throw std::runtime_error(task_ + ": loss term '" + name + "' is " + std::to_string(value) + " at step " +
                                  std::to_string(step_) + "; stopped, " + run_.last_checkpoint_note());
-    const double gnorm = clip_ > 0 ? ad::clip_grad_norm(store_.all(), clip_) : 0.0;
+    const double gnorm = clip_ > 0 ? ad::clip_grad_norm(trainable_, clip_) : 0.0;
     if (!std::isfinite(gnorm))
       throw std::runtime_error(task_ + ": gradient norm is not finite at step " + std::to_string(step_) +
                                "; stopped, " + run_.last_checkpoint_note());
@@ -333,10 +354,22 @@ LoopResult TrainLoop::run(const StepFn& step_fn, const ValidateFn& validate, int
     res.last_losses = std::move(losses);
   }
   progress.finish();
-  {  // the peak memory of every rank, for the log (what a rank holds falls with the ranks)
-    nlohmann::json rss = nlohmann::json::array();
-    for (const std::string& t : mpi::gather(std::to_string(peak_rss_mb()))) rss.push_back(std::stod(t));
-    if (mpi::is_root()) run_.log({{"step", step_}, {"ranks", sharding_.ranks}, {"peak_rss_mb_per_rank", rss}});
+  {  // the peak memory of every rank, for the log (what a rank holds falls with the ranks), and the time each
+     // spent in the steps' reductions: mostly waiting for the slowest rank, so it shows how even the shares are
+    nlohmann::json rss = nlohmann::json::array(), wait = nlohmann::json::array(), work = nlohmann::json::array();
+    for (const std::string& t : mpi::gather(nlohmann::json::array({peak_rss_mb(), reduce_s_, compute_s_}).dump())) {
+      const nlohmann::json j = nlohmann::json::parse(t);
+      rss.push_back(j[0]), wait.push_back(j[1]), work.push_back(j[2]);
+    }
+    if (mpi::is_root()) {
+      nlohmann::json rec = {{"step", step_},
+                            {"ranks", sharding_.ranks},
+                            {"data_layout", layout_},
+                            {"peak_rss_mb_per_rank", rss},
+                            {"compute_s_per_rank", work}};
+      if (sharding_.ranks > 1) rec["reduce_s_per_rank"] = wait;
+      run_.log(rec);
+    }
   }
   res.steps_done = step_;
   res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -61,11 +61,14 @@ class TrainLoop {
   // Extra values for the log (e.g. validation metrics), called every val_every steps and at the end.
   using ValidateFn = std::function<nlohmann::json(std::int64_t step)>;
 
-  // `trainable`: the parameters the optimiser updates (frozen ones are left out). Resume: loads <run>/checkpoint.ckpt
-  // and checks it was written with the same config hash.
+  // `trainable`: the parameters the optimiser updates (frozen ones are left out; their gradients are neither
+  // reduced over the ranks nor clipped). Resume: loads <run>/checkpoint.ckpt and checks it was written with the
+  // same config hash and data layout. `scene_costs` (one per scene, e.g. its persons): with several shards, lay
+  // the scenes out by cost (balanced_layout) so that the ranks' shares of a step cost the same; empty: scene k in
+  // shard k mod S. Only a stage any rank of which can read any scene may pass costs.
   TrainLoop(std::string task, const TrainOptions& options, RunDir& run, ad::ParameterStore<float>& store,
             std::vector<ad::Parameter<float>*> trainable, const std::string& config_hash, int num_scenes, bool resume,
-            double clip_grad_norm);
+            double clip_grad_norm, const std::vector<double>& scene_costs = {});
 
   // Runs to options.steps (or stop_after steps, as Ctrl-C does: checkpoint, interrupted = true).
   LoopResult run(const StepFn& step, const ValidateFn& validate = {}, int val_every = 0, std::int64_t stop_after = -1);
@@ -94,8 +97,9 @@ class TrainLoop {
   static int next_scene(Stream& s);
   nlohmann::json stream_state(const Stream& s) const;
   void load_stream_state(Stream& s, const nlohmann::json& j, const std::string& where);
-  // The gradients and the loss terms summed over the ranks (and whether any rank was asked to stop).
-  void reduce_over_ranks(std::map<std::string, double>& losses);
+  // The gradients and the loss terms summed over the ranks; returns whether any rank was asked to stop (`stop`:
+  // this one was).
+  bool reduce_over_ranks(std::map<std::string, double>& losses, bool stop);
 
   std::string task_;
   TrainOptions o_;
@@ -108,7 +112,11 @@ class TrainLoop {
   double clip_;
   std::int64_t step_ = 0;
   Sharding sharding_;
+  std::vector<ad::Parameter<float>*> trainable_;
+  std::string layout_;             // the data layout's kind (train/sharding.h)
   std::vector<float> flat_grads_;  // reduce_over_ranks' buffer, kept across steps
+  double reduce_s_ = 0;            // time in reduce_over_ranks (most of it waiting for the slowest rank)
+  double compute_s_ = 0;           // time in the step function (this process's scenes)
   std::vector<Stream> streams_;    // the owned shards'
   std::size_t current_ = 0;        // the stream of the scene being stepped
   nlohmann::json meta_ = nlohmann::json::object();

@@ -127,7 +127,8 @@ template <class T>
 void sum_gathered_in_rank_order(std::span<T> x, MPI_Datatype type) {
   if (g_size == 1 || x.empty()) return;
   const int n = count_of(x.size(), "sum_in_rank_order");
-  std::vector<T> all(g_rank == 0 ? x.size() * std::size_t(g_size) : 0);
+  thread_local std::vector<T> all;  // kept across calls: a training step reduces its gradients every step
+  all.resize(g_rank == 0 ? x.size() * std::size_t(g_size) : 0);
   check(MPI_Gather(x.data(), n, type, all.data(), n, type, 0, MPI_COMM_WORLD), "MPI_Gather");
   if (g_rank == 0)
     for (std::size_t i = 0; i < x.size(); ++i) {

@@ -225,6 +225,16 @@ TEST_F(MpiTest, PipelineInferAndEvalOnTwoRanksMatchOneProcess) {
   for (const char* stage : {"p1", "p2", "p3"})
     EXPECT_EQ(parameter_gap(two + "/" + stage + "/checkpoint.ckpt", one + "/" + stage + "/checkpoint.ckpt"), 0.0)
         << stage;
+  // Stage 3 read its scenes from the cache and balanced its shards by persons; stage 1 shards k mod 2. The log's
+  // record of the loop's end names the layout and every rank's time in the reductions.
+  for (const auto& [stage, layout] : {std::pair{"p1", "modulo"}, std::pair{"p3", "balanced"}}) {
+    const std::string log = read_file(two + "/" + stage + "/log.jsonl");
+    const std::size_t at = log.rfind("\n", log.find("\"peak_rss_mb_per_rank\""));
+    ASSERT_NE(log.find("\"peak_rss_mb_per_rank\""), std::string::npos) << log;
+    const nlohmann::json last = nlohmann::json::parse(log.substr(at + 1, log.find('\n', at + 1) - at - 1));
+    EXPECT_EQ(last["data_layout"], layout) << stage;
+    ASSERT_EQ(last["reduce_s_per_rank"].size(), 2u) << last.dump();
+  }
   // Stage 3's own evaluation divided its scenes between the ranks: the same figures as the single process's.
   nlohmann::json ma = nlohmann::json::parse(read_file(two + "/p3/metrics.json"));
   nlohmann::json mb = nlohmann::json::parse(read_file(one + "/p3/metrics.json"));
