@@ -5,6 +5,7 @@
 #include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <opencv2/core.hpp>
 
@@ -18,6 +19,7 @@
 #include "train/run_record.h"
 #include "train/trainer.h"
 #include "util/atomic_file.h"
+#include "util/base64.h"
 #include "util/log.h"
 #include "util/mpi.h"
 #include "util/text.h"
@@ -281,26 +283,65 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
   res.take(run, lr);
   res.mean_tokens = mean_tokens;
   if (lr.interrupted) return res;
-  if (!mpi::is_root()) {  // rank 0 evaluates and writes the stage's record; the others wait for it
-    mpi::barrier();
-    return res;
-  }
-  run.log({{"step", lr.steps_done}, {"val", validate(lr.steps_done)}});
+  if (mpi::is_root()) run.log({{"step", lr.steps_done}, {"val", validate(lr.steps_done)}});  // (its scenes: rank 0's)
 
-  // Human awareness on the held-out split: learned h vs 2D mask fusion, over all tokens of all scenes.
+  // Human awareness on the held-out split: learned h vs 2D mask fusion, over all tokens of all scenes. Every rank
+  // scores every N-th scene (scene k on rank k mod N) and writes its previews; rank 0 pools the scores in the
+  // split's order and writes the stage's record while the others wait.
   train_scenes.clear();
   const int max_eval = o.eval_split == "test"
                            ? o.data.max_test_scenes
                            : (o.eval_split == "val" ? o.data.max_val_scenes : o.data.max_train_scenes);
-  const std::vector<CachedScene> eval_scenes = load_split(o, o.eval_split, max_eval, true, &body);
+  const std::vector<std::string> eval_names = read_split(o.data.dir, o.eval_split, max_eval);
+  std::vector<std::string> my_names;
+  std::vector<std::size_t> my_index;
+  for (std::size_t k = 0; k < eval_names.size(); ++k)
+    if (int(k % std::size_t(mpi::size())) == mpi::rank()) my_names.push_back(eval_names[k]), my_index.push_back(k);
+  nlohmann::json evaluated = nlohmann::json::array();
+  {
+    const std::vector<CachedScene> eval_scenes = load_names(o, my_names, true, &body);
+    for (std::size_t i = 0; i < eval_scenes.size(); ++i) {
+      const CachedScene& c = eval_scenes[i];
+      // (the scores travel as their bytes: exact, and JSON has no NaN)
+      const std::vector<double> h = human_scores(tape, head, c);
+      const std::vector<double> f = mask_fusion_scores(c.sample, o.eval.depth_tolerance);
+      nlohmann::json e = {{"k", my_index[i]},
+                          {"learned", base64_of(std::span<const double>(h))},
+                          {"fused", base64_of(std::span<const double>(f))},
+                          {"labels", base64_of(std::span<const std::uint8_t>(c.labels))},
+                          {"pictures", nlohmann::json::array()}};
+      if (my_index[i] < std::size_t(std::max(0, o.previews)))
+        e["pictures"] = write_previews(tape, head, c, o, run.path());
+      evaluated.push_back(std::move(e));
+    }
+  }
+  std::vector<nlohmann::json> per_scene(eval_names.size());
+  for (const std::string& t : mpi::gather(evaluated.dump())) {
+    nlohmann::json from = nlohmann::json::parse(t);  // (a temporary would end before the loop's body)
+    for (nlohmann::json& e : from) {
+      const std::size_t k = e.at("k").get<std::size_t>();  // (before the move: json's operator= takes its value)
+      per_scene.at(k) = std::move(e);
+    }
+  }
+  if (!mpi::is_root()) {
+    mpi::barrier();
+    return res;
+  }
   std::vector<double> learned, fused;
   std::vector<std::uint8_t> labels;
-  for (const CachedScene& c : eval_scenes) {
-    const std::vector<double> h = human_scores(tape, head, c);
-    const std::vector<double> m = mask_fusion_scores(c.sample, o.eval.depth_tolerance);
-    learned.insert(learned.end(), h.begin(), h.end());
-    fused.insert(fused.end(), m.begin(), m.end());
-    labels.insert(labels.end(), c.labels.begin(), c.labels.end());
+  std::vector<std::string> pictures;
+  auto append_doubles = [](std::vector<double>& all, const nlohmann::json& text) {
+    const std::vector<std::uint8_t> b = base64_decode(text.get<std::string>());
+    const std::size_t at = all.size();
+    all.resize(at + b.size() / sizeof(double));
+    std::memcpy(all.data() + at, b.data(), b.size() / sizeof(double) * sizeof(double));
+  };
+  for (const nlohmann::json& e : per_scene) {
+    append_doubles(learned, e.at("learned"));
+    append_doubles(fused, e.at("fused"));
+    const std::vector<std::uint8_t> l = base64_decode(e.at("labels").get<std::string>());
+    labels.insert(labels.end(), l.begin(), l.end());
+    for (const nlohmann::json& x : e.at("pictures")) pictures.push_back(x.get<std::string>());
   }
   res.learned = eval::token_metrics(learned, labels, o.eval.tau);
   res.mask_fusion = eval::token_metrics(fused, labels, o.eval.tau);
@@ -313,7 +354,7 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
   const nlohmann::json hc = {{"learned", with_curve(res.learned, learned)},
                              {"mask_fusion", with_curve(res.mask_fusion, fused)},
                              {"split", o.eval_split},
-                             {"scenes", eval_scenes.size()},
+                             {"scenes", eval_names.size()},
                              {"distance_m", o.eval.distance},
                              {"tau", o.eval.tau}};
   write_file_atomic(run.file("human_confidence.json"), hc.dump(1) + "\n");
@@ -324,16 +365,12 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
   table += "| 2D mask fusion (visibility-aware average) | " + pct(res.mask_fusion.precision) + " | " +
            pct(res.mask_fusion.recall) + " | " + pct(res.mask_fusion.F1) + " | " + pct(res.mask_fusion.PR_AUC) + " |\n";
   write_file_atomic(run.file("human_confidence.md"), table);
-  std::vector<std::string> pictures;
-  for (int k = 0; k < std::min<int>(o.previews, int(eval_scenes.size())); ++k)
-    for (const std::string& f : write_previews(tape, head, eval_scenes[std::size_t(k)], o, run.path()))
-      pictures.push_back(f);
   std::string report = "# " + o.name + ": stage 1 (unified 3D feature space)\n\n";
   report += "Data: `" + o.data.dir + "` (simulated backbone when synthetic). " + std::to_string(lr.steps_done) +
             " steps, " + table_cell(mean_tokens, 1, 0) + " tokens per training scene, final training loss " +
             fmt(lr.last_losses.count("loss") ? lr.last_losses.at("loss") : 0.0) + ".\n\n";
   report += "## 3D human confidence vs 2D mask fusion (" + o.eval_split + " split, " +
-            std::to_string(eval_scenes.size()) + " scenes, " + std::to_string(res.learned.total) + " tokens, " +
+            std::to_string(eval_names.size()) + " scenes, " + std::to_string(res.learned.total) + " tokens, " +
             std::to_string(res.learned.positives) + " human within " + table_cell(o.eval.distance * 1000, 1, 0) +
             " mm of a ground-truth body)\n\n" + table + "\nP/R/F1 at τ = " + table_cell(o.eval.tau, 1, 2) +
             "; PR-AUC = average precision.\n\n## Renders\n\n"

@@ -455,51 +455,85 @@ Stage2Result run_stage2(const Stage2Options& options, const std::string& resolve
   Stage2Result res;
   res.take(run, lr);
   if (lr.interrupted) return res;
-  if (!mpi::is_root()) {  // rank 0 evaluates and writes the stage's record; the others wait for it
-    mpi::barrier();
-    return res;
-  }
-
+  // Every rank evaluates every N-th scene of the split (scene k on rank k mod N) and writes its predictions; rank 0
+  // gathers what each scene gave, pools it in the split's order and writes the stage's record while the others
+  // wait. The baselines draw per scene (no_scl from a fixed seed), so the pooled figures are one process's.
   train_scenes.clear();
   const int max_eval = o.eval_split == "test"
                            ? o.data.max_test_scenes
                            : (o.eval_split == "val" ? o.data.max_val_scenes : o.data.max_train_scenes);
-  const std::vector<Stage2Scene> eval_scenes =
-      load_stage2_scenes(o.model, o.data, o.eval_split, max_eval, &body, o.eval.distance);
+  const std::vector<std::string> eval_names = read_split(o.data.dir, o.eval_split, max_eval);
+  std::vector<std::string> my_names;
+  std::vector<std::size_t> my_index;
+  for (std::size_t k = 0; k < eval_names.size(); ++k)
+    if (int(k % std::size_t(mpi::size())) == mpi::rank()) my_names.push_back(eval_names[k]), my_index.push_back(k);
+  nlohmann::json evaluated = nlohmann::json::array();
+  {
+    const std::vector<Stage2Scene> eval_scenes = load_stage2_names(o.model, o.data, my_names, &body, o.eval.distance);
+    for (std::size_t i = 0; i < eval_scenes.size(); ++i) {
+      const Stage2Scene& c = eval_scenes[i];
+      const SceneInstances inst = scene_instances(tape, m, c, o.instances());
+      nlohmann::json e = {{"k", my_index[i]},
+                          {"name", c.s1.sample.name},
+                          {"ours", ids_from_maps(c, inst.view_maps)},
+                          {"ours_dets", detections_in_maps(c, inst.view_maps)},
+                          {"reid", pose_reid(c)},
+                          {"no_scl", no_scl(c, std::uint64_t(o.train.seed) + 17)},
+                          {"labels", inst.labels},
+                          {"person", c.person3d}};
+      {  // bound of the rendering: the 3D labels (instance-mask majority) rendered the same way
+        tape.reset();
+        auto guard = tape.no_grad();
+        const Stage2Forward F = stage2_forward(tape, m, c);
+        const std::vector<scene::InstanceMap> maps =
+            render_instance_maps(F.g, c.labels3d, c.s1.sample.views, o.instance_maps);
+        e["oracle"] = ids_from_maps(c, maps);
+        e["oracle_dets"] = detections_in_maps(c, maps);
+      }
+      const std::string pd = run.file("predictions/" + c.s1.sample.name);
+      for (std::size_t v = 0; v < inst.view_maps.size(); ++v) {
+        std::filesystem::create_directories(pd + "/views/" + c.s1.sample.views[v].camera.name);
+        scene::write_instance_map(pd + "/views/" + c.s1.sample.views[v].camera.name + "/instances.png",
+                                  inst.view_maps[v]);
+      }
+      evaluated.push_back(std::move(e));
+    }
+  }
+  std::vector<nlohmann::json> per_scene(eval_names.size());
+  for (const std::string& t : mpi::gather(evaluated.dump())) {
+    nlohmann::json from = nlohmann::json::parse(t);  // (a temporary would end before the loop's body)
+    for (nlohmann::json& e : from) {
+      const std::size_t k = e.at("k").get<std::size_t>();  // (before the move: json's operator= takes its value)
+      per_scene.at(k) = std::move(e);
+    }
+  }
+  if (!mpi::is_root()) {
+    mpi::barrier();
+    return res;
+  }
   eval::ViewIdentities ours, reid, noscl, oracle;
   eval::ViewDetections ours_dets, oracle_dets;  // instances per view (read for views without persons)
   std::vector<std::int32_t> all_labels, all_person;
   // Pooled over the split; only view pairs within one scene count (append_scene_identities).
-  int scene_index = 0;
-  for (const Stage2Scene& c : eval_scenes) {
-    const int si = scene_index++;
-    auto append = [&](eval::ViewIdentities& all, const eval::ViewIdentities& ids,
-                      eval::ViewDetections* all_dets = nullptr, const eval::ViewDetections& dets = {}) {
-      eval::append_scene_identities(all, c.s1.sample.name, si, ids, all_dets, dets);
+  for (std::size_t k = 0; k < per_scene.size(); ++k) {
+    const nlohmann::json& e = per_scene[k];
+    const std::string name = e.at("name").get<std::string>();
+    auto append = [&](eval::ViewIdentities& all, const char* key, eval::ViewDetections* all_dets = nullptr,
+                      const char* dets_key = nullptr) {
+      eval::append_scene_identities(all, name, int(k), e.at(key).get<eval::ViewIdentities>(), all_dets,
+                                    dets_key ? e.at(dets_key).get<eval::ViewDetections>() : eval::ViewDetections{});
     };
-    const SceneInstances inst = scene_instances(tape, m, c, o.instances());
-    append(ours, ids_from_maps(c, inst.view_maps), &ours_dets, detections_in_maps(c, inst.view_maps));
-    append(reid, pose_reid(c));
-    append(noscl, no_scl(c, std::uint64_t(o.train.seed) + 17));
-    {  // bound of the rendering: the 3D labels (instance-mask majority) rendered the same way
-      tape.reset();
-      auto guard = tape.no_grad();
-      const Stage2Forward F = stage2_forward(tape, m, c);
-      const std::vector<scene::InstanceMap> maps =
-          render_instance_maps(F.g, c.labels3d, c.s1.sample.views, o.instance_maps);
-      append(oracle, ids_from_maps(c, maps), &oracle_dets, detections_in_maps(c, maps));
-    }
+    append(ours, "ours", &ours_dets, "ours_dets");
+    append(reid, "reid");
+    append(noscl, "no_scl");
+    append(oracle, "oracle", &oracle_dets, "oracle_dets");
     // Purity per scene (cluster ids are per scene): offset them to keep scenes apart.
+    const std::vector<std::int32_t> labels = e.at("labels").get<std::vector<std::int32_t>>();
+    const std::vector<std::int32_t> person = e.at("person").get<std::vector<std::int32_t>>();
     const std::int32_t off = all_labels.empty() ? 0 : *std::max_element(all_labels.begin(), all_labels.end());
-    for (std::size_t t = 0; t < inst.labels.size(); ++t) {
-      all_labels.push_back(inst.labels[t] > 0 ? inst.labels[t] + off : 0);
-      all_person.push_back(c.person3d[t]);
-    }
-    const std::string pd = run.file("predictions/" + c.s1.sample.name);
-    for (std::size_t v = 0; v < inst.view_maps.size(); ++v) {
-      std::filesystem::create_directories(pd + "/views/" + c.s1.sample.views[v].camera.name);
-      scene::write_instance_map(pd + "/views/" + c.s1.sample.views[v].camera.name + "/instances.png",
-                                inst.view_maps[v]);
+    for (std::size_t t = 0; t < labels.size(); ++t) {
+      all_labels.push_back(labels[t] > 0 ? labels[t] + off : 0);
+      all_person.push_back(person[t]);
     }
   }
   auto fill = [](const eval::ViewIdentities& ids, AssociationResult& r, const eval::ViewDetections& dets = {}) {
@@ -521,7 +555,7 @@ Stage2Result run_stage2(const Stage2Options& options, const std::string& resolve
         {"no_scl", assoc_json(res.no_scl, false)},
         {"oracle_labels", assoc_json(res.oracle, false)}}},
       {"split", o.eval_split},
-      {"scenes", eval_scenes.size()},
+      {"scenes", eval_names.size()},
       {"provenance", {{"git_revision", git_revision()}, {"config_hash", hash}, {"steps", lr.steps_done}}}};
   write_file_atomic(run.file("association.json"), assoc.dump(1) + "\n");
   std::string table =

@@ -235,6 +235,18 @@ TEST_F(MpiTest, PipelineInferAndEvalOnTwoRanksMatchOneProcess) {
     EXPECT_EQ(last["data_layout"], layout) << stage;
     ASSERT_EQ(last["reduce_s_per_rank"].size(), 2u) << last.dump();
   }
+  // Stages 1 and 2 divided their evaluations between the ranks too: the same records (the token scores, the
+  // identities and purity pooled in the split's order) and both ranks' prediction folders.
+  EXPECT_EQ(nlohmann::json::parse(read_file(two + "/p1/human_confidence.json")),
+            nlohmann::json::parse(read_file(one + "/p1/human_confidence.json")));
+  EXPECT_EQ(read_file(two + "/p1/human_confidence.md"), read_file(one + "/p1/human_confidence.md"));
+  nlohmann::json aa = nlohmann::json::parse(read_file(two + "/p2/association.json"));
+  nlohmann::json ab = nlohmann::json::parse(read_file(one + "/p2/association.json"));
+  EXPECT_EQ(aa["scenes"], 3);
+  for (nlohmann::json* m : {&aa, &ab}) (*m)["provenance"].erase("config_hash");  // (the configs' out_dir differ)
+  EXPECT_EQ(aa, ab);
+  for (const auto& e : fs::directory_iterator(one + "/p2/predictions"))
+    EXPECT_TRUE(fs::exists(two + "/p2/predictions/" + e.path().filename().string())) << e.path();
   // Stage 3's own evaluation divided its scenes between the ranks: the same figures as the single process's.
   nlohmann::json ma = nlohmann::json::parse(read_file(two + "/p3/metrics.json"));
   nlohmann::json mb = nlohmann::json::parse(read_file(one + "/p3/metrics.json"));
