@@ -532,24 +532,24 @@ void PreparedCache::discard(const std::string& path, const std::string& why) con
 
 std::string PreparedCache::path(const std::string& scene) const { return dir_ + "/" + scene + ".scene"; }
 
-std::optional<PreparedSummary> PreparedCache::summary(const std::string& scene) const {
+std::optional<PreparedSummary> PreparedCache::summary(const std::string& scene, bool remove_corrupt) const {
   const std::string p = path(scene);
   const FileBytes m(p, kHeaderBytes);
   if (!m.exists()) return std::nullopt;
+  auto corrupt = [&](const std::runtime_error& e) {
+    if (remove_corrupt) discard(p, e.what());
+    return std::nullopt;
+  };
   try {
     return parse_entry(m.bytes(), m.file_size(), key_, p, Read::kSummary).summary;
   } catch (const std::runtime_error& e) {
-    if (m.file_size() <= kHeaderBytes) {
-      discard(p, e.what());
-      return std::nullopt;
-    }
+    if (m.file_size() <= kHeaderBytes) return corrupt(e);
   }
   try {  // a header longer than the first read (an uncommonly long scene name): the whole file before judging it
     const FileBytes all(p);
     return parse_entry(all.bytes(), all.file_size(), key_, p, Read::kSummary).summary;
   } catch (const std::runtime_error& e) {
-    discard(p, e.what());
-    return std::nullopt;
+    return corrupt(e);
   }
 }
 

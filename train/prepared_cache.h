@@ -57,8 +57,10 @@ class PreparedCache {
   std::string path(const std::string& scene) const;
   // The entry's summary (reads the header only) and the scene, when the entry exists and is intact; nullopt when
   // it is absent. A corrupt entry (wrong magic, key, size or checksum, or a payload that does not parse) is
-  // removed with a warning naming it and reported absent, so that it is prepared again.
-  std::optional<PreparedSummary> summary(const std::string& scene) const;
+  // removed with a warning naming it and reported absent, so that it is prepared again. `remove_corrupt` false:
+  // reported absent only, the file left to the process that prepares the scene again (in a job of several ranks
+  // the owner of a scene may already have put a good entry where another rank read a corrupt one).
+  std::optional<PreparedSummary> summary(const std::string& scene, bool remove_corrupt = true) const;
   // `verify`: check the payload's checksum (the header is always checked); a reader that has verified an entry once
   // may skip it on later reads of the same file in the same process.
   std::optional<Stage3Scene> load(const std::string& scene, bool verify = true) const;

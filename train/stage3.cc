@@ -107,7 +107,7 @@ Stage3Result run_stage3(const Stage3Options& options, const std::string& resolve
                                             prepared_cache_key(o, train_names));
     std::size_t absent = 0;
     for (std::size_t k = 0; k < N; ++k)
-      if (auto sm = cache->summary(train_names[k])) {
+      if (auto sm = cache->summary(train_names[k], sharding.owns_scene(int(k)))) {  // (the owner removes a bad one)
         summaries[k] = std::move(*sm);
       } else {
         ++absent;

@@ -169,6 +169,8 @@ TEST(PreparedCache, CorruptEntriesAreRemovedAndReportedAbsent) {
   // A truncated entry and a foreign file likewise.
   cache.store("scene_1", a, sm);
   fs::resize_file(path, fs::file_size(path) / 2);
+  EXPECT_FALSE(cache.summary("scene_1", false).has_value());  // a rank that does not own it: absent, left there
+  EXPECT_TRUE(fs::exists(path));
   EXPECT_FALSE(cache.summary("scene_1").has_value());
   EXPECT_FALSE(fs::exists(path));
   write_file_atomic(path, "not a prepared scene at all");
