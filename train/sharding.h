@@ -46,7 +46,7 @@ struct ShardLayout {
 };
 // Scene k to shard k mod S, in ascending order.
 ShardLayout modulo_layout(int num_scenes, int shards);
-// Scenes of similar cost side by side: the scenes sorted by cost (ties by index) and dealt S at a time, so that
+// Scenes of similar cost side by side: the scenes sorted by cost (equal costs by index) and dealt S at a time, so that
 // position t of every shard holds scenes of about the same cost, and the shards share one order. Every shard has
 // ceil(N / S) positions: a shard short of a scene in the last group takes its scene of the group before again
 // (once an epoch). S = 1 gives the scenes in their own order. std::invalid_argument when N < S or a cost is not

@@ -283,7 +283,6 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
   res.take(run, lr);
   res.mean_tokens = mean_tokens;
   if (lr.interrupted) return res;
-  if (mpi::is_root()) run.log({{"step", lr.steps_done}, {"val", validate(lr.steps_done)}});  // (its scenes: rank 0's)
 
   // Human awareness on the held-out split: learned h vs 2D mask fusion, over all tokens of all scenes. Every rank
   // scores every N-th scene (scene k on rank k mod N) and writes its previews; rank 0 pools the scores in the
@@ -327,6 +326,8 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
     mpi::barrier();
     return res;
   }
+  // The validation split's figures (its scenes are rank 0's), after the gather so that no rank waits in it.
+  run.log({{"step", lr.steps_done}, {"val", validate(lr.steps_done)}});
   std::vector<double> learned, fused;
   std::vector<std::uint8_t> labels;
   std::vector<std::string> pictures;

@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <cstdlib>
+#include <limits>
 #include <stdexcept>
 #include <thread>
 
@@ -198,7 +199,12 @@ std::vector<std::string> gather_impl(const std::string& s, bool all) {
   else
     check(MPI_Gather(&n, 1, MPI_INT, sizes.data(), 1, MPI_INT, 0, MPI_COMM_WORLD), "MPI_Gather");
   std::size_t total = 0;
-  for (int r = 0; r < g_size; ++r) offsets[std::size_t(r)] = int(total), total += std::size_t(sizes[std::size_t(r)]);
+  for (int r = 0; r < g_size; ++r) {
+    if (total > std::size_t(std::numeric_limits<int>::max()))
+      throw std::runtime_error("gather: more than 2 GiB in all from " + std::to_string(g_size) +
+                               " ranks (MPI counts are int)");
+    offsets[std::size_t(r)] = int(total), total += std::size_t(sizes[std::size_t(r)]);
+  }
   std::string buf(all || g_rank == 0 ? total : 0, '\0');
   if (all)
     check(MPI_Allgatherv(s.data(), n, MPI_CHAR, buf.data(), sizes.data(), offsets.data(), MPI_CHAR, MPI_COMM_WORLD),

@@ -232,8 +232,9 @@ TEST_F(MpiTest, PipelineInferAndEvalOnTwoRanksMatchOneProcess) {
     const std::size_t at = log.rfind("\n", log.find("\"peak_rss_mb_per_rank\""));
     ASSERT_NE(log.find("\"peak_rss_mb_per_rank\""), std::string::npos) << log;
     const nlohmann::json last = nlohmann::json::parse(log.substr(at + 1, log.find('\n', at + 1) - at - 1));
-    EXPECT_EQ(last["data_layout"], layout) << stage;
-    ASSERT_EQ(last["reduce_s_per_rank"].size(), 2u) << last.dump();
+    ASSERT_TRUE(last.contains("data_layout") && last.contains("reduce_s_per_rank")) << last.dump();
+    EXPECT_EQ(last.at("data_layout"), layout) << stage;
+    ASSERT_EQ(last.at("reduce_s_per_rank").size(), 2u) << last.dump();
   }
   // Stages 1 and 2 divided their evaluations between the ranks too: the same records (the token scores, the
   // identities and purity pooled in the split's order) and both ranks' prediction folders.
@@ -398,6 +399,35 @@ TEST_F(MpiTest, CtrlCOnTheLauncherStopsEveryRankAtOneStepWithACheckpoint) {
   EXPECT_GT(*stopped_at.begin(), 0);
   EXPECT_TRUE(fs::exists(run_dir("stopped") + "/checkpoint.ckpt")) << err;
   EXPECT_FALSE(WIFEXITED(wstatus) && WEXITSTATUS(wstatus) == 0) << "a stopped run is not a finished one";
+}
+
+// A stop signal on one rank alone (rank 1: it neither logs nor writes) stops both at one step: the request travels
+// with the step's reduction, rank 0 writes the checkpoint of that step and says so, and the job ends within seconds.
+TEST_F(MpiTest, AStopOnOneRankStopsEveryRankAtOneStep) {
+  const pid_t job = start_program(mpiexec_, mpi_args(2, {"train", "--config", stage1("one_stop", 1, 200000, 0)}),
+                                  {"OMPI_MCA_rmaps_base_oversubscribe=1"});
+  ASSERT_GT(job, 0);
+  const std::string log = run_dir("one_stop") + "/log.jsonl";
+  std::vector<pid_t> rank1;
+  for (int i = 0; i < 600 && (rank1.empty() || !fs::exists(log) || fs::file_size(log) < 400); ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    rank1 = ranks_with(1, job);
+  }
+  ASSERT_EQ(rank1.size(), 1u) << "rank 1 not found";
+  ASSERT_TRUE(fs::exists(log)) << "training did not start";
+  const auto t0 = std::chrono::steady_clock::now();
+  ::kill(rank1[0], SIGINT);
+  int wstatus = 0;
+  const bool done = wait_for_job(job, t0, wstatus);
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  ASSERT_TRUE(done) << "the job was still running " << secs << " s after rank 1 was asked to stop";
+  EXPECT_LT(secs, 20);
+  const std::string err = read_file((dir_ / "stderr.txt").string());
+  const std::size_t at = err.find("interrupted at step ");
+  ASSERT_NE(at, std::string::npos) << "rank 0 did not stop: " << err;
+  const long step = std::stol(err.substr(at + 20));
+  EXPECT_GT(step, 0);
+  EXPECT_EQ(ad::load_trainer_state(ad::Checkpoint::load(run_dir("one_stop") + "/checkpoint.ckpt")).step, step) << err;
 }
 
 // Commands that do not divide their work run in one process only; rank 0 alone writes the run folder.
