@@ -172,4 +172,10 @@ SceneSample sample_from_bundle(const scene::SceneBundle& b, const std::string& d
   return s;
 }
 
+std::vector<std::string> read_eval_split(const DataOptions& data, const std::string& split) {
+  const int max =
+      split == "test" ? data.max_test_scenes : (split == "val" ? data.max_val_scenes : data.max_train_scenes);
+  return read_split(data.dir, split, max);
+}
+
 }  // namespace mvhr::train

@@ -71,6 +71,8 @@ struct SceneSample {
 // The scene names of one split of a dataset ("train" | "val" | "test"), at most max (0 = all). Throws
 // std::runtime_error naming splits.json and the field.
 std::vector<std::string> read_split(const std::string& dataset_dir, const std::string& split, int max = 0);
+// The scenes a stage evaluates on: `split` of data.dir, cut to its data.max_<split>_scenes.
+std::vector<std::string> read_eval_split(const DataOptions& data, const std::string& split);
 
 // What every stage does before making its run folder: fixes the thread count (threads > 0) and checks that the
 // dataset has a train split and the body model exists, so bad data is reported before anything is written.

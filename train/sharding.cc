@@ -61,6 +61,27 @@ ShardedNames shard_names(const std::vector<std::string>& all, const Sharding& sh
   return r;
 }
 
+RankShare rank_share(const std::vector<std::string>& all) {
+  RankShare r;
+  for (std::size_t k = std::size_t(mpi::rank()); k < all.size(); k += std::size_t(mpi::size()))
+    r.names.push_back(all[k]), r.index.push_back(k);
+  return r;
+}
+
+std::vector<nlohmann::json> gather_by_scene(const nlohmann::json& records, std::size_t n) {
+  const std::vector<std::string> all = mpi::gather(records.dump());
+  if (!mpi::is_root()) return {};
+  std::vector<nlohmann::json> by_scene(n);
+  for (const std::string& t : all) {
+    nlohmann::json from = nlohmann::json::parse(t);  // (a temporary would end before the loop's body)
+    for (nlohmann::json& e : from) {
+      const std::size_t k = e.at("k").get<std::size_t>();  // (before the move: json's operator= takes its value)
+      by_scene.at(k) = std::move(e);
+    }
+  }
+  return by_scene;
+}
+
 ShardLayout modulo_layout(int num_scenes, int shards) {
   if (shards < 1 || num_scenes < shards) throw std::invalid_argument("modulo_layout: needs 1 <= shards <= scenes");
   ShardLayout l;

@@ -9,6 +9,7 @@
 // all scenes, whatever the layout.
 #pragma once
 
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
@@ -37,6 +38,17 @@ struct ShardedNames {
   std::vector<int> local;
 };
 ShardedNames shard_names(const std::vector<std::string>& all, const Sharding& sharding);
+
+// A closing evaluation divided among the ranks: scene k of `all` on rank k mod N. This rank's scenes and their
+// positions in `all`.
+struct RankShare {
+  std::vector<std::string> names;
+  std::vector<std::size_t> index;
+};
+RankShare rank_share(const std::vector<std::string>& all);
+// Every rank's per-scene records (a JSON array of objects, each with "k": its position among `n` scenes) at rank
+// 0, by position; collective; empty on the other ranks.
+std::vector<nlohmann::json> gather_by_scene(const nlohmann::json& records, std::size_t n);
 
 // The training scenes of every shard, in the positions its order permutes.
 struct ShardLayout {

@@ -288,40 +288,27 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
   // scores every N-th scene (scene k on rank k mod N) and writes its previews; rank 0 pools the scores in the
   // split's order and writes the stage's record while the others wait.
   train_scenes.clear();
-  const int max_eval = o.eval_split == "test"
-                           ? o.data.max_test_scenes
-                           : (o.eval_split == "val" ? o.data.max_val_scenes : o.data.max_train_scenes);
-  const std::vector<std::string> eval_names = read_split(o.data.dir, o.eval_split, max_eval);
-  std::vector<std::string> my_names;
-  std::vector<std::size_t> my_index;
-  for (std::size_t k = 0; k < eval_names.size(); ++k)
-    if (int(k % std::size_t(mpi::size())) == mpi::rank()) my_names.push_back(eval_names[k]), my_index.push_back(k);
+  const std::vector<std::string> eval_names = read_eval_split(o.data, o.eval_split);
+  const RankShare share = rank_share(eval_names);
   nlohmann::json evaluated = nlohmann::json::array();
   {
-    const std::vector<CachedScene> eval_scenes = load_names(o, my_names, true, &body);
+    const std::vector<CachedScene> eval_scenes = load_names(o, share.names, true, &body);
     for (std::size_t i = 0; i < eval_scenes.size(); ++i) {
       const CachedScene& c = eval_scenes[i];
       // (the scores travel as their bytes: exact, and JSON has no NaN)
       const std::vector<double> h = human_scores(tape, head, c);
       const std::vector<double> f = mask_fusion_scores(c.sample, o.eval.depth_tolerance);
-      nlohmann::json e = {{"k", my_index[i]},
+      nlohmann::json e = {{"k", share.index[i]},
                           {"learned", base64_of(std::span<const double>(h))},
                           {"fused", base64_of(std::span<const double>(f))},
                           {"labels", base64_of(std::span<const std::uint8_t>(c.labels))},
                           {"pictures", nlohmann::json::array()}};
-      if (my_index[i] < std::size_t(std::max(0, o.previews)))
+      if (share.index[i] < std::size_t(std::max(0, o.previews)))
         e["pictures"] = write_previews(tape, head, c, o, run.path());
       evaluated.push_back(std::move(e));
     }
   }
-  std::vector<nlohmann::json> per_scene(eval_names.size());
-  for (const std::string& t : mpi::gather(evaluated.dump())) {
-    nlohmann::json from = nlohmann::json::parse(t);  // (a temporary would end before the loop's body)
-    for (nlohmann::json& e : from) {
-      const std::size_t k = e.at("k").get<std::size_t>();  // (before the move: json's operator= takes its value)
-      per_scene.at(k) = std::move(e);
-    }
-  }
+  const std::vector<nlohmann::json> per_scene = gather_by_scene(evaluated, eval_names.size());
   if (!mpi::is_root()) {
     mpi::barrier();
     return res;

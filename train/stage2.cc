@@ -459,21 +459,16 @@ Stage2Result run_stage2(const Stage2Options& options, const std::string& resolve
   // gathers what each scene gave, pools it in the split's order and writes the stage's record while the others
   // wait. The baselines draw per scene (no_scl from a fixed seed), so the pooled figures are one process's.
   train_scenes.clear();
-  const int max_eval = o.eval_split == "test"
-                           ? o.data.max_test_scenes
-                           : (o.eval_split == "val" ? o.data.max_val_scenes : o.data.max_train_scenes);
-  const std::vector<std::string> eval_names = read_split(o.data.dir, o.eval_split, max_eval);
-  std::vector<std::string> my_names;
-  std::vector<std::size_t> my_index;
-  for (std::size_t k = 0; k < eval_names.size(); ++k)
-    if (int(k % std::size_t(mpi::size())) == mpi::rank()) my_names.push_back(eval_names[k]), my_index.push_back(k);
+  const std::vector<std::string> eval_names = read_eval_split(o.data, o.eval_split);
+  const RankShare share = rank_share(eval_names);
   nlohmann::json evaluated = nlohmann::json::array();
   {
-    const std::vector<Stage2Scene> eval_scenes = load_stage2_names(o.model, o.data, my_names, &body, o.eval.distance);
+    const std::vector<Stage2Scene> eval_scenes =
+        load_stage2_names(o.model, o.data, share.names, &body, o.eval.distance);
     for (std::size_t i = 0; i < eval_scenes.size(); ++i) {
       const Stage2Scene& c = eval_scenes[i];
       const SceneInstances inst = scene_instances(tape, m, c, o.instances());
-      nlohmann::json e = {{"k", my_index[i]},
+      nlohmann::json e = {{"k", share.index[i]},
                           {"name", c.s1.sample.name},
                           {"ours", ids_from_maps(c, inst.view_maps)},
                           {"ours_dets", detections_in_maps(c, inst.view_maps)},
@@ -499,14 +494,7 @@ Stage2Result run_stage2(const Stage2Options& options, const std::string& resolve
       evaluated.push_back(std::move(e));
     }
   }
-  std::vector<nlohmann::json> per_scene(eval_names.size());
-  for (const std::string& t : mpi::gather(evaluated.dump())) {
-    nlohmann::json from = nlohmann::json::parse(t);  // (a temporary would end before the loop's body)
-    for (nlohmann::json& e : from) {
-      const std::size_t k = e.at("k").get<std::size_t>();  // (before the move: json's operator= takes its value)
-      per_scene.at(k) = std::move(e);
-    }
-  }
+  const std::vector<nlohmann::json> per_scene = gather_by_scene(evaluated, eval_names.size());
   if (!mpi::is_root()) {
     mpi::barrier();
     return res;

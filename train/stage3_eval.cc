@@ -165,10 +165,7 @@ nlohmann::json mean_pose_baseline(const Stage3Options& o, const std::vector<std:
 void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::BodyModel<float>& body,
                      const smpl::SmplModelData& body_data, const RunDir& run, std::int64_t steps_done, ad::Tapef& tape,
                      Stage3Result& res) {
-  const int max_eval = o.eval_split == "test"
-                           ? o.data.max_test_scenes
-                           : (o.eval_split == "val" ? o.data.max_val_scenes : o.data.max_train_scenes);
-  const std::vector<std::string> eval_names = read_split(o.data.dir, o.eval_split, max_eval);
+  const std::vector<std::string> eval_names = read_eval_split(o.data, o.eval_split);
   const std::string pred_dir = run.file("predictions"), tri_dir = run.file("baselines/triangulation"),
                     raw_dir = run.file("baselines/no_refinement"), lab_dir = run.file("baselines/gt_labels"),
                     ff_dir = run.file("baselines/feed_forward"), reg_dir = run.file("baselines/registered"),

@@ -58,6 +58,8 @@ class MpiTest : public CliTest {
                      "\n  out_dir: " + (dir_ / "runs").string() + "\nval_every: 0\n");
   }
   std::string run_dir(const std::string& name) { return (dir_ / "runs" / name).string(); }
+  // A 2-rank stage-1 job that would train for long in runs/<name>, started (defined below).
+  pid_t start_long_training(const std::string& name, std::size_t log_bytes, std::vector<pid_t>* rank1 = nullptr);
 
   // The per-step records of a run's log.jsonl (those with a loss).
   std::vector<nlohmann::json> steps(const std::string& name) {
@@ -338,18 +340,27 @@ std::vector<pid_t> ranks_with(int rank, pid_t job) {
   return out;
 }
 
+// MpiTest::start_long_training: returns the launcher's pid once the job's log
+// holds `log_bytes` (or after 60 s), and with `rank1` the pids of rank 1 (found by then).
+pid_t MpiTest::start_long_training(const std::string& name, std::size_t log_bytes, std::vector<pid_t>* rank1) {
+  const pid_t job = start_program(mpiexec_, mpi_args(2, {"train", "--config", stage1(name, 1, 200000, 0)}),
+                                  {"OMPI_MCA_rmaps_base_oversubscribe=1"});
+  if (job <= 0) return job;
+  const std::string log = run_dir(name) + "/log.jsonl";
+  for (int i = 0; i < 600 && ((rank1 && rank1->empty()) || !fs::exists(log) || fs::file_size(log) < log_bytes); ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    if (rank1) *rank1 = ranks_with(1, job);
+  }
+  return job;
+}
+
 // Rank 1 killed mid-training (SIGKILL: no handler, no MPI_Abort): the launcher ends the job, non-zero, within
 // seconds, instead of rank 0 waiting for it in the next reduction.
 TEST_F(MpiTest, AKilledRankEndsTheJob) {
-  const pid_t job = start_program(mpiexec_, mpi_args(2, {"train", "--config", stage1("long", 1, 200000, 0)}),
-                                  {"OMPI_MCA_rmaps_base_oversubscribe=1"});
+  std::vector<pid_t> victims;
+  const pid_t job = start_long_training("long", 200, &victims);
   ASSERT_GT(job, 0);
   const std::string log = run_dir("long") + "/log.jsonl";
-  std::vector<pid_t> victims;
-  for (int i = 0; i < 600 && (victims.empty() || !fs::exists(log) || fs::file_size(log) < 200); ++i) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    victims = ranks_with(1, job);
-  }
   ASSERT_EQ(victims.size(), 1u) << "rank 1 not found";
   const std::vector<pid_t> survivor = ranks_with(0, job);
   ASSERT_EQ(survivor.size(), 1u) << "rank 0 not found";
@@ -376,12 +387,9 @@ TEST_F(MpiTest, AKilledRankEndsTheJob) {
 // Ctrl-C on the launcher: mpirun passes SIGINT to every rank, every rank stops at the same step (a stop on any
 // rank stops all) and rank 0 writes one checkpoint; the job ends within seconds, the ranks with status 130.
 TEST_F(MpiTest, CtrlCOnTheLauncherStopsEveryRankAtOneStepWithACheckpoint) {
-  const pid_t job = start_program(mpiexec_, mpi_args(2, {"train", "--config", stage1("stopped", 1, 200000, 0)}),
-                                  {"OMPI_MCA_rmaps_base_oversubscribe=1"});
+  const pid_t job = start_long_training("stopped", 400);
   ASSERT_GT(job, 0);
   const std::string log = run_dir("stopped") + "/log.jsonl";
-  for (int i = 0; i < 600 && (!fs::exists(log) || fs::file_size(log) < 400); ++i)
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
   ASSERT_TRUE(fs::exists(log)) << "training did not start";
   const auto t0 = std::chrono::steady_clock::now();
   ::kill(job, SIGINT);
@@ -404,15 +412,10 @@ TEST_F(MpiTest, CtrlCOnTheLauncherStopsEveryRankAtOneStepWithACheckpoint) {
 // A stop signal on one rank alone (rank 1: it neither logs nor writes) stops both at one step: the request travels
 // with the step's reduction, rank 0 writes the checkpoint of that step and says so, and the job ends within seconds.
 TEST_F(MpiTest, AStopOnOneRankStopsEveryRankAtOneStep) {
-  const pid_t job = start_program(mpiexec_, mpi_args(2, {"train", "--config", stage1("one_stop", 1, 200000, 0)}),
-                                  {"OMPI_MCA_rmaps_base_oversubscribe=1"});
+  std::vector<pid_t> rank1;
+  const pid_t job = start_long_training("one_stop", 400, &rank1);
   ASSERT_GT(job, 0);
   const std::string log = run_dir("one_stop") + "/log.jsonl";
-  std::vector<pid_t> rank1;
-  for (int i = 0; i < 600 && (rank1.empty() || !fs::exists(log) || fs::file_size(log) < 400); ++i) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    rank1 = ranks_with(1, job);
-  }
   ASSERT_EQ(rank1.size(), 1u) << "rank 1 not found";
   ASSERT_TRUE(fs::exists(log)) << "training did not start";
   const auto t0 = std::chrono::steady_clock::now();
