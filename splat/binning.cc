@@ -130,21 +130,22 @@ void bin_gaussians(ad::Tape<T>& tape, Frame<T>& f, RasterizeStats* stats) {
 }
 
 template <class T>
-std::span<std::uint8_t> active_tiles(ad::Tape<T>& tape, const Frame<T>& f, std::span<const std::uint8_t> active) {
+std::span<std::int32_t> active_tile_ends(ad::Tape<T>& tape, const Frame<T>& f, std::span<const std::uint8_t> active,
+                                         bool after_last) {
   const int nt = f.tiles_x * f.tiles_y;
-  std::span<std::uint8_t> tile_on = arena_array<std::uint8_t>(tape, nt);
+  std::span<std::int32_t> end = arena_array<std::int32_t>(tape, nt);
   for (int t = 0; t < nt; ++t) {
-    std::uint8_t on = 0;
-    for (std::int32_t k = f.tile_off[std::size_t(t)]; k < f.tile_off[std::size_t(t) + 1] && !on; ++k)
-      on = active[std::size_t(f.tile_list[std::size_t(k)])] != 0;
-    tile_on[std::size_t(t)] = on;
+    const std::int32_t b = f.tile_off[std::size_t(t)], e = f.tile_off[std::size_t(t) + 1];
+    std::int32_t k = e;  // one past the last active entry: scanned from the back
+    while (k > b && active[std::size_t(f.tile_list[std::size_t(k - 1)])] == 0) --k;
+    end[std::size_t(t)] = k == b ? b : (after_last ? k : e);
   }
-  return tile_on;
+  return end;
 }
 
 #define MVHR_INSTANTIATE(T)                                              \
   template void bin_gaussians(ad::Tape<T>&, Frame<T>&, RasterizeStats*); \
-  template std::span<std::uint8_t> active_tiles(ad::Tape<T>&, const Frame<T>&, std::span<const std::uint8_t>);
+  template std::span<std::int32_t> active_tile_ends(ad::Tape<T>&, const Frame<T>&, std::span<const std::uint8_t>, bool);
 MVHR_INSTANTIATE(float)
 MVHR_INSTANTIATE(double)
 #undef MVHR_INSTANTIATE

@@ -1,7 +1,7 @@
 // Internal to splat/ (not public API): tile binning of the projected Gaussians.
 //
 // The visible Gaussians in (depth, index) order and, per 16 × 16 tile, the list of those whose pixel box touches it,
-// front to back; and the tiles some active Gaussian touches.
+// front to back; and where each tile's blending stops when only some Gaussians are active.
 #pragma once
 
 #include <cstdint>
@@ -17,8 +17,10 @@ namespace mvhr::splat::detail {
 template <class T>
 void bin_gaussians(ad::Tape<T>& tape, Frame<T>& f, RasterizeStats* stats);
 
-// [tiles]: 1 for a tile whose list holds a Gaussian with active[i] != 0 (active [N]), else 0.
+// [tiles]: per tile, where its blending stops in f.tile_list (active [N]): the tile's start for a tile whose list
+// holds no Gaussian with active[i] != 0; else its end, or with `after_last` one past its last active entry.
 template <class T>
-std::span<std::uint8_t> active_tiles(ad::Tape<T>& tape, const Frame<T>& f, std::span<const std::uint8_t> active);
+std::span<std::int32_t> active_tile_ends(ad::Tape<T>& tape, const Frame<T>& f, std::span<const std::uint8_t> active,
+                                         bool after_last);
 
 }  // namespace mvhr::splat::detail

@@ -26,6 +26,7 @@ std::string RasterizeOptions::validate() const {
     if (!std::isfinite(background[std::size_t(c)]))
       return "background[" + std::to_string(c) + "] = " + std::to_string(background[std::size_t(c)]) +
              ": must be finite";
+  if (stop_after_active && active.empty()) return "stop_after_active needs active (the Gaussians it stops after)";
   return "";
 }
 
@@ -215,15 +216,16 @@ ad::Var<T> rasterize(const GaussianVars<T>& g, const geom::Camera& camera, const
                                 " entries for " + N + " Gaussians");
   const Inputs<T> in = inputs_from_tape(tape, ids, degree, K, F);
   Frame<T> f = build_frame(tape, in, cam, opt.antialiased, stats);
-  std::span<const std::uint8_t> tile_on;  // the tiles some active Gaussian touches (empty: every tile)
-  if (!opt.active.empty()) tile_on = active_tiles(tape, f, opt.active);
+  std::span<const std::int32_t> tile_end;  // where each tile's blending stops (empty: at its list's end)
+  if (!opt.active.empty()) tile_end = active_tile_ends(tape, f, opt.active, opt.stop_after_active);
 
   const int H = camera.height, W = camera.width, C = in.D + 1;
   ad::TensorRef<T> out = tape.alloc(ad::Shape{H, W, C});
   std::span<T> T_final = arena_array<T>(tape, Index(H) * W);
   std::span<std::int32_t> last = arena_array<std::int32_t>(tape, Index(H) * W);
   const T bg[3] = {T(opt.background[0]), T(opt.background[1]), T(opt.background[2])};
-  const std::int64_t pairs = blend_forward(tape, f, cam, tile_on, bg, out.data(), T_final.data(), last.data());
+  const std::int64_t pairs = blend_forward(tape, f, cam, tile_end, opt.stop_after_active ? opt.active.data() : nullptr,
+                                           bg, out.data(), T_final.data(), last.data());
   if (stats) stats->pairs = pairs;
 
   ad::Var<T> inputs_arr[7] = {g.means, g.log_scales, g.quats, g.opacity_logits, g.sh};

@@ -164,7 +164,8 @@ static MaskDepths mask_depths(const fusion::GaussianParams<float>& g, const std:
 // rendered human mask exceeds the threshold t (source "rendered"), or labels the regions of the view's 2D instance
 // mask (source "masks", label_mask_regions). With `prune` only the tiles that can matter are rendered, and the maps
 // are the same: "masks": a label's weight is exactly 0 in a tile no Gaussian with a label touches, so only the
-// tiles labelled Gaussians touch are rendered (every Gaussian composited there, occluders included); "rendered", at
+// tiles labelled Gaussians touch are rendered, each only up to its last labelled Gaussian front to back (every
+// Gaussian in front composited, occluders included; those behind cannot change a label's weight); "rendered", at
 // image resolution only: the mask at a pixel is Σ w_i h_i with Σ w_i ≤ 1, so it cannot pass t in a tile whose
 // Gaussians all have h ≤ t, and only tiles some Gaussian with h > t − 1e-4 touches are rendered (the margin covers
 // float rounding). (Below image resolution a pixel's bilinear read mixes render pixels of neighbouring tiles, so
@@ -196,23 +197,65 @@ std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParam
     for (Index t = 0; t < T; ++t)
       active[std::size_t(t)] = from_masks ? labels[std::size_t(t)] > 0 : g.human.value()[t] > threshold - 1e-4f;
     ro.active = active;
+    // "masks" reads only the label channels, which only labelled Gaussians carry: each tile stops at its last
+    // labelled Gaussian (what lies behind it cannot change a label's weight).
+    ro.stop_after_active = from_masks;
   }
+  // "masks" with prune: per view, the Gaussians whose depth lies beyond every labelled one's come after all of them
+  // in every tile's front-to-back list, so each tile stops before them; they are left out before the projection.
+  // The margin keeps those the rasterizer's float depth could still order before a labelled Gaussian.
+  const bool cut_behind = from_masks && !active.empty();
+  std::vector<Index> keep;
+  Tensorf sub[6];
+  std::vector<std::uint8_t> sub_active;
+  auto gather = [&](ad::TensorRef<float> x, Tensorf& out) {
+    const Index row = T > 0 ? x.numel() / T : 0;
+    std::vector<Index> dims;
+    for (int a = 0; a < x.shape().rank(); ++a) dims.push_back(a == 0 ? Index(keep.size()) : x.shape()[a]);
+    const ad::Shape shape(dims);
+    if (out.shape() != shape) out = Tensorf(shape);
+    for (std::size_t k = 0; k < keep.size(); ++k)
+      std::copy_n(x.data() + keep[k] * row, row, out.data() + Index(k) * row);
+  };
   std::vector<scene::InstanceMap> maps;
   // Each view on a tape of its own, reset between views, so the renders reuse one arena.
   ad::Tapef local;
   for (const ViewData& v : views) {
     local.reset();
     auto guard = local.no_grad();
+    splat::RasterizeOptions rv = ro;
+    ad::TensorRef<float> in[6] = {g.means.value(),          g.log_scales.value(), g.quats.value(),
+                                  g.opacity_logits.value(), g.sh.value(),         onehot.ref()};
+    if (cut_behind) {
+      const Eigen::Matrix3d& R = v.camera.R;
+      const Eigen::Vector3d& tc = v.camera.t;
+      const float* m = g.means.value().data();
+      auto depth = [&](Index t) {
+        return R(2, 0) * m[3 * t] + R(2, 1) * m[3 * t + 1] + R(2, 2) * m[3 * t + 2] + tc.z();
+      };
+      double zmax = -std::numeric_limits<double>::infinity();
+      for (Index t = 0; t < T; ++t)
+        if (active[std::size_t(t)]) zmax = std::max(zmax, depth(t));
+      const double limit = zmax + 1e-4 * std::abs(zmax) + 1e-6;
+      keep.clear();
+      for (Index t = 0; t < T; ++t)
+        if (depth(t) <= limit) keep.push_back(t);
+      if (!keep.empty()) {
+        for (int a = 0; a < 6; ++a) gather(in[a], sub[a]), in[a] = sub[a].ref();
+        sub_active.resize(keep.size());
+        for (std::size_t k = 0; k < keep.size(); ++k) sub_active[k] = active[std::size_t(keep[k])];
+        rv.active = sub_active;
+      }
+    }
     const int H = v.camera.height, W = v.camera.width;
     // Rendered at Wr × Hr (render_scale), read at image resolution through bilinear weights (pixel centres: the
     // image's pixel j sits at (j + ½)·Wr/W − ½ in the render; at scale 1 that is pixel j itself).
     const int Wr = std::max(1, int(std::lround(W * io.render_scale)));
     const int Hr = std::max(1, int(std::lround(H * io.render_scale)));
     const bool same = Wr == W && Hr == H;
-    const Varf out = splat::rasterize<float>(
-        {local.constant(g.means.value()), local.constant(g.log_scales.value()), local.constant(g.quats.value()),
-         local.constant(g.opacity_logits.value()), local.constant(g.sh.value()), local.constant(onehot.ref())},
-        same ? v.camera : v.camera.resized(Wr, Hr), Varf(), ro);
+    const Varf out = splat::rasterize<float>({local.constant(in[0]), local.constant(in[1]), local.constant(in[2]),
+                                              local.constant(in[3]), local.constant(in[4]), local.constant(in[5])},
+                                             same ? v.camera : v.camera.resized(Wr, Hr), Varf(), rv);
     const Index C = out.shape()[2];
     struct Tap {
       int a, b;

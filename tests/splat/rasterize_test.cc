@@ -560,6 +560,65 @@ TEST(Rasterize, ActiveGaussiansRenderOnlyTheTilesTheyTouch) {
   EXPECT_THROW(fast_render(s, cam, gated), std::invalid_argument);
 }
 
+// RasterizeOptions::stop_after_active: a channel only active Gaussians carry is the full render's, bit for bit,
+// and so are the gradients of a loss that reads only it; fewer pairs are blended, and RGB changes where Gaussians
+// behind a tile's last active one were cut off.
+TEST(Rasterize, StopAfterActiveKeepsTheActiveChannelsAndCutsWhatLiesBehind) {
+  SceneTensors s = random_scene(80, 1, 3, 31, false, 0.05);
+  const geom::Camera cam = test_camera(96, 80);
+  const Index n = s.means.shape()[0];
+  std::vector<std::uint8_t> active(std::size_t(n), 0);
+  for (Index i = 0; i < n; i += 4) active[std::size_t(i)] = 1;
+  for (Index i = 0; i < n; ++i) s.features[i * 3 + 2] = active[std::size_t(i)] ? 0.5 + 0.01 * double(i) : 0.0;
+  RasterizeOptions gated;
+  gated.active = active;
+  RasterizeOptions cut = gated;
+  cut.stop_after_active = true;
+  RasterizeStats sg, sc;
+  const std::vector<double> a = fast_render(s, cam, gated, &sg), b = fast_render(s, cam, cut, &sc);
+  const RenderLayout lay{3};
+  const int C = lay.channels();
+  int rgb_changed = 0;
+  for (Index p = 0; p < Index(cam.width) * cam.height; ++p) {
+    ASSERT_EQ(b[std::size_t(p * C + lay.feature(2))], a[std::size_t(p * C + lay.feature(2))]) << "pixel " << p;
+    rgb_changed += b[std::size_t(p * C)] != a[std::size_t(p * C)];
+  }
+  EXPECT_LT(sc.pairs, sg.pairs);
+  EXPECT_GT(rgb_changed, 0) << "the scene should have Gaussians behind the last active one of a tile";
+  // Gradients of Σ W ⊙ (the active channel): those of the render that blends every Gaussian.
+  Tensord W(Shape{cam.height, cam.width, C});
+  for (Index p = 0; p < Index(cam.width) * cam.height; ++p) W[p * C + lay.feature(2)] = std::sin(0.37 * double(p));
+  auto grads = [&](const RasterizeOptions& opt) {
+    std::vector<Tensord> in = as_inputs(s);
+    Taped tape;
+    std::vector<Vard> x;
+    for (auto& t : in) x.push_back(tape.input(t));
+    tape.backward(ad::dot(render_inputs(x, true, false, cam, opt), tape.constant(W)));
+    std::vector<double> all;
+    for (auto& v : x) all.insert(all.end(), v.grad().data(), v.grad().data() + v.grad().numel());
+    return all;
+  };
+  const std::vector<double> ga = grads(RasterizeOptions{}), gb = grads(cut);
+  ASSERT_EQ(ga.size(), gb.size());
+  // The inputs in order: means, log_scales, quats, opacities, SH (3 + 3 + 4 + 1 + 3 = 14 values per Gaussian), then
+  // the features. An inactive Gaussian's feature value is 0 in that channel, but its gradient is its weight summed
+  // over the pixels, without the tiles where it was cut off: the one gradient allowed to differ.
+  const std::size_t features = std::size_t(n) * 14;
+  ASSERT_EQ(ga.size(), features + std::size_t(n) * 3);
+  int cut_off = 0;
+  for (std::size_t k = 0; k < ga.size(); ++k) {
+    if (k >= features && !active[(k - features) / 3]) {
+      cut_off += gb[k] != ga[k];
+      continue;
+    }
+    EXPECT_NEAR(gb[k], ga[k], 1e-12 * (1 + std::abs(ga[k]))) << k;
+  }
+  EXPECT_GT(cut_off, 0);
+  RasterizeOptions orphan;
+  orphan.stop_after_active = true;  // nothing to stop after
+  EXPECT_THAT(orphan.validate(), ::testing::HasSubstr("stop_after_active needs active"));
+}
+
 TEST(Rasterize, RejectsBadShapes) {
   Taped tape;
   Tensord m(Shape{3, 3}), l(Shape{3, 3}), q(Shape{3, 3}), o(Shape{3}), sh(Shape{3, 1, 3});

@@ -36,6 +36,59 @@ fusion::GaussianParams<float> constant_gaussians(ad::Tapef& tape, const ad::Tens
 // Pruned instance maps equal the maps of the full render: source "rendered" (only tiles some Gaussian with h > 0.5
 // touches) and "masks" (only tiles some labelled Gaussian touches; the regions' soft IoUs read every label's weight
 // over the whole image, so a weight lost outside the rendered tiles would change them).
+// "masks" with pruning leaves out, per view, what lies behind every labelled Gaussian, and keeps what lies in
+// front. A labelled disc with an opaque unlabelled one behind it (seen from the front) and in front of it (seen from
+// behind): from the front its region takes the label; from behind the occluder hides it and the region stays
+// unlabelled, pruned or not. Cutting the occluder (a depth from the wrong camera) would label it.
+TEST(InstanceMaps, PruningCutsWhatLiesBehindTheLabelsAndKeepsWhatHidesThem) {
+  const ad::Index N = 3;
+  ad::Tensorf means(ad::Shape{N, 3}), ls(ad::Shape{N, 3}), q(ad::Shape{N, 4}), op(ad::Shape{N, 1}),
+      sh(ad::Shape{N, 1, 3}), h(ad::Shape{N, 1});
+  const float z[N] = {3, 5, 9}, scale[N] = {0.25f, 0.6f, 1.0f}, opacity[N] = {4, 6, 6};
+  for (ad::Index i = 0; i < N; ++i) {
+    means[3 * i + 2] = z[i];
+    for (int a = 0; a < 3; ++a) ls[3 * i + a] = std::log(scale[i]);
+    q[4 * i] = 1;
+    op[i] = opacity[i];
+    h[i] = i == 0 ? 0.9f : 0.1f;
+  }
+  const std::vector<std::int32_t> labels = {1, 0, 0};
+  ad::Tapef tape;
+  auto guard = tape.no_grad();
+  const fusion::GaussianParams<float> g = constant_gaussians(tape, means, ls, q, op, sh, h);
+  std::vector<ViewData> views(2);
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    geom::Camera& c = views[v].camera;
+    c.width = c.height = 64;
+    c.fx = c.fy = 60;
+    c.cx = c.cy = 32;
+    if (v == 1) {  // at (0, 0, 8), looking back along −z: the disc at depth 5, the occluder at 3, the third behind
+      c.R = Eigen::Vector3d(-1, 1, -1).asDiagonal();
+      c.t = Eigen::Vector3d(0, 0, 8);
+    }
+    scene::InstanceMap m = scene::InstanceMap::Zero(64, 64);
+    for (int i = 0; i < 64; ++i)
+      for (int j = 0; j < 64; ++j)
+        if ((i - 31.5) * (i - 31.5) + (j - 31.5) * (j - 31.5) < 36) m(i, j) = 1;
+    views[v].instances = m;
+  }
+  InstanceMapOptions masks;
+  masks.min_iou = 0.2;
+  masks.depth_tolerance = 0;
+  for (double scale : {1.0, 0.25}) {
+    masks.render_scale = scale;
+    for (bool prune : {false, true}) {
+      const std::vector<scene::InstanceMap> got = render_instance_maps(g, labels, views, masks, prune);
+      for (int i = 0; i < 64; ++i)
+        for (int j = 0; j < 64; ++j) {
+          if (views[0].instances(i, j) == 0) continue;
+          ASSERT_EQ(got[0](i, j), 1) << "front view, scale " << scale << ", prune " << prune;
+          ASSERT_EQ(got[1](i, j), 0) << "back view, scale " << scale << ", prune " << prune;
+        }
+    }
+  }
+}
+
 TEST(InstanceMaps, PruningTilesKeepsTheMaps) {
   std::mt19937_64 rng(3);
   std::uniform_real_distribution<float> U(0, 1);
