@@ -145,12 +145,14 @@ int bench_pipeline(std::span<const std::string> args) {
     std::vector<double> totals, feedforward;
     int persons = 0;
     long long tokens = 0, human_tokens = 0;
+    nlohmann::json maps;
     for (long long r = 0; r < warmup + reps; ++r) {
       const train::PipelineOutput out = pipe->run(bundle, bundle_dir, "");
       if (r < warmup) continue;
       persons = out.persons;
       tokens = out.timing["tokens"].get<long long>();
       human_tokens = out.timing["human_tokens"].get<long long>();
+      maps = out.timing["instance_maps"];
       totals.push_back(out.timing["total_s"].get<double>());
       feedforward.push_back(totals.back() - out.timing["stages_s"]["refinement"].get<double>());
       for (const auto& [k, v] : out.timing["stages_s"].items()) stages[k].push_back(v.get<double>());
@@ -168,6 +170,11 @@ int bench_pipeline(std::span<const std::string> args) {
                        {"persons", persons},
                        {"tokens", tokens},
                        {"human_tokens", human_tokens},
+                       // per view: what each view's instance-map render projected and blended
+                       {"instance_maps_per_view",
+                        {{"gaussians", maps["gaussians"].get<double>() / V},
+                         {"tile_pairs", maps["tile_pairs"].get<double>() / V},
+                         {"pixel_pairs", maps["pixel_pairs"].get<double>() / V}}},
                        {"peak_rss_mb", peak_rss_mb()}});
     std::cerr << "pipeline: " << V << " views: " << t << " s\n";
   }

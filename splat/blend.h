@@ -19,13 +19,11 @@ namespace mvhr::splat::detail {
 // Renders every tile of f into out [H, W, D + 1] (RenderLayout; bg [3] added as T_final·bg), T_final [H·W] and
 // last [H·W] (the last contributor's list position + 1). tile_end [tiles] or empty (every list to its end): where
 // each tile's blending stops in f.tile_list (active_tile_ends); a tile that blends nothing is left as an empty
-// image. active [N] or null: each pixel also stops after the last active Gaussian whose pixel box holds it (what
-// lies behind adds nothing to the channels only active Gaussians carry). Returns the number of blended (Gaussian,
-// pixel) pairs.
+// image. Returns the number of blended (Gaussian, pixel) pairs.
 template <class T>
 std::int64_t blend_forward(ad::Tape<T>& tape, const Frame<T>& f, const CamParams& cam,
-                           std::span<const std::int32_t> tile_end, const std::uint8_t* active, const T bg[3], T* out,
-                           T* T_final, std::int32_t* last);
+                           std::span<const std::int32_t> tile_end, const T bg[3], T* out, T* T_final,
+                           std::int32_t* last);
 
 // VJP: from dL_dout [H, W, D + 1] and the forward's T_final, last, returns the slots [intersections, kSlotGeom + D]
 // (in the tape's arena): per entry of f.tile_list, dL/d(mean2d, conic a b c, opacity, the D channels). detach: the

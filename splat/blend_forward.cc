@@ -41,13 +41,10 @@ template <int NC, class T>
 
 // Forward over one tile: writes the output pixels, T_final and the last contributor (list position + 1). Each row
 // step blends its 16 lanes at once under masks; per pixel the operations and their order are those of the scalar
-// loop (front to back, stop before the splat that takes T to ≤ 1e-4). kCut (active [N]): each pixel also stops
-// after the last active Gaussian whose pixel box holds it, and a row step none of whose pixels has one left is
-// skipped.
-template <class T, bool kCut>
-std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, std::int32_t end,
-                          const std::uint8_t* active, const T bg[3], T* scratch, T* out, T* T_final,
-                          std::int32_t* last) {
+// loop (front to back, stop before the splat that takes T to ≤ 1e-4). The list is blended from its start to `end`.
+template <class T>
+std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, std::int32_t end, const T bg[3],
+                          T* scratch, T* out, T* T_final, std::int32_t* last) {
   using V = Lanes<T>;
   using M = Mask<T>;
   using Int = typename LaneTypes<T>::Int;
@@ -74,22 +71,6 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, std
   const std::int32_t b = f.tile_off[std::size_t(tile)], e = std::clamp(end, b, f.tile_off[std::size_t(tile) + 1]);
   const T tmin = T(kTransmittanceMin);
   const T* rgbz = f.colours.data();
-  // kCut: per pixel and per row, one past the list position (from b) of the last active Gaussian whose box holds it.
-  alignas(64) Int cut[kTilePixels];
-  Int row_cut[kTileSize] = {};
-  if constexpr (kCut) {
-    std::fill(cut, cut + kTilePixels, Int(0));
-    for (std::int32_t k = b; k < e; ++k) {
-      const std::int32_t g = f.tile_list[std::size_t(k)];
-      if (!active[std::size_t(g)]) continue;
-      const Proj<T>& P = f.proj[std::size_t(g)];
-      const int xa = std::max(P.x0, ox), xb = std::min(P.x1, ox + tw - 1);
-      for (int y = std::max(P.y0, oy); y <= std::min(P.y1, oy + th - 1); ++y) {
-        for (int x = xa; x <= xb; ++x) cut[(y - oy) * kTileSize + (x - ox)] = Int(k - b + 1);
-        if (xa <= xb) row_cut[y - oy] = Int(k - b + 1);
-      }
-    }
-  }
   auto drain = [&] {
     for (int r = 0; r < kTileSize; ++r) {
       const int n = qn[r];
@@ -156,16 +137,13 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, std
     const M kval = mzero + Int(k - b + 1);
     M stopped = mzero;
     auto step = [&]<bool kPair>(const BoxLanes<T>& B, int y) {
-      if constexpr (kCut)
-        if (Int(k - b + 1) > row_cut[y - oy] && (!kPair || Int(k - b + 1) > row_cut[y - oy + 1])) return;
       V al, vis;
       if (!row_alpha(P, B, row_dy<T, kPair>(P, y), al, vis)) return;
       const int at = (y - oy) * kTileSize + B.s;
       const V t = load_rows<kPair, V>(Tc + at);
       const M dn = load_rows<kPair, M>(done + at);
       const V nt = t * (T(1) - al);
-      M live = (al != T(0)) & ~dn;
-      if constexpr (kCut) live &= kval <= load_rows<kPair, M>(cut + at);
+      const M live = (al != T(0)) & ~dn;
       const M stop = live & (nt <= tmin);  // this splat is not added; the pixel is done
       const M blend = live & ~stop;
       const V w = lanes::select(blend, al * t, zero);
@@ -265,8 +243,8 @@ std::int64_t forward_tile(const Frame<T>& f, const CamParams& cam, int tile, std
 
 template <class T>
 std::int64_t blend_forward(ad::Tape<T>& tape, const Frame<T>& f, const CamParams& cam,
-                           std::span<const std::int32_t> tile_end, const std::uint8_t* active, const T bg[3], T* out,
-                           T* T_final, std::int32_t* last) {
+                           std::span<const std::int32_t> tile_end, const T bg[3], T* out, T* T_final,
+                           std::int32_t* last) {
   const int nthreads = std::max(1, omp_get_max_threads());
   const Index scratch_size = forward_scratch_size<T>(f.D);
   std::span<T> scratch = arena_array<T>(tape, scratch_size * nthreads);
@@ -276,15 +254,14 @@ std::int64_t blend_forward(ad::Tape<T>& tape, const Frame<T>& f, const CamParams
   for (int t = 0; t < ntiles; ++t) {
     T* sc = scratch.data() + scratch_size * omp_get_thread_num();
     const std::int32_t end = tile_end.empty() ? f.tile_off[std::size_t(t) + 1] : tile_end[std::size_t(t)];
-    pairs += active ? forward_tile<T, true>(f, cam, t, end, active, bg, sc, out, T_final, last)
-                    : forward_tile<T, false>(f, cam, t, end, nullptr, bg, sc, out, T_final, last);
+    pairs += forward_tile(f, cam, t, end, bg, sc, out, T_final, last);
   }
   return pairs;
 }
 
 #define MVHR_INSTANTIATE(T)                                                                                           \
   template std::int64_t blend_forward(ad::Tape<T>&, const Frame<T>&, const CamParams&, std::span<const std::int32_t>, \
-                                      const std::uint8_t*, const T[3], T*, T*, std::int32_t*);
+                                      const T[3], T*, T*, std::int32_t*);
 MVHR_INSTANTIATE(float)
 MVHR_INSTANTIATE(double)
 #undef MVHR_INSTANTIATE

@@ -224,8 +224,7 @@ ad::Var<T> rasterize(const GaussianVars<T>& g, const geom::Camera& camera, const
   std::span<T> T_final = arena_array<T>(tape, Index(H) * W);
   std::span<std::int32_t> last = arena_array<std::int32_t>(tape, Index(H) * W);
   const T bg[3] = {T(opt.background[0]), T(opt.background[1]), T(opt.background[2])};
-  const std::int64_t pairs = blend_forward(tape, f, cam, tile_end, opt.stop_after_active ? opt.active.data() : nullptr,
-                                           bg, out.data(), T_final.data(), last.data());
+  const std::int64_t pairs = blend_forward(tape, f, cam, tile_end, bg, out.data(), T_final.data(), last.data());
   if (stats) stats->pairs = pairs;
 
   ad::Var<T> inputs_arr[7] = {g.means, g.log_scales, g.quats, g.opacity_logits, g.sh};

@@ -65,11 +65,10 @@ struct RasterizeOptions {
   // T_final 1) with zero gradient. For a caller that reads only what active Gaussians can change — e.g. a
   // composited channel bounded by the largest value among a pixel's Gaussians — the result is the full render's.
   std::span<const std::uint8_t> active;
-  // With `active`: each pixel blends its tile's Gaussians front to back only up to the last active one whose pixel
-  // box holds it (beyond its box a Gaussian's α < 1/255, so it is not blended there anyway). What an active
+  // With `active`: each tile blends its Gaussians front to back only up to its last active one. What an active
   // Gaussian adds (its weight α_i T_i, and so every channel only active Gaussians carry) does not depend on the
   // Gaussians behind it, so those channels are the full render's; RGB, depth, alpha and T_final are those of the
-  // render without what was cut off. The gradient is that of this render.
+  // render without the Gaussians cut off. The gradient is that of this render.
   bool stop_after_active = false;
   // Empty when valid; else "sh_degree = 5: must be -1 or in 0..3" (and background finite).
   std::string validate() const;

@@ -173,7 +173,7 @@ static MaskDepths mask_depths(const fusion::GaussianParams<float>& g, const std:
 std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParams<float>& g,
                                                      const std::vector<std::int32_t>& labels,
                                                      const std::vector<ViewData>& views, const InstanceMapOptions& io,
-                                                     bool prune) {
+                                                     bool prune, splat::RasterizeStats* stats) {
   const Index T = g.human.shape()[0];
   if (labels.size() != std::size_t(T))
     throw std::invalid_argument("render_instance_maps: " + std::to_string(labels.size()) + " labels for " +
@@ -253,9 +253,15 @@ std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParam
     const int Wr = std::max(1, int(std::lround(W * io.render_scale)));
     const int Hr = std::max(1, int(std::lround(H * io.render_scale)));
     const bool same = Wr == W && Hr == H;
+    splat::RasterizeStats vs;
     const Varf out = splat::rasterize<float>({local.constant(in[0]), local.constant(in[1]), local.constant(in[2]),
                                               local.constant(in[3]), local.constant(in[4]), local.constant(in[5])},
-                                             same ? v.camera : v.camera.resized(Wr, Hr), Varf(), rv);
+                                             same ? v.camera : v.camera.resized(Wr, Hr), Varf(), rv, &vs);
+    if (stats) {
+      stats->visible += vs.visible;
+      stats->intersections += vs.intersections;
+      stats->pairs += vs.pairs;
+    }
     const Index C = out.shape()[2];
     struct Tap {
       int a, b;
@@ -334,7 +340,7 @@ SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stag
       throw std::invalid_argument("scene_instances: " + std::to_string(given->size()) + " given labels for " +
                                   std::to_string(T) + " tokens");
     r.labels = *given;
-    r.view_maps = render_instance_maps(F.g, r.labels, c.s1.sample.views, o.instance_maps);
+    r.view_maps = render_instance_maps(F.g, r.labels, c.s1.sample.views, o.instance_maps, true, &r.map_stats);
     return r;
   }
   r.labels.assign(std::size_t(T), 0);
@@ -367,7 +373,7 @@ SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stag
   }
   r.view_maps =
       render_instance_maps(F.g, spread_labels(c, F, r.labels, cl, o.cluster.link_radius, m.spec.sampling.tau_h),
-                           c.s1.sample.views, o.instance_maps);
+                           c.s1.sample.views, o.instance_maps, true, &r.map_stats);
   return r;
 }
 

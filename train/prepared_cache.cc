@@ -289,7 +289,9 @@ ViewData get_view(In& in) {
 // A field added to these structs must be added to the layout (and kLayoutVersion raised): these sizes stop the
 // build until it is.
 static_assert(sizeof(ViewData) == 680, "ViewData changed: serialise the new field in train/prepared_cache.cc");
-static_assert(sizeof(Stage3Scene) == 1200, "Stage3Scene changed: serialise the new field in train/prepared_cache.cc");
+// Not serialised: inst.map_stats (the instance maps' render counts, read from timing.json at inference, which does
+// not go through the cache; a scene read back has zeros there).
+static_assert(sizeof(Stage3Scene) == 1224, "Stage3Scene changed: serialise the new field in train/prepared_cache.cc");
 
 nlohmann::json summary_json(const PreparedSummary& s) {
   std::vector<double> root(s.root_sum.data(), s.root_sum.data() + 9);

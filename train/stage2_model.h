@@ -13,6 +13,7 @@
 #include "fusion/reproject.h"
 #include "scene/masks.h"
 #include "smpl/lbs.h"
+#include "splat/rasterize.h"
 #include "train/stage1.h"
 #include "train/stage2.h"
 
@@ -69,6 +70,7 @@ Stage2Forward stage2_forward(ad::Tapef& tape, const Stage2Model& m, const Stage2
 struct SceneInstances {
   std::vector<std::int32_t> labels;           // per token, 0..P (clusters of the human tokens' embeddings)
   std::vector<scene::InstanceMap> view_maps;  // predicted instance maps, one per view
+  splat::RasterizeStats map_stats;            // the instance maps' renders, summed over the views (not cached)
 };
 // Clusters the human tokens' embeddings and renders the per-view instance maps (no gradient; resets the tape).
 // forward_out (optional) receives the forward pass, valid until the tape is next reset. `given` (optional, one
@@ -80,11 +82,13 @@ SceneInstances scene_instances(ad::Tapef& tape, const Stage2Model& m, const Stag
 // rendered human mask exceeds io.threshold (io.source "rendered"), or each region of the view's 2D instance mask
 // labelled by label_mask_regions (io.source "masks"), the weights rendered at io.render_scale of the image size and
 // read bilinearly. `prune` renders only the tiles that can change the maps (the same maps, less work): the tiles
-// labelled Gaussians touch ("masks"), the tiles human Gaussians touch ("rendered" at render_scale 1).
+// labelled Gaussians touch ("masks"), the tiles human Gaussians touch ("rendered" at render_scale 1). stats
+// (optional) receives the renders' counts summed over the views (Gaussians projected, tile and pixel pairs).
 std::vector<scene::InstanceMap> render_instance_maps(const fusion::GaussianParams<float>& g,
                                                      const std::vector<std::int32_t>& labels,
                                                      const std::vector<ViewData>& views,
-                                                     const InstanceMapOptions& io = {}, bool prune = true);
+                                                     const InstanceMapOptions& io = {}, bool prune = true,
+                                                     splat::RasterizeStats* stats = nullptr);
 
 // Optional depth check of label_mask_regions: a region's depth (e.g. the median backbone depth over it) against
 // each label's (e.g. the median camera depth of its Gaussians) multiplies the overlap by exp(−½ (Δz / (tol·z))²).

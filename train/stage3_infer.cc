@@ -248,19 +248,22 @@ InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& bo
   // segmentation; lifting, aggregation, sampling and the first decode are reconstruction.
   Index human = 0;
   for (Index t = 0; t < r.scene.h.numel(); ++t) human += r.scene.h[t] > float(o.model.sampling.tau_h);
-  r.timing = {{"views", r.scene.views.size()},
-              {"tokens", r.scene.h.numel()},
-              {"human_tokens", human},
-              {"stages_s",
-               {{"reconstruction", reconstruction_s},
-                {"segmentation", secs(t1, t2)},
-                {"regression", secs(t2, t3)},
-                {"refinement", registration_s + secs(t3, t4)}}},
-              // the refinement's steps: registering the views, the photometric camera refinement, the person fit
-              {"test_time_s",
-               {{"registration", registration_s}, {"camera_refinement", secs(t3, t3b)}, {"person_fit", secs(t3b, t4)}}},
-              {"total_s", reconstruction_s + registration_s + secs(t1, t4)},
-              {"peak_rss_mb", peak_rss_mb()}};
+  const splat::RasterizeStats& ms = r.scene.inst.map_stats;
+  r.timing = {
+      {"views", r.scene.views.size()},
+      {"tokens", r.scene.h.numel()},
+      {"human_tokens", human},
+      {"instance_maps", {{"gaussians", ms.visible}, {"tile_pairs", ms.intersections}, {"pixel_pairs", ms.pairs}}},
+      {"stages_s",
+       {{"reconstruction", reconstruction_s},
+        {"segmentation", secs(t1, t2)},
+        {"regression", secs(t2, t3)},
+        {"refinement", registration_s + secs(t3, t4)}}},
+      // the refinement's steps: registering the views, the photometric camera refinement, the person fit
+      {"test_time_s",
+       {{"registration", registration_s}, {"camera_refinement", secs(t3, t3b)}, {"person_fit", secs(t3b, t4)}}},
+      {"total_s", reconstruction_s + registration_s + secs(t1, t4)},
+      {"peak_rss_mb", peak_rss_mb()}};
   return r;
 }
 

@@ -77,8 +77,10 @@ TEST(InstanceMaps, PruningCutsWhatLiesBehindTheLabelsAndKeepsWhatHidesThem) {
   masks.depth_tolerance = 0;
   for (double scale : {1.0, 0.25}) {
     masks.render_scale = scale;
+    splat::RasterizeStats full, cut;
     for (bool prune : {false, true}) {
-      const std::vector<scene::InstanceMap> got = render_instance_maps(g, labels, views, masks, prune);
+      const std::vector<scene::InstanceMap> got =
+          render_instance_maps(g, labels, views, masks, prune, prune ? &cut : &full);
       for (int i = 0; i < 64; ++i)
         for (int j = 0; j < 64; ++j) {
           if (views[0].instances(i, j) == 0) continue;
@@ -86,6 +88,12 @@ TEST(InstanceMaps, PruningCutsWhatLiesBehindTheLabelsAndKeepsWhatHidesThem) {
           ASSERT_EQ(got[1](i, j), 0) << "back view, scale " << scale << ", prune " << prune;
         }
     }
+    // The counts summed over both views: in front all 3 are projected unpruned, only the labelled one pruned; from
+    // the back the third lies behind the camera, and the other two are both kept.
+    EXPECT_EQ(full.visible, 5) << "scale " << scale;
+    EXPECT_EQ(cut.visible, 3) << "scale " << scale;
+    EXPECT_LT(cut.pairs, full.pairs) << "scale " << scale;
+    EXPECT_GT(cut.pairs, 0) << "scale " << scale;
   }
 }
 

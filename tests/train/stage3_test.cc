@@ -70,7 +70,13 @@ TEST(Stage3, EvaluationAndInferenceAgree) {
     EXPECT_TRUE(pr.persons.has_value());
     EXPECT_EQ(pr.view_instances.size(), 4u);
     const std::string dir = fs::path(p).parent_path().string();
-    EXPECT_TRUE(fs::exists(dir + "/timing.json"));
+    ASSERT_TRUE(fs::exists(dir + "/timing.json"));
+    const nlohmann::json tj = nlohmann::json::parse(read_file(dir + "/timing.json"));
+    // The instance maps' renders: no more Gaussians projected than tokens in the views.
+    const long long projected = tj["instance_maps"]["gaussians"].get<long long>();
+    EXPECT_GT(projected, 0) << dir;
+    EXPECT_LE(projected, tj["tokens"].get<long long>() * tj["views"].get<long long>()) << dir;
+    EXPECT_GT(tj["instance_maps"]["pixel_pairs"].get<long long>(), 0) << dir;
     EXPECT_TRUE(fs::exists(dir + "/gaussians.ply"));
     EXPECT_TRUE(fs::exists(dir + "/overlays/" + pr.cameras[0].name + ".png"));
     for (const auto& person : *pr.persons)
