@@ -133,7 +133,7 @@ nlohmann::json nonfinite_from_text(const nlohmann::json& j) {
 }  // namespace
 
 nlohmann::json evaluate(const std::string& pred_path, const std::string& gt_path, const ScoreOptions& options,
-                        bool across_ranks) {
+                        bool across_ranks, std::span<const std::string> scenes) {
   std::map<std::string, scene::Predictions> preds;
   for (const std::string& f : scene::find_predictions(pred_path)) {
     scene::Predictions p = scene::read_predictions(f);
@@ -142,7 +142,13 @@ nlohmann::json evaluate(const std::string& pred_path, const std::string& gt_path
       throw std::runtime_error(f + ": a second predictions.json for scene '" + scene + "'");
   }
   std::map<std::string, std::string> bundles;  // scene name → dir
-  for (const std::string& b : scene::find_bundles(gt_path)) {
+  std::vector<std::string> bundle_dirs;
+  if (scenes.empty()) {
+    bundle_dirs = scene::find_bundles(gt_path);
+  } else {
+    for (const std::string& n : scenes) bundle_dirs.push_back((std::filesystem::path(gt_path) / n).string());
+  }
+  for (const std::string& b : bundle_dirs) {
     const std::string name = scene::read_scene_ground_truth(b).name;
     if (!bundles.emplace(name, b).second)
       throw std::runtime_error(gt_path + ": two bundles are named '" + name + "' (" + bundles[name] + ", " + b + ")");

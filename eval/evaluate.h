@@ -4,6 +4,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -59,8 +60,10 @@ nlohmann::json evaluate_scene(const scene::Predictions& pred, const std::string&
 // provenance.unevaluated; provenance.protocol names the scoring choices. Means skip null values; the occlusion subsets
 // use gt/occlusion.json "severe".
 // across_ranks: called by every rank of an MPI job, which divide the scenes among them (each rank returns the
-// whole result); otherwise this process scores every scene.
+// whole result); otherwise this process scores every scene. scenes (optional): the bundle folders under gt_path to
+// read (e.g. the evaluated split's), instead of every bundle found there; those without a prediction are the
+// unevaluated ones.
 nlohmann::json evaluate(const std::string& pred_path, const std::string& gt_path, const ScoreOptions& options = {},
-                        bool across_ranks = false);
+                        bool across_ranks = false, std::span<const std::string> scenes = {});
 
 }  // namespace mvhr::eval

@@ -205,7 +205,7 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
       s.name = name;
       write_predictions(pred_dir + "/" + name, s, cams, persons, false);
     }
-    const nlohmann::json ours = eval::evaluate(pred_dir, o.data.dir, o.scoring);
+    const nlohmann::json ours = eval::evaluate(pred_dir, o.data.dir, o.scoring, false, eval_names);
     write_file_atomic(run.file("metrics.json"), ours.dump(1) + "\n");
     res.ca_mpjpe = num(ours["mean"], "CA-MPJPE");
     res.ga_mpjpe = num(ours["mean"], "GA-MPJPE");
@@ -298,11 +298,11 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
     ff_timings = in_scene_order(ff_timings);
     if (!mpi::is_root()) return;
   }
-  nlohmann::json ours = eval::evaluate(pred_dir, o.data.dir, o.scoring);
-  const nlohmann::json before = eval::evaluate(raw_dir, o.data.dir, o.scoring);
-  const nlohmann::json tri = eval::evaluate(tri_dir, o.data.dir, o.scoring);
-  const nlohmann::json lab = eval::evaluate(lab_dir, o.data.dir, o.scoring);
-  nlohmann::json ff = test_time ? eval::evaluate(ff_dir, o.data.dir, o.scoring) : nlohmann::json();
+  nlohmann::json ours = eval::evaluate(pred_dir, o.data.dir, o.scoring, false, eval_names);
+  const nlohmann::json before = eval::evaluate(raw_dir, o.data.dir, o.scoring, false, eval_names);
+  const nlohmann::json tri = eval::evaluate(tri_dir, o.data.dir, o.scoring, false, eval_names);
+  const nlohmann::json lab = eval::evaluate(lab_dir, o.data.dir, o.scoring, false, eval_names);
+  nlohmann::json ff = test_time ? eval::evaluate(ff_dir, o.data.dir, o.scoring, false, eval_names) : nlohmann::json();
   // Seconds per scene (timing.json means): the whole pass for ours, the network alone for the feed-forward row.
   auto mean_total = [](const nlohmann::json& ts) {
     double sum = 0;
@@ -311,10 +311,11 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
   };
   ours["seconds_per_scene"] = mean_total(timings);
   if (test_time) ff["seconds_per_scene"] = mean_total(ff_timings);
-  const nlohmann::json reg = fitted && registered ? eval::evaluate(reg_dir, o.data.dir, o.scoring) : nlohmann::json();
+  const nlohmann::json reg =
+      fitted && registered ? eval::evaluate(reg_dir, o.data.dir, o.scoring, false, eval_names) : nlohmann::json();
   const nlohmann::json mean_pose = mean_pose_baseline(o, eval_names);
   const nlohmann::json tri_ff =
-      test_time && registered ? eval::evaluate(tri_ff_dir, o.data.dir, o.scoring) : nlohmann::json();
+      test_time && registered ? eval::evaluate(tri_ff_dir, o.data.dir, o.scoring, false, eval_names) : nlohmann::json();
   if (test_time && registered)
     write_file_atomic(run.file("baselines/triangulation_feed_forward/metrics.json"), tri_ff.dump(1) + "\n");
   write_file_atomic(run.file("baselines/gt_labels/metrics.json"), lab.dump(1) + "\n");

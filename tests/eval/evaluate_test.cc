@@ -120,6 +120,26 @@ TEST_F(EvaluateTest, PerfectPredictionScoresZeroErrorAidp100Auc1) {
   EXPECT_TRUE(m["mean_severe"].empty());
 }
 
+// Bundles without predictions are listed as unevaluated; with `scenes` only those folders are read (a corrupt
+// bundle outside them is never opened), and a named folder without a prediction is the unevaluated one.
+TEST_F(EvaluateTest, TheNamedScenesAloneAreReadAndTheirMissingOnesListed) {
+  write_bundle("s1", false);
+  write_bundle("s2", false);
+  write_bundle("s3", false);
+  write_prediction("s1", true);
+  const std::string pred = (dir_ / "pred").string(), gt = (dir_ / "gt").string();
+  const nlohmann::json all = evaluate(pred, gt);
+  EXPECT_EQ(all["provenance"]["unevaluated"], nlohmann::json({"s2", "s3"}));
+  write_file_atomic(gt + "/s3/gt/persons.json", "{");  // outside the named scenes: must not be read
+  const std::vector<std::string> named = {"s1", "s2"};
+  const nlohmann::json some = evaluate(pred, gt, {}, false, named);
+  EXPECT_EQ(some["provenance"]["unevaluated"], nlohmann::json({"s2"}));
+  EXPECT_EQ(some["provenance"]["scenes"], 1);
+  EXPECT_NEAR(some["scenes"]["s1"]["CA-MPJPE"].get<double>(), 0, 1e-6);
+  const std::vector<std::string> absent = {"s1", "s9"};
+  EXPECT_THAT([&] { evaluate(pred, gt, {}, false, absent); }, ::testing::Throws<std::runtime_error>());
+}
+
 TEST_F(EvaluateTest, OffsetJointsGiveTheirCaMpjpeAndSubsetsAverageSeparately) {
   write_bundle("s1", false);
   write_bundle("s2", true);
