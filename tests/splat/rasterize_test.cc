@@ -53,6 +53,19 @@ std::vector<double> fast_render(const SceneTensors& s, const geom::Camera& cam, 
   return {out.value().data(), out.value().data() + out.value().numel()};
 }
 
+// The gradients of Σ W ⊙ image (scene with features, no pose delta) with respect to every input, in as_inputs order.
+std::vector<double> weighted_sum_grads(const SceneTensors& s, const geom::Camera& cam, const RasterizeOptions& opt,
+                                       const Tensord& W) {
+  std::vector<Tensord> in = as_inputs(s);
+  Taped tape;
+  std::vector<Vard> x;
+  for (auto& t : in) x.push_back(tape.input(t));
+  tape.backward(ad::dot(render_inputs(x, true, false, cam, opt), tape.constant(W)));
+  std::vector<double> all;
+  for (auto& v : x) all.insert(all.end(), v.grad().data(), v.grad().data() + v.grad().numel());
+  return all;
+}
+
 double max_abs_diff(const std::vector<double>& a, const std::vector<double>& b) {
   EXPECT_EQ(a.size(), b.size());
   double m = 0;
@@ -542,16 +555,7 @@ TEST(Rasterize, ActiveGaussiansRenderOnlyTheTilesTheyTouch) {
         W[(Index(y) * cam.width + x) * C + c] =
             tile_on[std::size_t((y / 16) * tx + x / 16)] ? std::sin(0.37 * double(y * 131 + x * 7 + c)) : 0.0;
   gated.active = active;
-  auto grads = [&](const RasterizeOptions& opt) {
-    std::vector<Tensord> in = as_inputs(s);
-    Taped tape;
-    std::vector<Vard> x;
-    for (auto& t : in) x.push_back(tape.input(t));
-    tape.backward(ad::dot(render_inputs(x, true, false, cam, opt), tape.constant(W)));
-    std::vector<double> all;
-    for (auto& v : x) all.insert(all.end(), v.grad().data(), v.grad().data() + v.grad().numel());
-    return all;
-  };
+  auto grads = [&](const RasterizeOptions& opt) { return weighted_sum_grads(s, cam, opt, W); };
   const std::vector<double> ga = grads(full), gb = grads(gated);
   ASSERT_EQ(ga.size(), gb.size());
   for (std::size_t k = 0; k < ga.size(); ++k) EXPECT_NEAR(gb[k], ga[k], 1e-12 * (1 + std::abs(ga[k]))) << k;
@@ -588,16 +592,7 @@ TEST(Rasterize, StopAfterActiveKeepsTheActiveChannelsAndCutsWhatLiesBehind) {
   // Gradients of Σ W ⊙ (the active channel): those of the render that blends every Gaussian.
   Tensord W(Shape{cam.height, cam.width, C});
   for (Index p = 0; p < Index(cam.width) * cam.height; ++p) W[p * C + lay.feature(2)] = std::sin(0.37 * double(p));
-  auto grads = [&](const RasterizeOptions& opt) {
-    std::vector<Tensord> in = as_inputs(s);
-    Taped tape;
-    std::vector<Vard> x;
-    for (auto& t : in) x.push_back(tape.input(t));
-    tape.backward(ad::dot(render_inputs(x, true, false, cam, opt), tape.constant(W)));
-    std::vector<double> all;
-    for (auto& v : x) all.insert(all.end(), v.grad().data(), v.grad().data() + v.grad().numel());
-    return all;
-  };
+  auto grads = [&](const RasterizeOptions& opt) { return weighted_sum_grads(s, cam, opt, W); };
   const std::vector<double> ga = grads(RasterizeOptions{}), gb = grads(cut);
   ASSERT_EQ(ga.size(), gb.size());
   // The inputs in order: means, log_scales, quats, opacities, SH (3 + 3 + 4 + 1 + 3 = 14 values per Gaussian), then
