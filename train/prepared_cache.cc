@@ -17,7 +17,9 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "train/byte_layout.h"
 #include "train/config.h"
+#include "train/stage2_model.h"
 #include "util/atomic_file.h"
 #include "util/log.h"
 
@@ -25,175 +27,13 @@ namespace mvhr::train {
 
 namespace fs = std::filesystem;
 
-static_assert(std::endian::native == std::endian::little, "the prepared-scene layout is little-endian");
-
 namespace {
 
+using namespace layout;
+
 constexpr char kMagic[8] = {'M', 'V', 'H', 'R', 'P', 'R', 'E', 'P'};
-constexpr std::uint32_t kLayoutVersion = 3;  // raise with any change to the layout, the checksum or what is kept
-
-// 64-bit hash of bytes: FNV-1a's prime on 8-byte words in four interleaved lanes (no chain of dependent multiplies
-// across the whole buffer, so it runs at several GB/s), the lanes and the tail bytes folded at the end.
-std::uint64_t hash_bytes(const char* p, std::size_t n, std::uint64_t h = 1469598103934665603ull) {
-  constexpr std::uint64_t kPrime = 1099511628211ull;
-  std::uint64_t lane[4] = {h, h ^ 0x9e3779b97f4a7c15ull, h ^ 0xbf58476d1ce4e5b9ull, h ^ 0x94d049bb133111ebull};
-  std::size_t i = 0;
-  for (; i + 32 <= n; i += 32)
-    for (int k = 0; k < 4; ++k) {
-      std::uint64_t w;
-      std::memcpy(&w, p + i + 8 * std::size_t(k), 8);
-      lane[k] = (lane[k] ^ w) * kPrime;
-      lane[k] ^= lane[k] >> 29;
-    }
-  std::uint64_t out = h;
-  for (std::uint64_t l : lane) out = (out ^ l) * kPrime;
-  for (; i < n; ++i) out = (out ^ std::uint8_t(p[i])) * kPrime;
-  return (out ^ std::uint64_t(n)) * kPrime;
-}
-
-std::string hex(std::uint64_t v) {
-  static const char* d = "0123456789abcdef";
-  std::string s(16, '0');
-  for (int i = 15; i >= 0; --i, v >>= 4) s[std::size_t(i)] = d[v & 15];
-  return s;
-}
-
-// ---- the layout ----------------------------------------------------------------------------------------------------
-
-class Out {
- public:
-  std::string bytes;
-  template <class T>
-  void pod(const T& v) {
-    static_assert(std::is_arithmetic_v<T>);
-    bytes.append(reinterpret_cast<const char*>(&v), sizeof v);
-  }
-  void count(std::size_t n) { pod(std::uint64_t(n)); }
-  void str(const std::string& s) {
-    count(s.size());
-    bytes.append(s);
-  }
-  template <class T>
-  void array(const T* p, std::size_t n) {
-    static_assert(std::is_arithmetic_v<T>);
-    count(n);
-    if (n > 0) bytes.append(reinterpret_cast<const char*>(p), n * sizeof(T));
-  }
-  template <class T>
-  void vec(const std::vector<T>& v) {
-    array(v.data(), v.size());
-  }
-  template <class M>
-  void matrix(const M& m) {  // rows, cols, then the values in the matrix's storage order
-    pod(std::int64_t(m.rows()));
-    pod(std::int64_t(m.cols()));
-    array(m.data(), std::size_t(m.size()));
-  }
-};
-
-class In {
- public:
-  In(std::span<const char> b, const std::string& source) : p_(b.data()), end_(b.data() + b.size()), src_(source) {}
-  template <class T>
-  T pod() {
-    need(sizeof(T));
-    T v;
-    std::memcpy(&v, p_, sizeof v);
-    p_ += sizeof v;
-    return v;
-  }
-  std::size_t count(std::size_t element_size) {
-    const std::uint64_t n = pod<std::uint64_t>();
-    if (element_size > 0 && n > std::uint64_t(end_ - p_) / element_size) fail("a length beyond the end");
-    return std::size_t(n);
-  }
-  std::string str() {
-    const std::size_t n = count(1);
-    std::string s(p_, n);
-    p_ += n;
-    return s;
-  }
-  template <class T>
-  void array_into(T* dst, std::size_t expected) {
-    const std::size_t n = count(sizeof(T));
-    if (n != expected) fail("an array of " + std::to_string(n) + " values where " + std::to_string(expected) + " fit");
-    if (n > 0) std::memcpy(dst, p_, n * sizeof(T));  // an empty tensor's data() may be null
-    p_ += n * sizeof(T);
-  }
-  template <class T>
-  std::vector<T> vec() {
-    const std::size_t n = count(sizeof(T));
-    std::vector<T> v(n);
-    if (n > 0) std::memcpy(v.data(), p_, n * sizeof(T));
-    p_ += n * sizeof(T);
-    return v;
-  }
-  template <class M>
-  M matrix() {
-    const auto r = pod<std::int64_t>(), c = pod<std::int64_t>();
-    if (r < 0 || c < 0 || (c > 0 && r > std::int64_t(end_ - p_) / c)) fail("a matrix size beyond the end");
-    if (M::RowsAtCompileTime > 0 && r != M::RowsAtCompileTime) fail("a matrix of the wrong shape");
-    if (M::ColsAtCompileTime > 0 && c != M::ColsAtCompileTime) fail("a matrix of the wrong shape");
-    M m(r, c);
-    array_into(m.data(), std::size_t(r * c));
-    return m;
-  }
-  bool done() const { return p_ == end_; }
-  std::size_t left() const { return std::size_t(end_ - p_); }
-  [[noreturn]] void fail(const std::string& what) const {
-    throw std::runtime_error(src_ + ": prepared scene: " + what + " (a corrupt or foreign file)");
-  }
-
- private:
-  void need(std::size_t n) const {
-    if (std::size_t(end_ - p_) < n) fail("truncated");
-  }
-  const char* p_;
-  const char* end_;
-  const std::string& src_;
-};
-
-void put(Out& o, const geom::Camera& c) {
-  o.str(c.name);
-  o.pod(std::int32_t(c.width)), o.pod(std::int32_t(c.height));
-  o.pod(c.fx), o.pod(c.fy), o.pod(c.cx), o.pod(c.cy);
-  o.matrix(c.R), o.matrix(c.t);
-  o.pod(std::uint8_t(c.dist.has_value()));
-  if (c.dist)
-    for (double d : *c.dist) o.pod(d);
-}
-geom::Camera get_camera(In& in) {
-  geom::Camera c;
-  c.name = in.str();
-  c.width = in.pod<std::int32_t>(), c.height = in.pod<std::int32_t>();
-  c.fx = in.pod<double>(), c.fy = in.pod<double>(), c.cx = in.pod<double>(), c.cy = in.pod<double>();
-  c.R = in.matrix<Eigen::Matrix3d>(), c.t = in.matrix<Eigen::Vector3d>();
-  if (in.pod<std::uint8_t>()) {
-    std::array<double, 5> d;
-    for (double& x : d) x = in.pod<double>();
-    c.dist = d;
-  }
-  return c;
-}
-
-void put(Out& o, const Tensorf& t) {
-  o.pod(std::int32_t(t.shape().rank()));
-  for (int i = 0; i < t.shape().rank(); ++i) o.pod(std::int64_t(t.shape()[i]));
-  o.array(t.data(), std::size_t(t.numel()));
-}
-Tensorf get_tensor(In& in) {
-  const auto rank = in.pod<std::int32_t>();
-  if (rank < 0 || rank > ad::Shape::kMaxRank) in.fail("a tensor rank of " + std::to_string(rank));
-  std::vector<Index> dims(static_cast<std::size_t>(rank));
-  for (Index& d : dims) d = Index(in.pod<std::int64_t>());
-  if (rank == 0) {
-    if (in.count(sizeof(float)) != 0) in.fail("values in a tensor without a shape");
-    return Tensorf();
-  }
-  Tensorf t{ad::Shape(std::span<const Index>(dims))};
-  in.array_into(t.data(), std::size_t(t.numel()));
-  return t;
-}
+// Stage 3's layout: raise PreparedCache::kStage3Layout with any change to it, the checksum or what is kept.
+constexpr std::uint32_t kLayoutVersion = PreparedCache::kStage3Layout;
 
 void put(Out& o, const scene::ViewDetections& d) {
   o.str(d.joint_set);
@@ -293,7 +133,7 @@ static_assert(sizeof(ViewData) == 680, "ViewData changed: serialise the new fiel
 // not go through the cache; a scene read back has zeros there).
 static_assert(sizeof(Stage3Scene) == 1224, "Stage3Scene changed: serialise the new field in train/prepared_cache.cc");
 
-nlohmann::json summary_json(const PreparedSummary& s) {
+nlohmann::json summary_to_json(const PreparedSummary& s) {
   std::vector<double> root(s.root_sum.data(), s.root_sum.data() + 9);
   return {{"name", s.name},
           {"views", s.views},
@@ -370,7 +210,7 @@ class FileBytes {
 };
 
 struct Entry {
-  PreparedSummary summary;
+  nlohmann::json summary;
   std::span<const char> payload;  // empty when only the header was read
 };
 
@@ -379,21 +219,23 @@ constexpr std::uint64_t kHeaderBytes = 64 << 10;
 
 enum class Read { kSummary, kPayload, kCheckedPayload };
 
-// An entry's header, checked against the key and the file's size; `b` is the file (or, for kSummary, at least its
-// header). kSummary parses the summary, kPayload returns the payload unchecked, kCheckedPayload checks its checksum.
-Entry parse_entry(std::span<const char> b, std::uint64_t file_size, const std::string& key, const std::string& source,
-                  Read what) {
+// An entry's header, checked against the layout, the key and the file's size; `b` is the file (or, for kSummary, at
+// least its header). kSummary parses the summary, kPayload returns the payload unchecked, kCheckedPayload checks
+// its checksum.
+Entry parse_entry(std::span<const char> b, std::uint64_t file_size, std::uint32_t layout, const std::string& key,
+                  const std::string& source, Read what) {
   In in(b, source);
   for (char c : kMagic)
     if (in.pod<char>() != c) in.fail("not a prepared scene");
   const auto version = in.pod<std::uint32_t>();
-  if (version != kLayoutVersion)
-    in.fail("layout version " + std::to_string(version) + ", this build reads " + std::to_string(kLayoutVersion));
+  if (version != layout)
+    in.fail("layout version " + std::to_string(version) + ", this build reads " + std::to_string(layout));
   if (in.str() != key) in.fail("written for another key");
   Entry e;
   const std::string summary = in.str();
   if (what == Read::kSummary) try {
-      e.summary = summary_from_json(nlohmann::json::parse(summary));
+      e.summary = nlohmann::json::parse(summary);
+      if (!e.summary.is_object()) throw std::runtime_error("not an object");
     } catch (const std::exception& ex) {
       in.fail(std::string("summary: ") + ex.what());
     }
@@ -408,31 +250,9 @@ Entry parse_entry(std::span<const char> b, std::uint64_t file_size, const std::s
   return e;
 }
 
-void hash_file_fingerprint(std::uint64_t& h, const fs::path& p, const std::string& rel) {
-  const std::uint64_t size = fs::file_size(p);
-  h = hash_bytes(rel.data(), rel.size(), h);
-  h = hash_bytes(reinterpret_cast<const char*>(&size), sizeof size, h);
-  std::ifstream f(p, std::ios::binary);
-  if (!f) throw std::runtime_error(p.string() + ": cannot be read (for the prepared-scene cache key)");
-  constexpr std::uint64_t kEdge = 4096;
-  std::string buf;
-  auto chunk = [&](std::uint64_t at, std::uint64_t n) {
-    buf.resize(std::size_t(n));
-    f.seekg(std::streamoff(at));
-    f.read(buf.data(), std::streamsize(n));
-    h = hash_bytes(buf.data(), std::size_t(f.gcount()), h);
-  };
-  if (p.extension() == ".json" || size <= 2 * kEdge) {
-    chunk(0, size);
-  } else {
-    chunk(0, kEdge);
-    chunk(size - kEdge, kEdge);
-  }
-}
-
 }  // namespace
 
-nlohmann::json prepared_summary_json(const PreparedSummary& s) { return summary_json(s); }
+nlohmann::json prepared_summary_json(const PreparedSummary& s) { return summary_to_json(s); }
 PreparedSummary prepared_summary_from_json(const nlohmann::json& j) { return summary_from_json(j); }
 
 PreparedSummary summarise(const Stage3Scene& s, double tau_h) {
@@ -520,7 +340,8 @@ Stage3Scene deserialize_scene(std::span<const char> bytes, const std::string& so
   return s;
 }
 
-PreparedCache::PreparedCache(const std::string& root, std::string key) : dir_(root + "/" + key), key_(std::move(key)) {}
+PreparedCache::PreparedCache(const std::string& root, std::string key, std::uint32_t layout)
+    : dir_(root + "/" + key), key_(std::move(key)), layout_(layout) {}
 
 void PreparedCache::discard(const std::string& path, const std::string& why) const {
   const int n = discarded_.fetch_add(1) + 1;
@@ -534,7 +355,7 @@ void PreparedCache::discard(const std::string& path, const std::string& why) con
 
 std::string PreparedCache::path(const std::string& scene) const { return dir_ + "/" + scene + ".scene"; }
 
-std::optional<PreparedSummary> PreparedCache::summary(const std::string& scene, bool remove_corrupt) const {
+std::optional<nlohmann::json> PreparedCache::summary_json(const std::string& scene, bool remove_corrupt) const {
   const std::string p = path(scene);
   const FileBytes m(p, kHeaderBytes);
   if (!m.exists()) return std::nullopt;
@@ -543,38 +364,56 @@ std::optional<PreparedSummary> PreparedCache::summary(const std::string& scene, 
     return std::nullopt;
   };
   try {
-    return parse_entry(m.bytes(), m.file_size(), key_, p, Read::kSummary).summary;
+    return parse_entry(m.bytes(), m.file_size(), layout_, key_, p, Read::kSummary).summary;
   } catch (const std::runtime_error& e) {
     if (m.file_size() <= kHeaderBytes) return corrupt(e);
   }
   try {  // a header longer than the first read (an uncommonly long scene name): the whole file before judging it
     const FileBytes all(p);
-    return parse_entry(all.bytes(), all.file_size(), key_, p, Read::kSummary).summary;
+    return parse_entry(all.bytes(), all.file_size(), layout_, key_, p, Read::kSummary).summary;
   } catch (const std::runtime_error& e) {
     return corrupt(e);
   }
 }
 
-std::optional<Stage3Scene> PreparedCache::load(const std::string& scene, bool verify) const {
-  const std::string p = path(scene);
-  const FileBytes m(p);
-  if (!m.exists()) return std::nullopt;
+std::optional<PreparedSummary> PreparedCache::summary(const std::string& scene, bool remove_corrupt) const {
+  const std::optional<nlohmann::json> j = summary_json(scene, remove_corrupt);
+  if (!j) return std::nullopt;
   try {
-    const Entry e = parse_entry(m.bytes(), m.file_size(), key_, p, verify ? Read::kCheckedPayload : Read::kPayload);
-    return deserialize_scene(e.payload, p);
-  } catch (const std::runtime_error& e) {
-    discard(p, e.what());
+    return summary_from_json(*j);
+  } catch (const std::exception& e) {
+    if (remove_corrupt) discard(path(scene), path(scene) + ": prepared scene: summary: " + e.what());
     return std::nullopt;
   }
 }
 
-void PreparedCache::store(const std::string& scene, const Stage3Scene& s, const PreparedSummary& summary) const {
-  const std::string payload = serialize_scene(s);
+bool PreparedCache::with_payload(const std::string& scene, bool verify,
+                                 const std::function<void(std::span<const char>, const std::string&)>& use) const {
+  const std::string p = path(scene);
+  const FileBytes m(p);
+  if (!m.exists()) return false;
+  try {
+    const Entry e =
+        parse_entry(m.bytes(), m.file_size(), layout_, key_, p, verify ? Read::kCheckedPayload : Read::kPayload);
+    use(e.payload, p);
+    return true;
+  } catch (const std::runtime_error& e) {
+    discard(p, e.what());
+    return false;
+  }
+}
+
+std::optional<Stage3Scene> PreparedCache::load(const std::string& scene, bool verify) const {
+  return load_as<Stage3Scene>(scene, verify, deserialize_scene);
+}
+
+void PreparedCache::store_payload(const std::string& scene, const std::string& payload,
+                                  const nlohmann::json& summary) const {
   Out h;
   for (char c : kMagic) h.pod(c);
-  h.pod(kLayoutVersion);
+  h.pod(layout_);
   h.str(key_);
-  h.str(summary_json(summary).dump());
+  h.str(summary.dump());
   h.pod(std::uint64_t(payload.size()));
   h.pod(hash_bytes(payload.data(), payload.size()));
   fs::create_directories(dir_);
@@ -582,6 +421,10 @@ void PreparedCache::store(const std::string& scene, const Stage3Scene& s, const 
     os.write(h.bytes.data(), std::streamsize(h.bytes.size()));
     os.write(payload.data(), std::streamsize(payload.size()));
   });
+}
+
+void PreparedCache::store(const std::string& scene, const Stage3Scene& s, const PreparedSummary& summary) const {
+  store_payload(scene, serialize_scene(s), summary_to_json(summary));
 }
 
 std::string prepared_cache_key(const Stage3Options& o, const std::vector<std::string>& names) {
@@ -609,27 +452,27 @@ std::string prepared_cache_key(const Stage3Options& o, const std::vector<std::st
   const std::string opts = std::string(e.c_str()) + "\nloss.targets_frame=" + targets +
                            "\nloss.silhouette=" + silhouette + "\ntrain.seed=" + seed;
   h = hash_bytes(opts.data(), opts.size(), h);
-  for (const std::string& n : names) {
-    const fs::path dir = fs::path(o.data.dir) / n;
-    std::vector<fs::path> files;
-    for (const auto& f : fs::recursive_directory_iterator(dir))
-      if (f.is_regular_file()) files.push_back(f.path());
-    std::sort(files.begin(), files.end());
-    h = hash_bytes(n.data(), n.size(), h);
-    for (const fs::path& f : files) hash_file_fingerprint(h, f, fs::relative(f, dir).string());
-  }
+  hash_scene_folders(h, o.data.dir, names);
   return hex(h);
 }
 
-StreamedScenes::StreamedScenes(const PreparedCache& cache, std::vector<std::string> names, std::size_t capacity)
+template <class T>
+StreamedScenesOf<T>::StreamedScenesOf(const PreparedCache& cache, std::vector<std::string> names, std::size_t capacity,
+                                      Decode decode, Remake remake)
     : cache_(cache),
       names_(std::move(names)),
       capacity_(std::max<std::size_t>(1, capacity)),
+      decode_(std::move(decode)),
+      remake_(std::move(remake)),
       verified_(names_.size(), 0) {
+  if constexpr (std::is_same_v<T, Stage3Scene>)
+    if (!decode_) decode_ = deserialize_scene;
+  if (!decode_) throw std::logic_error("StreamedScenesOf: no decode function");
   thread_ = std::thread([this] { worker(); });
 }
 
-StreamedScenes::~StreamedScenes() {
+template <class T>
+StreamedScenesOf<T>::~StreamedScenesOf() {
   {
     std::lock_guard<std::mutex> lock(mu_);
     stop_ = true;
@@ -638,7 +481,8 @@ StreamedScenes::~StreamedScenes() {
   thread_.join();
 }
 
-std::shared_ptr<const Stage3Scene> StreamedScenes::read(int k) const {
+template <class T>
+std::shared_ptr<const T> StreamedScenesOf<T>::read(int k) const {
   const std::string& n = names_[std::size_t(k)];
   // Entries are written once, atomically (a rewrite is a new file): one checksum per entry and run is enough.
   bool verified;
@@ -646,19 +490,24 @@ std::shared_ptr<const Stage3Scene> StreamedScenes::read(int k) const {
     std::lock_guard<std::mutex> lock(mu_);
     verified = verified_[std::size_t(k)] != 0;
   }
-  std::optional<Stage3Scene> s = cache_.load(n, !verified);
+  std::optional<T> s = cache_.load_as<T>(n, !verified, decode_);
   if (s) {
     std::lock_guard<std::mutex> lock(mu_);
     verified_[std::size_t(k)] = 1;
+  }
+  if (!s && remake_) {
+    MVHR_LOG(WARN) << cache_.path(n) << ": prepared again while training";
+    return std::make_shared<const T>(remake_(k));
   }
   if (!s)
     throw std::runtime_error(cache_.path(n) +
                              ": the prepared scene is missing or corrupt while training (another "
                              "process removed it?); run again to prepare it");
-  return std::make_shared<const Stage3Scene>(std::move(*s));
+  return std::make_shared<const T>(std::move(*s));
 }
 
-void StreamedScenes::evict_locked() {
+template <class T>
+void StreamedScenesOf<T>::evict_locked() {
   // Keep the scenes the loop asks for next (read or not); drop the least recently used others beyond the capacity.
   while (held_.size() > capacity_) {
     int victim = -1;
@@ -670,7 +519,8 @@ void StreamedScenes::evict_locked() {
   }
 }
 
-void StreamedScenes::hold_locked(int k, std::shared_ptr<const Stage3Scene> s) {
+template <class T>
+void StreamedScenesOf<T>::hold_locked(int k, std::shared_ptr<const T> s) {
   ++reads_;
   held_[k] = std::move(s);
   last_use_[k] = ++clock_;
@@ -678,7 +528,8 @@ void StreamedScenes::hold_locked(int k, std::shared_ptr<const Stage3Scene> s) {
   peak_ = std::max(peak_, held_.size());
 }
 
-void StreamedScenes::read_ahead(const std::vector<int>& upcoming) {
+template <class T>
+void StreamedScenesOf<T>::read_ahead(const std::vector<int>& upcoming) {
   {
     std::lock_guard<std::mutex> lock(mu_);
     wanted_.clear();
@@ -692,7 +543,8 @@ void StreamedScenes::read_ahead(const std::vector<int>& upcoming) {
   cv_.notify_all();
 }
 
-std::shared_ptr<const Stage3Scene> StreamedScenes::get(int k) {
+template <class T>
+std::shared_ptr<const T> StreamedScenesOf<T>::get(int k) {
   std::unique_lock<std::mutex> lock(mu_);
   for (;;) {
     if (error_) std::rethrow_exception(error_);
@@ -707,7 +559,7 @@ std::shared_ptr<const Stage3Scene> StreamedScenes::get(int k) {
     // Not held nor being read: read it here (the worker reads the others).
     pending_.push_back(k);
     lock.unlock();
-    std::shared_ptr<const Stage3Scene> s;
+    std::shared_ptr<const T> s;
     try {
       s = read(k);
     } catch (...) {
@@ -723,7 +575,8 @@ std::shared_ptr<const Stage3Scene> StreamedScenes::get(int k) {
   }
 }
 
-void StreamedScenes::worker() {
+template <class T>
+void StreamedScenesOf<T>::worker() {
   std::unique_lock<std::mutex> lock(mu_);
   for (;;) {
     cv_.wait(lock, [&] { return stop_ || !wanted_.empty(); });
@@ -733,7 +586,7 @@ void StreamedScenes::worker() {
     if (held_.count(k) || std::find(pending_.begin(), pending_.end(), k) != pending_.end()) continue;
     pending_.push_back(k);
     lock.unlock();
-    std::shared_ptr<const Stage3Scene> s;
+    std::shared_ptr<const T> s;
     std::exception_ptr err;
     try {
       s = read(k);
@@ -750,14 +603,20 @@ void StreamedScenes::worker() {
   }
 }
 
-std::size_t StreamedScenes::peak_resident() const {
+template <class T>
+std::size_t StreamedScenesOf<T>::peak_resident() const {
   std::lock_guard<std::mutex> lock(mu_);
   return peak_;
 }
 
-std::size_t StreamedScenes::reads() const {
+template <class T>
+std::size_t StreamedScenesOf<T>::reads() const {
   std::lock_guard<std::mutex> lock(mu_);
   return reads_;
 }
+
+template class StreamedScenesOf<Stage3Scene>;
+template class StreamedScenesOf<Stage1Scene>;
+template class StreamedScenesOf<Stage2Scene>;
 
 }  // namespace mvhr::train

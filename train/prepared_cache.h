@@ -1,4 +1,5 @@
-// Stage 3's prepared training scenes on disk, and the training loop's reader of them.
+// Prepared training scenes on disk, and the training loop's reader of them (stage 3's here; the layouts of stages 1
+// and 2 in train/loop_scenes.h).
 //
 // What stage 3 computes per training scene before its loop (the frozen stage-2 outputs: enhanced tokens, human
 // confidences, clusters, samples; the ground-truth targets) is written once per scene into a cache folder keyed by
@@ -11,6 +12,7 @@
 #include <condition_variable>
 #include <cstddef>
 #include <deque>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -51,7 +53,9 @@ Stage3Scene deserialize_scene(std::span<const char> bytes, const std::string& so
 // size and checksum; then the payload). Written atomically; several processes may fill one folder.
 class PreparedCache {
  public:
-  PreparedCache(const std::string& root, std::string key);
+  static constexpr std::uint32_t kStage3Layout = 3;
+  // `layout`: the version of the payload layout the entries carry (each kind of prepared scene has its own).
+  PreparedCache(const std::string& root, std::string key, std::uint32_t layout = kStage3Layout);
   const std::string& dir() const { return dir_; }
   const std::string& key() const { return key_; }
   std::string path(const std::string& scene) const;
@@ -66,9 +70,25 @@ class PreparedCache {
   std::optional<Stage3Scene> load(const std::string& scene, bool verify = true) const;
   void store(const std::string& scene, const Stage3Scene& s, const PreparedSummary& summary) const;
 
+  // The same for any kind of prepared scene: its summary as JSON, its payload decoded by `decode` (which throws
+  // std::runtime_error for a payload that does not parse: the entry is then corrupt), its payload stored.
+  std::optional<nlohmann::json> summary_json(const std::string& scene, bool remove_corrupt = true) const;
+  template <class T>
+  std::optional<T> load_as(const std::string& scene, bool verify,
+                           const std::function<T(std::span<const char>, const std::string&)>& decode) const {
+    std::optional<T> out;
+    with_payload(scene, verify, [&](std::span<const char> b, const std::string& source) { out = decode(b, source); });
+    return out;
+  }
+  void store_payload(const std::string& scene, const std::string& payload, const nlohmann::json& summary) const;
+
  private:
+  // Calls `use` with the entry's payload; false when the entry is absent or corrupt (removed).
+  bool with_payload(const std::string& scene, bool verify,
+                    const std::function<void(std::span<const char>, const std::string&)>& use) const;
   void discard(const std::string& path, const std::string& why) const;  // warns (the first few) and removes
   std::string dir_, key_;
+  std::uint32_t layout_;
   mutable std::atomic<int> discarded_{0};
 };
 
@@ -81,35 +101,43 @@ std::string prepared_cache_key(const Stage3Options& o, const std::vector<std::st
 
 // The training scenes in the loop's order, read from the cache by a worker thread ahead of the loop. At most
 // `capacity` scenes are held (the ones asked for ahead and the most recently used); get() blocks until its scene
-// is read.
-class StreamedScenes {
+// is read. `decode` turns an entry's payload into a scene (for Stage3Scene it may be left empty: deserialize_scene).
+// An entry found missing or corrupt while training (it is removed with a warning) is made again by `remake` (its
+// scene's index; it stores the entry again) when one is given, else get() throws naming it.
+template <class T>
+class StreamedScenesOf {
  public:
-  StreamedScenes(const PreparedCache& cache, std::vector<std::string> names, std::size_t capacity);
-  ~StreamedScenes();
-  StreamedScenes(const StreamedScenes&) = delete;
-  StreamedScenes& operator=(const StreamedScenes&) = delete;
+  using Decode = std::function<T(std::span<const char>, const std::string&)>;
+  using Remake = std::function<T(int)>;
+  StreamedScenesOf(const PreparedCache& cache, std::vector<std::string> names, std::size_t capacity, Decode decode = {},
+                   Remake remake = {});
+  ~StreamedScenesOf();
+  StreamedScenesOf(const StreamedScenesOf&) = delete;
+  StreamedScenesOf& operator=(const StreamedScenesOf&) = delete;
 
   std::size_t size() const { return names_.size(); }
   // The scenes the loop will ask for next, first first: read ahead, up to the capacity.
   void read_ahead(const std::vector<int>& upcoming);
-  std::shared_ptr<const Stage3Scene> get(int k);
+  std::shared_ptr<const T> get(int k);
   std::size_t peak_resident() const;  // the most scenes held at once (one more is in memory while it is read)
   std::size_t reads() const;          // scenes read from disk so far
 
  private:
   void worker();
-  std::shared_ptr<const Stage3Scene> read(int k) const;
+  std::shared_ptr<const T> read(int k) const;
   void evict_locked();
-  void hold_locked(int k, std::shared_ptr<const Stage3Scene> s);  // a scene just read: held, counted, then evict
+  void hold_locked(int k, std::shared_ptr<const T> s);  // a scene just read: held, counted, then evict
 
   const PreparedCache& cache_;
   std::vector<std::string> names_;
   std::size_t capacity_;
+  Decode decode_;
+  Remake remake_;
   mutable std::mutex mu_;
   std::condition_variable cv_, ready_;
-  std::deque<int> wanted_;                                  // to read, in order
-  std::set<int> ahead_;                                     // the scenes asked for next: never evicted
-  std::map<int, std::shared_ptr<const Stage3Scene>> held_;  // read
+  std::deque<int> wanted_;                        // to read, in order
+  std::set<int> ahead_;                           // the scenes asked for next: never evicted
+  std::map<int, std::shared_ptr<const T>> held_;  // read
   std::map<int, std::uint64_t> last_use_;
   std::vector<int> pending_;            // being read by the worker
   mutable std::vector<char> verified_;  // per scene: its checksum was checked by an earlier read
@@ -119,5 +147,7 @@ class StreamedScenes {
   bool stop_ = false;
   std::thread thread_;
 };
+using StreamedScenes = StreamedScenesOf<Stage3Scene>;
+extern template class StreamedScenesOf<Stage3Scene>;
 
 }  // namespace mvhr::train

@@ -3,6 +3,8 @@
 // scene and cached for the run.
 #pragma once
 
+#include <algorithm>
+#include <cstddef>
 #include <optional>
 #include <string>
 #include <vector>
@@ -37,6 +39,25 @@ struct DataOptions {
               "multi-view registration of the cameras before lifting, for every scene the stage reads");
   }
   std::string body_model_path() const { return body_model.empty() ? dir + "/test_body.npz" : body_model; }
+};
+
+// The `prepared` section of stages 1 and 2.
+struct LoopScenesOptions {
+  bool cache = true;
+  std::string dir;     // "" = <train.out_dir>/prepared
+  int read_ahead = 4;  // scenes read ahead of the loop
+  template <class V>
+  void visit(V& v) {
+    v("cache", cache,
+      "prepare each training scene once into a cache on disk (keyed by the options that shape the preparation and "
+      "the dataset's files) and stream the scenes into the loop, a few ahead, so that memory does not grow with the "
+      "dataset; false: prepare and hold them all in memory (the same results)");
+    v("dir", dir,
+      "the cache's folder (\"\": <train.out_dir>/prepared); entries are never deleted, remove it to reclaim");
+    v("read_ahead", read_ahead,
+      "scenes read ahead of the loop on a worker thread; memory holds about read_ahead + batch_size + 1 scenes",
+      InRange{1, 1024});
+  }
 };
 
 struct ViewData {
@@ -86,6 +107,19 @@ std::vector<T> load_scenes_parallel(const std::string& dataset_dir, const std::v
   std::vector<T> out(names.size());
   parallel_for(names.size(), [&](std::size_t k) { out[k] = make(dataset_dir + "/" + names[k]); });
   return out;
+}
+
+// use(i, scene) for every named scene in order, the scenes made by load_scenes_parallel `chunk` at a time: only one
+// chunk's scenes are in memory at once (an evaluation over a split of any size).
+template <class T, class Make, class Use>
+void for_scenes_in_chunks(const std::string& dataset_dir, const std::vector<std::string>& names, std::size_t chunk,
+                          const Make& make, const Use& use) {
+  for (std::size_t b = 0; b < names.size(); b += chunk) {
+    const std::vector<std::string> part(names.begin() + std::ptrdiff_t(b),
+                                        names.begin() + std::ptrdiff_t(std::min(names.size(), b + chunk)));
+    std::vector<T> scenes = load_scenes_parallel<T>(dataset_dir, part, make);
+    for (std::size_t j = 0; j < scenes.size(); ++j) use(b + j, scenes[j]);
+  }
 }
 
 // The backbone inputs of a sample's views for fusion::lift / register_views (views into s and b's confidence).

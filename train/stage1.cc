@@ -15,6 +15,7 @@
 #include "smpl/model_io.h"
 #include "splat/ply.h"
 #include "splat/rasterize.h"
+#include "train/loop_scenes.h"
 #include "train/run_dir.h"
 #include "train/run_record.h"
 #include "train/trainer.h"
@@ -34,19 +35,20 @@ using ad::Varf;
 
 using CachedScene = Stage1Scene;
 
-std::vector<CachedScene> load_names(const Stage1Options& o, const std::vector<std::string>& names, bool with_labels,
-                                    const smpl::BodyModel<double>* model) {
-  return load_scenes_parallel<CachedScene>(o.data.dir, names, [&](const std::string& dir) {
-    CachedScene c = make_stage1_scene(load_scene_sample(dir, o.data, o.model.fusion));
-    if (with_labels)
-      c.labels = token_human_labels(c.sample, scene::read_scene_ground_truth(c.sample.dir), *model, o.eval.distance);
-    return c;
-  });
+constexpr std::size_t kEvalChunk = 16;  // evaluation scenes in memory at once
+
+CachedScene make_scene(const Stage1Options& o, const std::string& dir, bool with_labels,
+                       const smpl::BodyModel<double>* model) {
+  CachedScene c = make_stage1_scene(load_scene_sample(dir, o.data, o.model.fusion));
+  if (with_labels)
+    c.labels = token_human_labels(c.sample, scene::read_scene_ground_truth(c.sample.dir), *model, o.eval.distance);
+  return c;
 }
 
-std::vector<CachedScene> load_split(const Stage1Options& o, const std::string& split, int max, bool with_labels,
+std::vector<CachedScene> load_names(const Stage1Options& o, const std::vector<std::string>& names, bool with_labels,
                                     const smpl::BodyModel<double>* model) {
-  return load_names(o, read_split(o.data.dir, split, max), with_labels, model);
+  return load_scenes_parallel<CachedScene>(
+      o.data.dir, names, [&](const std::string& dir) { return make_scene(o, dir, with_labels, model); });
 }
 
 struct Losses {
@@ -229,21 +231,28 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
   // Each rank loads the scenes of its shard; rank 0 alone validates.
   const std::vector<std::string> all_train = read_split(o.data.dir, "train", o.data.max_train_scenes);
   const ShardedNames mine = shard_names(all_train, current_sharding(int(all_train.size()), "stage1"));
-  std::vector<CachedScene> train_scenes = load_names(o, mine.names, false, nullptr);
+  LoopScenes<CachedScene> train_scenes(
+      "stage1", o.prepared, o.train.out_dir, o.prepared.cache ? loop_scenes_key(1, o.data, o.model, all_train) : "",
+      o.data.dir, mine.names, [&](const std::string& dir) { return make_scene(o, dir, false, nullptr); },
+      std::size_t(o.train.batch_size));
   std::vector<CachedScene> val_scenes;
-  if (mpi::is_root()) val_scenes = load_split(o, "val", o.data.max_val_scenes, true, &body);
+  if (mpi::is_root()) {
+    val_scenes = load_names(o, read_split(o.data.dir, "val", o.data.max_val_scenes), true, &body);
+    for (CachedScene& c : val_scenes) keep_loop_fields(c);
+  }
   double tokens_counts[2] = {0, double(train_scenes.size())};
-  for (const CachedScene& c : train_scenes) tokens_counts[0] += double(c.f.rows());
+  for (std::size_t i = 0; i < train_scenes.size(); ++i) tokens_counts[0] += double(train_scenes.summary(i).tokens);
   mpi::sum_in_rank_order(std::span<double>(tokens_counts));
   const double mean_tokens = tokens_counts[0] / tokens_counts[1];
   MVHR_LOG(INFO) << "stage1: " << all_train.size() << " training scenes"
                  << (mpi::size() > 1 ? " (" + std::to_string(train_scenes.size()) + " on rank 0)" : std::string())
                  << ", " << val_scenes.size() << " validation scenes, " << mean_tokens
                  << " tokens per scene on average";
-  const Index F = train_scenes[0].f.cols();
-  for (const CachedScene& c : train_scenes)
-    if (c.f.cols() != F)
-      throw std::runtime_error(c.sample.dir + ": token features have " + std::to_string(c.f.cols()) +
+  const Index F = Index(train_scenes.summary(0).token_features);
+  for (std::size_t i = 0; i < train_scenes.size(); ++i)
+    if (train_scenes.summary(i).token_features != F)
+      throw std::runtime_error(o.data.dir + "/" + mine.names[i] + ": token features have " +
+                               std::to_string(train_scenes.summary(i).token_features) +
                                " channels, the first training scene " + std::to_string(F) +
                                " (all scenes need the same geo.* channel count)");
   if (mpi::max(double(F)) != double(F))
@@ -258,7 +267,13 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
   loop.set_meta("model_spec", model_spec_json(stage_model_spec(o.model, 1, "")));
   ad::Tapef tape;
   auto step_fn = [&](int k, std::int64_t) {
-    return stage1_step(tape, head, train_scenes[std::size_t(mine.local[std::size_t(k)])], o, true);
+    const int at = mine.local[std::size_t(k)];
+    if (train_scenes.streamed()) {  // this scene first (it must not be dropped before it is used), then the next ones
+      std::vector<int> ahead = {at};
+      for (int j : loop.upcoming(std::size_t(o.prepared.read_ahead))) ahead.push_back(mine.local[std::size_t(j)]);
+      train_scenes.read_ahead(ahead);
+    }
+    return stage1_step(tape, head, *train_scenes.get(at), o, true);
   };
   auto validate = [&](std::int64_t) {
     std::map<std::string, double> mean;
@@ -279,6 +294,7 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
     return j;
   };
   const LoopResult lr = loop.run(step_fn, validate, o.val_every, stop_after);
+  MVHR_LOG(INFO) << "stage1: " << train_scenes.reads_report();
   Stage1Result res;
   res.take(run, lr);
   res.mean_tokens = mean_tokens;
@@ -287,27 +303,25 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
   // Human awareness on the held-out split: learned h vs 2D mask fusion, over all tokens of all scenes. Every rank
   // scores every N-th scene (scene k on rank k mod N) and writes its previews; rank 0 pools the scores in the
   // split's order and writes the stage's record while the others wait.
-  train_scenes.clear();
+  train_scenes.clear();  // the loop's scenes (and the cache reader) released before the evaluation
   const std::vector<std::string> eval_names = read_eval_split(o.data, o.eval_split);
   const RankShare share = rank_share(eval_names);
   nlohmann::json evaluated = nlohmann::json::array();
-  {
-    const std::vector<CachedScene> eval_scenes = load_names(o, share.names, true, &body);
-    for (std::size_t i = 0; i < eval_scenes.size(); ++i) {
-      const CachedScene& c = eval_scenes[i];
-      // (the scores travel as their bytes: exact, and JSON has no NaN)
-      const std::vector<double> h = human_scores(tape, head, c);
-      const std::vector<double> f = mask_fusion_scores(c.sample, o.eval.depth_tolerance);
-      nlohmann::json e = {{"k", share.index[i]},
-                          {"learned", base64_of(std::span<const double>(h))},
-                          {"fused", base64_of(std::span<const double>(f))},
-                          {"labels", base64_of(std::span<const std::uint8_t>(c.labels))},
-                          {"pictures", nlohmann::json::array()}};
-      if (share.index[i] < std::size_t(std::max(0, o.previews)))
-        e["pictures"] = write_previews(tape, head, c, o, run.path());
-      evaluated.push_back(std::move(e));
-    }
-  }
+  for_scenes_in_chunks<CachedScene>(
+      o.data.dir, share.names, kEvalChunk, [&](const std::string& dir) { return make_scene(o, dir, true, &body); },
+      [&](std::size_t i, const CachedScene& c) {
+        // (the scores travel as their bytes: exact, and JSON has no NaN)
+        const std::vector<double> h = human_scores(tape, head, c);
+        const std::vector<double> f = mask_fusion_scores(c.sample, o.eval.depth_tolerance);
+        nlohmann::json e = {{"k", share.index[i]},
+                            {"learned", base64_of(std::span<const double>(h))},
+                            {"fused", base64_of(std::span<const double>(f))},
+                            {"labels", base64_of(std::span<const std::uint8_t>(c.labels))},
+                            {"pictures", nlohmann::json::array()}};
+        if (share.index[i] < std::size_t(std::max(0, o.previews)))
+          e["pictures"] = write_previews(tape, head, c, o, run.path());
+        evaluated.push_back(std::move(e));
+      });
   const std::vector<nlohmann::json> per_scene = gather_by_scene(evaluated, eval_names.size());
   if (!mpi::is_root()) {
     mpi::barrier();

@@ -52,6 +52,7 @@ struct Stage1Options {
   int stage = 1;
   std::string name = "stage1";
   DataOptions data;
+  LoopScenesOptions prepared;
   ModelSpec model;  // part 1: fusion, head
   Stage1LossOptions loss;
   TrainOptions train;
@@ -67,6 +68,7 @@ struct Stage1Options {
       Satisfies{[](const std::string& s) { return !s.empty() && s.find('/') == std::string::npos; },
                 "is a non-empty name without '/'"});
     v.section("data", data, "the dataset");
+    v.section("prepared", prepared, "the training scenes: prepared once on disk and streamed, or held in memory");
     model.visit_part(1, v);
     v.section("loss", loss, "stage-1 loss weights");
     v.section("train", train, "optimisation");

@@ -21,6 +21,7 @@
 #include "fusion/reproject.h"
 #include "smpl/model_io.h"
 #include "splat/rasterize.h"
+#include "train/loop_scenes.h"
 #include "train/run_dir.h"
 #include "train/run_record.h"
 #include "train/trainer.h"
@@ -55,6 +56,14 @@ static std::vector<const fusion::RowMatrixXf*> maps_of(const ViewData& v, const 
   }
   if (o.use_geo) m.push_back(&v.geo);
   return m;
+}
+
+std::vector<std::int32_t> instance_pixels_of(const ViewData& v) {
+  std::vector<std::int32_t> px;
+  for (int i = 0; i < v.camera.height; ++i)
+    for (int j = 0; j < v.camera.width; ++j)
+      if (v.instances(i, j) > 0) px.push_back(i * v.camera.width + j);
+  return px;
 }
 
 Stage2Scene make_stage2_scene(const ModelSpec& spec, const DataOptions& data, const std::string& dir,
@@ -98,13 +107,7 @@ Stage2Scene make_stage2_scene(const ModelSpec& spec, SceneSample sample, const s
       if (n > count) best = id, count = n;
     c.labels3d[t] = best;
   }
-  for (const ViewData& v : s.views) {
-    std::vector<std::int32_t> px;
-    for (int i = 0; i < v.camera.height; ++i)
-      for (int j = 0; j < v.camera.width; ++j)
-        if (v.instances(i, j) > 0) px.push_back(i * v.camera.width + j);
-    c.instance_pixels.push_back(std::move(px));
-  }
+  for (const ViewData& v : s.views) c.instance_pixels.push_back(instance_pixels_of(v));
   if (model) {
     const scene::SceneGroundTruth gt = scene::read_scene_ground_truth(dir);
     c.person3d = token_person_labels(s, gt, *model, person_distance);
@@ -264,6 +267,18 @@ Losses stage2_loss(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c, 
   L.values["human_tokens"] = double(F.human.size());
   return L;
 }
+
+}  // namespace
+
+std::map<std::string, double> stage2_step(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& scene,
+                                          const Stage2Options& o, double ramp, std::mt19937_64& rng, bool backward) {
+  tape.reset();
+  Losses L = stage2_loss(tape, m, scene, o, ramp, rng);
+  if (backward) tape.backward(L.total);
+  return L.values;
+}
+
+namespace {
 
 // ---- instances and association --------------------------------------------------------------------------------
 
@@ -427,8 +442,18 @@ Stage2Result run_stage2(const Stage2Options& options, const std::string& resolve
   // Each rank loads the scenes of its shard.
   const std::vector<std::string> all_train = read_split(o.data.dir, "train", o.data.max_train_scenes);
   const ShardedNames mine = shard_names(all_train, current_sharding(int(all_train.size()), "stage2"));
-  std::vector<Stage2Scene> train_scenes = load_stage2_names(o.model, o.data, mine.names, nullptr);
-  const Index F = train_scenes[0].s1.f.cols(), G = train_scenes[0].samples.g.cols();
+  LoopScenes<Stage2Scene> train_scenes(
+      "stage2", o.prepared, o.train.out_dir, o.prepared.cache ? loop_scenes_key(2, o.data, o.model, all_train) : "",
+      o.data.dir, mine.names, [&](const std::string& dir) { return make_stage2_scene(o.model, o.data, dir, nullptr); },
+      std::size_t(o.train.batch_size));
+  const Index F = Index(train_scenes.summary(0).token_features), G = Index(train_scenes.summary(0).sample_features);
+  for (std::size_t i = 0; i < train_scenes.size(); ++i)
+    if (train_scenes.summary(i).token_features != F || train_scenes.summary(i).sample_features != G)
+      throw std::runtime_error(o.data.dir + "/" + mine.names[i] + ": " +
+                               std::to_string(train_scenes.summary(i).token_features) + " token and " +
+                               std::to_string(train_scenes.summary(i).sample_features) + " sampled feature channels, " +
+                               mine.names[0] + " " + std::to_string(F) + " and " + std::to_string(G) +
+                               " (all training scenes need the same maps)");
   if (mpi::max(double(F)) != double(F) || mpi::max(double(G)) != double(G))
     throw std::runtime_error("stage2: the training scenes of " + mpi::rank_label() + " have " + std::to_string(F) +
                              " token and " + std::to_string(G) +
@@ -445,55 +470,57 @@ Stage2Result run_stage2(const Stage2Options& options, const std::string& resolve
   loop.set_meta("model_spec", model_spec_json(o.model));
   ad::Tapef tape;
   auto step_fn = [&](int k, std::int64_t step) {
-    tape.reset();
     const double ramp = o.loss.ramp_steps > 0 ? std::min(1.0, double(step + 1) / o.loss.ramp_steps) : 1.0;
-    Losses L = stage2_loss(tape, m, train_scenes[std::size_t(mine.local[std::size_t(k)])], o, ramp, loop.rng());
-    tape.backward(L.total);
-    return L.values;
+    const int at = mine.local[std::size_t(k)];
+    if (train_scenes.streamed()) {  // this scene first (it must not be dropped before it is used), then the next ones
+      std::vector<int> ahead = {at};
+      for (int j : loop.upcoming(std::size_t(o.prepared.read_ahead))) ahead.push_back(mine.local[std::size_t(j)]);
+      train_scenes.read_ahead(ahead);
+    }
+    return stage2_step(tape, m, *train_scenes.get(at), o, ramp, loop.rng(), true);
   };
   const LoopResult lr = loop.run(step_fn, {}, 0, stop_after);
+  MVHR_LOG(INFO) << "stage2: " << train_scenes.reads_report();
   Stage2Result res;
   res.take(run, lr);
   if (lr.interrupted) return res;
   // Every rank evaluates every N-th scene of the split (scene k on rank k mod N) and writes its predictions; rank 0
   // gathers what each scene gave, pools it in the split's order and writes the stage's record while the others
   // wait. The baselines draw per scene (no_scl from a fixed seed), so the pooled figures are one process's.
-  train_scenes.clear();
+  train_scenes.clear();  // the loop's scenes (and the cache reader) released before the evaluation
   const std::vector<std::string> eval_names = read_eval_split(o.data, o.eval_split);
   const RankShare share = rank_share(eval_names);
   nlohmann::json evaluated = nlohmann::json::array();
-  {
-    const std::vector<Stage2Scene> eval_scenes =
-        load_stage2_names(o.model, o.data, share.names, &body, o.eval.distance);
-    for (std::size_t i = 0; i < eval_scenes.size(); ++i) {
-      const Stage2Scene& c = eval_scenes[i];
-      const SceneInstances inst = scene_instances(tape, m, c, o.instances());
-      nlohmann::json e = {{"k", share.index[i]},
-                          {"name", c.s1.sample.name},
-                          {"ours", ids_from_maps(c, inst.view_maps)},
-                          {"ours_dets", detections_in_maps(c, inst.view_maps)},
-                          {"reid", pose_reid(c)},
-                          {"no_scl", no_scl(c, std::uint64_t(o.train.seed) + 17)},
-                          {"labels", inst.labels},
-                          {"person", c.person3d}};
-      {  // bound of the rendering: the 3D labels (instance-mask majority) rendered the same way
-        tape.reset();
-        auto guard = tape.no_grad();
-        const Stage2Forward F = stage2_forward(tape, m, c);
-        const std::vector<scene::InstanceMap> maps =
-            render_instance_maps(F.g, c.labels3d, c.s1.sample.views, o.instance_maps);
-        e["oracle"] = ids_from_maps(c, maps);
-        e["oracle_dets"] = detections_in_maps(c, maps);
-      }
-      const std::string pd = run.file("predictions/" + c.s1.sample.name);
-      for (std::size_t v = 0; v < inst.view_maps.size(); ++v) {
-        std::filesystem::create_directories(pd + "/views/" + c.s1.sample.views[v].camera.name);
-        scene::write_instance_map(pd + "/views/" + c.s1.sample.views[v].camera.name + "/instances.png",
-                                  inst.view_maps[v]);
-      }
-      evaluated.push_back(std::move(e));
-    }
-  }
+  for_scenes_in_chunks<Stage2Scene>(
+      o.data.dir, share.names, 16,
+      [&](const std::string& dir) { return make_stage2_scene(o.model, o.data, dir, &body, o.eval.distance); },
+      [&](std::size_t i, const Stage2Scene& c) {
+        const SceneInstances inst = scene_instances(tape, m, c, o.instances());
+        nlohmann::json e = {{"k", share.index[i]},
+                            {"name", c.s1.sample.name},
+                            {"ours", ids_from_maps(c, inst.view_maps)},
+                            {"ours_dets", detections_in_maps(c, inst.view_maps)},
+                            {"reid", pose_reid(c)},
+                            {"no_scl", no_scl(c, std::uint64_t(o.train.seed) + 17)},
+                            {"labels", inst.labels},
+                            {"person", c.person3d}};
+        {  // bound of the rendering: the 3D labels (instance-mask majority) rendered the same way
+          tape.reset();
+          auto guard = tape.no_grad();
+          const Stage2Forward F = stage2_forward(tape, m, c);
+          const std::vector<scene::InstanceMap> maps =
+              render_instance_maps(F.g, c.labels3d, c.s1.sample.views, o.instance_maps);
+          e["oracle"] = ids_from_maps(c, maps);
+          e["oracle_dets"] = detections_in_maps(c, maps);
+        }
+        const std::string pd = run.file("predictions/" + c.s1.sample.name);
+        for (std::size_t v = 0; v < inst.view_maps.size(); ++v) {
+          std::filesystem::create_directories(pd + "/views/" + c.s1.sample.views[v].camera.name);
+          scene::write_instance_map(pd + "/views/" + c.s1.sample.views[v].camera.name + "/instances.png",
+                                    inst.view_maps[v]);
+        }
+        evaluated.push_back(std::move(e));
+      });
   const std::vector<nlohmann::json> per_scene = gather_by_scene(evaluated, eval_names.size());
   if (!mpi::is_root()) {
     mpi::barrier();

@@ -81,6 +81,7 @@ struct Stage2Options {
   std::string name = "stage2";
   std::string init_from;  // the stage-1 checkpoint (parameters only)
   DataOptions data;
+  LoopScenesOptions prepared;
   ModelSpec model;  // part 2 (sampling, enhance, cross_modal, embed, projection) from the config; part 1 from
                     // init_from when the stage runs
   Stage2LossOptions loss;
@@ -103,6 +104,7 @@ struct Stage2Options {
     v("init_from", init_from, "stage-1 checkpoint to start from (parameters only)",
       Satisfies{[](const std::string& s) { return !s.empty(); }, "is not empty"});
     v.section("data", data, "the dataset");
+    v.section("prepared", prepared, "the training scenes: prepared once on disk and streamed, or held in memory");
     model.visit_part(2, v);
     v.section("loss", loss, "stage-2 loss weights");
     v.section("cluster", cluster, "instances from embeddings");

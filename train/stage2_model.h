@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <map>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -27,6 +28,9 @@ struct Stage2Scene {
   std::vector<std::vector<std::int32_t>> instance_pixels;  // per view: pixels with an instance id > 0
   std::vector<std::int32_t> person3d;  // per token: ground-truth person within eval.distance (when a model is given)
 };
+
+// The pixels of a view with an instance id > 0 (row-major indices i·W + j).
+std::vector<std::int32_t> instance_pixels_of(const ViewData& v);
 
 // Loads a bundle and samples the maps as `spec` says (its fusion and sampling parts); `model` (optional) gives
 // person3d from the ground-truth bodies, within person_distance of a body.
@@ -66,6 +70,11 @@ struct Stage2Forward {
   std::vector<std::int32_t> samples;  // indices into Stage2Scene::samples of human tokens
 };
 Stage2Forward stage2_forward(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& c);
+
+// One scene's stage-2 loss on a fresh tape (the ramp of the contrastive weights in [0, 1]; `rng` samples the
+// instance pixels): forward, and backward into the parameters when `backward`. The terms by name ("loss": the total).
+std::map<std::string, double> stage2_step(ad::Tapef& tape, const Stage2Model& m, const Stage2Scene& scene,
+                                          const Stage2Options& o, double ramp, std::mt19937_64& rng, bool backward);
 
 struct SceneInstances {
   std::vector<std::int32_t> labels;           // per token, 0..P (clusters of the human tokens' embeddings)
