@@ -13,7 +13,7 @@ export OMP_NUM_THREADS=2
 export MVHR_SOURCE_DIR="$PWD"  # tests that run the project's scripts find them here (ctest sets it too)
 for t in "${tests[@]}"; do
   if [[ $t == test_train ]]; then
-    ./build-fuzz/test_train --gtest_filter='Stage1.*:Stage2*:Stage3.ResumedRun*:Stage3.EvaluationAndInferenceAgree:Stage3.Ablation*:Config*:ModelSpec*:RunRecord*:SweepPlan*:Trainer*:HumanEval*:PreparedCache.*:InstanceMaps.*'
+    ./build-fuzz/test_train --gtest_filter='Stage1.*:Stage2*:Stage3.ResumedRun*:Stage3.EvaluationAndInferenceAgree:Stage3.Ablation*:Config*:ModelSpec*:RunRecord*:SweepPlan*:Trainer*:HumanEval*:PreparedCache.*:LoopScenes.*:InstanceMaps.*'
   else
     ./build-fuzz/"$t"
   fi
