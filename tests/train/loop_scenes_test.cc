@@ -59,43 +59,22 @@ TEST(LoopScenes, CodedTensorsReadBackBitForBit) {
   EXPECT_THAT([&] { layout::get_coded(in); }, ::testing::ThrowsMessage<std::runtime_error>(HasSubstr("the/entry")));
 }
 
+// The fixture's small options, 9 steps at a learning rate that moves the parameters, every step logged.
 Stage2Options stage2_options(const std::string& out, const std::string& name) {
   const Fixture& f = fixture();
-  Stage2Options o;
-  o.name = name;
-  o.init_from = f.stage1_ckpt;
-  o.data.dir = f.data;
-  o.model.sampling.tau_h = 0.3;
-  o.model.embed.hidden = {16};
-  o.model.projection.hidden = {16};
-  o.model.cross_modal.hidden = {16};
-  o.loss.pixels_per_view = 32;
+  Stage2Options o = tiny_stage2_options(f.data, f.stage1_ckpt, out, name);
   o.loss.ramp_steps = 3;
   o.train.steps = 9;
   o.train.lr = 1e-2;
-  o.train.threads = 2;
-  o.train.checkpoint_every = 0;
   o.train.log_every = 1;
-  o.train.out_dir = out;
   return o;
 }
 
 Stage1Options stage1_options(const std::string& out, const std::string& name) {
-  const Fixture& f = fixture();
-  Stage1Options o;
-  o.name = name;
-  o.data.dir = f.data;
-  o.model.fusion.sigma = 0.04;
-  o.model.fusion.min_weight = 0.05;
-  o.model.head.hidden = {16};
+  Stage1Options o = tiny_stage1_options(fixture().data, out, name);
   o.train.steps = 9;
   o.train.lr = 1e-2;
-  o.train.threads = 2;
-  o.train.checkpoint_every = 0;
   o.train.log_every = 1;
-  o.train.out_dir = out;
-  o.val_every = 0;
-  o.previews = 0;
   return o;
 }
 
@@ -219,22 +198,20 @@ ino_t inode(const fs::path& p) {
 TEST(LoopScenes, TrainingFromTheCacheEqualsTrainingInMemory) {
   const std::string out = tmp("loop_train");
   fs::remove_all(out);
-  Stage1Options m1 = stage1_options(out, "m1"), c1 = stage1_options(out, "c1");
-  m1.prepared.cache = false;
-  c1.prepared.read_ahead = 1;
-  run_stage1(m1, to_yaml(m1), false);
-  run_stage1(c1, to_yaml(c1), false);
-  const auto p1 = params_of(out + "/m1/checkpoint.ckpt");
-  EXPECT_GT(p1.size(), 3u);
-  EXPECT_EQ(params_of(out + "/c1/checkpoint.ckpt"), p1);
-  Stage2Options m2 = stage2_options(out, "m2"), c2 = stage2_options(out, "c2");
-  m2.prepared.cache = false;
-  c2.prepared.read_ahead = 1;
-  run_stage2(m2, to_yaml(m2), false);
-  run_stage2(c2, to_yaml(c2), false);
-  const auto p2 = params_of(out + "/m2/checkpoint.ckpt");
-  EXPECT_GT(p2.size(), 6u);
-  EXPECT_EQ(params_of(out + "/c2/checkpoint.ckpt"), p2);
+  // Each stage in memory, then from the cache; the parameters of the in-memory run.
+  auto memory_and_cached = [&](auto options, auto run, const std::string& stage, std::size_t min_params) {
+    auto m = options(out, "m" + stage), c = options(out, "c" + stage);
+    m.prepared.cache = false;
+    c.prepared.read_ahead = 1;
+    run(m, to_yaml(m), false, -1);
+    run(c, to_yaml(c), false, -1);
+    const auto p = params_of(out + "/m" + stage + "/checkpoint.ckpt");
+    EXPECT_GT(p.size(), min_params);
+    EXPECT_EQ(params_of(out + "/c" + stage + "/checkpoint.ckpt"), p) << "stage " << stage;
+    return p;
+  };
+  const auto p1 = memory_and_cached(stage1_options, run_stage1, "1", 3);
+  const auto p2 = memory_and_cached(stage2_options, run_stage2, "2", 6);
   // 3 training scenes for each stage, in two folders (one key per stage).
   const std::vector<fs::path> entries = entries_under(out + "/prepared");
   ASSERT_EQ(entries.size(), 6u);

@@ -443,22 +443,11 @@ TEST(Stage2, ResumedRunEndsWithTheSameParametersAsAnUnbrokenOne) {
   const std::string out = tmp("stage2_resume");
   fs::remove_all(out);
   auto options = [&](const std::string& name) {
-    Stage2Options o;
-    o.name = name;
-    o.init_from = f.stage1_ckpt;
-    o.data.dir = f.data;
-    o.model.sampling.tau_h = 0.3;
-    o.model.embed.hidden = {16};
-    o.model.projection.hidden = {16};
-    o.model.cross_modal.hidden = {16};
-    o.loss.pixels_per_view = 32;
+    Stage2Options o = tiny_stage2_options(f.data, f.stage1_ckpt, out, name);
     o.loss.ramp_steps = 4;
     o.train.steps = 12;
     o.train.lr = 1e-2;
-    o.train.threads = 2;
-    o.train.checkpoint_every = 0;
     o.train.log_every = 1;
-    o.train.out_dir = out;
     return o;
   };
   const Stage2Options a = options("unbroken"), b = options("broken");

@@ -35,6 +35,39 @@ inline std::string tmp(const std::string& what) {
 
 // A 6-scene dataset at 64×64 with pose and appearance maps, and a stage-2 checkpoint trained on it for a few
 // steps (from a few stage-1 steps); made once per test process.
+// Small stage-1 and stage-2 options (6 steps, 2 threads, no checkpoints on the way) on a dataset: the fixture's own
+// chain below and the tests of those stages start from them.
+inline Stage1Options tiny_stage1_options(const std::string& data, const std::string& out, const std::string& name) {
+  Stage1Options o;
+  o.name = name;
+  o.data.dir = data;
+  o.model.fusion.sigma = 0.04;
+  o.model.fusion.min_weight = 0.05;
+  o.model.head.hidden = {16};
+  o.train.steps = 6;
+  o.train.threads = 2;
+  o.train.checkpoint_every = 0;
+  o.train.out_dir = out;
+  o.val_every = 0;
+  o.previews = 0;
+  return o;
+}
+inline Stage2Options tiny_stage2_options(const std::string& data, const std::string& init_from, const std::string& out,
+                                         const std::string& name) {
+  Stage2Options o;
+  o.name = name;
+  o.init_from = init_from;
+  o.data = tiny_stage1_options(data, out, name).data;
+  o.model.sampling.tau_h = 0.3;
+  o.model.embed.hidden = {16};
+  o.model.projection.hidden = {16};
+  o.model.cross_modal.hidden = {16};
+  o.loss.pixels_per_view = 32;
+  o.loss.ramp_steps = 0;
+  o.train = tiny_stage1_options(data, out, name).train;
+  return o;
+}
+
 struct Fixture {
   std::string data, stage1_ckpt, stage2_ckpt;
 };
@@ -59,30 +92,9 @@ inline const Fixture& fixture() {
     scene::generate_dataset(o, body, x.data, "test", "h");
     const std::string out = tmp("chain");
     fs::remove_all(out);
-    Stage1Options s1;
-    s1.name = "s1";
-    s1.data.dir = x.data;
-    s1.model.fusion.sigma = 0.04;
-    s1.model.fusion.min_weight = 0.05;
-    s1.model.head.hidden = {16};
-    s1.train.steps = 6;
-    s1.train.threads = 2;
-    s1.train.checkpoint_every = 0;
-    s1.train.out_dir = out;
-    s1.val_every = 0;
-    s1.previews = 0;
+    const Stage1Options s1 = tiny_stage1_options(x.data, out, "s1");
     run_stage1(s1, to_yaml(s1), false);
-    Stage2Options s2;
-    s2.name = "s2";
-    s2.init_from = out + "/s1/checkpoint.ckpt";
-    s2.data = s1.data;
-    s2.model.sampling.tau_h = 0.3;
-    s2.model.embed.hidden = {16};
-    s2.model.projection.hidden = {16};
-    s2.model.cross_modal.hidden = {16};
-    s2.loss.pixels_per_view = 32;
-    s2.loss.ramp_steps = 0;
-    s2.train = s1.train;
+    const Stage2Options s2 = tiny_stage2_options(x.data, out + "/s1/checkpoint.ckpt", out, "s2");
     run_stage2(s2, to_yaml(s2), false);
     x.stage1_ckpt = out + "/s1/checkpoint.ckpt";
     x.stage2_ckpt = out + "/s2/checkpoint.ckpt";
