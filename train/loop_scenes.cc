@@ -195,7 +195,7 @@ template <class T>
 LoopScenes<T>::LoopScenes(const std::string& who, const LoopScenesOptions& o, const std::string& out_dir,
                           const std::string& key, const std::string& dataset_dir, std::vector<std::string> names,
                           const Make& make, std::size_t batch)
-    : names_(std::move(names)), summaries_(names_.size()) {
+    : names_(std::move(names)), read_ahead_(std::size_t(o.read_ahead)), summaries_(names_.size()) {
   const std::size_t N = names_.size();
   std::vector<std::size_t> missing;
   if (o.cache) {
@@ -265,6 +265,17 @@ template <class T>
 std::shared_ptr<const T> LoopScenes<T>::get(int i) {
   if (streamed_) return streamed_->get(i);
   return std::shared_ptr<const T>(std::shared_ptr<void>(), &held_.at(std::size_t(i)));
+}
+
+template <class T>
+std::shared_ptr<const T> LoopScenes<T>::for_step(const TrainLoop& loop, int k, const std::vector<int>& local) {
+  const int at = local.at(std::size_t(k));
+  if (streamed_) {  // this scene first (it must not be dropped before it is used), then the next ones
+    std::vector<int> ahead = {at};
+    for (int j : loop.upcoming(read_ahead_)) ahead.push_back(local.at(std::size_t(j)));
+    streamed_->read_ahead(ahead);
+  }
+  return get(at);
 }
 
 template <class T>

@@ -63,6 +63,9 @@ class LoopScenes {
   // The positions the loop asks for next, first first (read ahead when streamed).
   void read_ahead(const std::vector<int>& upcoming);
   std::shared_ptr<const T> get(int i);
+  // The scene of the loop's step on training scene k (`local`: ShardedNames::local, a scene's position here), after
+  // asking the reader for it and the loop's next read_ahead scenes.
+  std::shared_ptr<const T> for_step(const TrainLoop& loop, int k, const std::vector<int>& local);
   // A line for the log after the loop: how many reads the cache served and the most scenes held at once.
   std::string reads_report() const;
   std::size_t peak_resident() const;  // the most scenes the reader held at once (0 in memory)
@@ -72,6 +75,7 @@ class LoopScenes {
 
  private:
   std::vector<std::string> names_;
+  std::size_t read_ahead_;
   std::vector<LoopSceneSummary> summaries_;
   std::vector<T> held_;  // in memory (cache off)
   std::unique_ptr<PreparedCache> cache_;

@@ -267,13 +267,7 @@ Stage1Result run_stage1(const Stage1Options& o, const std::string& resolved_yaml
   loop.set_meta("model_spec", model_spec_json(stage_model_spec(o.model, 1, "")));
   ad::Tapef tape;
   auto step_fn = [&](int k, std::int64_t) {
-    const int at = mine.local[std::size_t(k)];
-    if (train_scenes.streamed()) {  // this scene first (it must not be dropped before it is used), then the next ones
-      std::vector<int> ahead = {at};
-      for (int j : loop.upcoming(std::size_t(o.prepared.read_ahead))) ahead.push_back(mine.local[std::size_t(j)]);
-      train_scenes.read_ahead(ahead);
-    }
-    return stage1_step(tape, head, *train_scenes.get(at), o, true);
+    return stage1_step(tape, head, *train_scenes.for_step(loop, k, mine.local), o, true);
   };
   auto validate = [&](std::int64_t) {
     std::map<std::string, double> mean;

@@ -471,13 +471,7 @@ Stage2Result run_stage2(const Stage2Options& options, const std::string& resolve
   ad::Tapef tape;
   auto step_fn = [&](int k, std::int64_t step) {
     const double ramp = o.loss.ramp_steps > 0 ? std::min(1.0, double(step + 1) / o.loss.ramp_steps) : 1.0;
-    const int at = mine.local[std::size_t(k)];
-    if (train_scenes.streamed()) {  // this scene first (it must not be dropped before it is used), then the next ones
-      std::vector<int> ahead = {at};
-      for (int j : loop.upcoming(std::size_t(o.prepared.read_ahead))) ahead.push_back(mine.local[std::size_t(j)]);
-      train_scenes.read_ahead(ahead);
-    }
-    return stage2_step(tape, m, *train_scenes.get(at), o, ramp, loop.rng(), true);
+    return stage2_step(tape, m, *train_scenes.for_step(loop, k, mine.local), o, ramp, loop.rng(), true);
   };
   const LoopResult lr = loop.run(step_fn, {}, 0, stop_after);
   MVHR_LOG(INFO) << "stage2: " << train_scenes.reads_report();
