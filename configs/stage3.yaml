@@ -40,6 +40,7 @@ test_time:
     enabled: false      # photometric camera refinement: made the cameras worse here (docs/training.md)
   person_fit:
     enabled: true       # test-time step: each body fitted to the views' 2D detections
+    pose_prior_deg: 7   # ... its joints' rotations too, within about 7 deg each (0: only where it is, its turn and size)
 train:
   steps: 6000
   batch_size: 4

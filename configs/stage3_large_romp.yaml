@@ -38,7 +38,7 @@ test_time:
   refine:
     enabled: false      # photometric camera refinement: made the cameras worse here (docs/training.md)
   person_fit:
-    enabled: true         # each body fitted to the views' 2D detections at test time: CA 115 -> 93 mm (docs/training.md)
+    enabled: true         # each body fitted to the views' 2D detections at test time: CA 115 -> 93 mm without the pose correction (docs/training.md)
 train:
   steps: 6000          # with the root from the maps, 12000 steps give the same (docs/training.md)
   batch_size: 4

@@ -3,6 +3,7 @@
 #include <ceres/ceres.h>
 #include <ceres/rotation.h>
 
+#include <algorithm>
 #include <cmath>
 #include <set>
 #include <stdexcept>
@@ -14,6 +15,38 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
+// (projection of the point x (estimated frame) − uv) · scale through the camera; false behind it.
+template <class J>
+bool project_residual(const geom::Camera& cam, const J* x, const Eigen::Vector2d& uv, double scale, J* r) {
+  J c[3];
+  for (int i = 0; i < 3; ++i) {
+    c[i] = J(cam.t[i]);
+    for (int k = 0; k < 3; ++k) c[i] += J(cam.R(i, k)) * x[k];
+  }
+  if (!(c[2] > J(geom::kNearPlane))) return false;  // behind the camera: not a valid step
+  J a = c[0] / c[2], b = c[1] / c[2];
+  if (cam.dist) {
+    const std::array<double, 5>& d = *cam.dist;  // OpenCV k1, k2, p1, p2, k3
+    const J r2 = a * a + b * b;
+    const J radial = J(1) + J(d[0]) * r2 + J(d[1]) * r2 * r2 + J(d[4]) * r2 * r2 * r2;
+    const J a2 = a * radial + J(2 * d[2]) * a * b + J(d[3]) * (r2 + J(2) * a * a);
+    const J b2 = b * radial + J(d[2]) * (r2 + J(2) * b * b) + J(2 * d[3]) * a * b;
+    a = a2, b = b2;
+  }
+  r[0] = (J(cam.fx) * a + J(cam.cx) - J(uv.x())) * J(scale);
+  r[1] = (J(cam.fy) * b + J(cam.cy) - J(uv.y())) * J(scale);
+  return true;
+}
+
+// centre + t + exp(log_s)·R(ω)·p for a point p relative to the centre.
+template <class J>
+void similarity(const J* w, const J* t, const J* log_s, const J* p, const Eigen::Vector3d& centre, J* x) {
+  J q[3];
+  ceres::AngleAxisRotatePoint(w, p, q);
+  const J s = ceres::exp(log_s[0]);
+  for (int k = 0; k < 3; ++k) x[k] = J(centre[k]) + t[k] + s * q[k];
+}
+
 // (projection of centre + t + exp(log_s)·R(ω)·(x − centre) − uv) · √weight / σ.
 struct JointResidual {
   Eigen::Vector3d offset;  // x − centre
@@ -24,29 +57,41 @@ struct JointResidual {
   template <class J>
   bool operator()(const J* w, const J* t, const J* log_s, J* r) const {
     const J p[3] = {J(offset.x()), J(offset.y()), J(offset.z())};
-    J q[3];
-    ceres::AngleAxisRotatePoint(w, p, q);
-    const J s = ceres::exp(log_s[0]);
     J x[3];
-    for (int k = 0; k < 3; ++k) x[k] = J(centre[k]) + t[k] + s * q[k];
-    J c[3];
-    for (int i = 0; i < 3; ++i) {
-      c[i] = J(cam->t[i]);
-      for (int k = 0; k < 3; ++k) c[i] += J(cam->R(i, k)) * x[k];
+    similarity(w, t, log_s, p, centre, x);
+    return project_residual(*cam, x, uv, scale, r);
+  }
+};
+
+// The same for an articulated joint k: its position down the chain root = n_0, n_1, ..., n_m = k, the local
+// corrections δ of n_1 .. n_{m−1} as parameter blocks 3 .. m+1 (after ω, t, log s):
+// x' = x_0 + Σ_i G'_{n_i} b_i with G'_{n_0} = G_0, G'_{n_i} = G'_{n_{i−1}}·L_i·Exp(δ_{n_i}).
+struct ChainResidual {
+  Eigen::Vector3d root_offset;         // x_0 − centre
+  Eigen::Matrix3d root;                // G_0
+  std::vector<Eigen::Matrix3d> local;  // L_i = G_{n_{i−1}}ᵀ G_{n_i}, i = 1 .. m−1
+  std::vector<Eigen::Vector3d> bones;  // b_i = G_{n_i}ᵀ (x_{n_{i+1}} − x_{n_i}), i = 0 .. m−1
+  Eigen::Vector3d centre;
+  Eigen::Vector2d uv;
+  const geom::Camera* cam;
+  double scale;
+  template <class J>
+  bool operator()(J const* const* params, J* r) const {
+    using M3 = Eigen::Matrix<J, 3, 3>;
+    using V3 = Eigen::Matrix<J, 3, 1>;
+    M3 G = root.cast<J>();
+    V3 p = root_offset.cast<J>();
+    for (std::size_t i = 0; i < bones.size(); ++i) {
+      if (i > 0) {
+        M3 E;
+        ceres::AngleAxisToRotationMatrix(params[2 + i], E.data());  // column-major, as Eigen's
+        G = (G * local[i - 1].cast<J>() * E).eval();
+      }
+      p += G * bones[i].cast<J>();
     }
-    if (!(c[2] > J(geom::kNearPlane))) return false;  // behind the camera: not a valid step
-    J a = c[0] / c[2], b = c[1] / c[2];
-    if (cam->dist) {
-      const std::array<double, 5>& d = *cam->dist;  // OpenCV k1, k2, p1, p2, k3
-      const J r2 = a * a + b * b;
-      const J radial = J(1) + J(d[0]) * r2 + J(d[1]) * r2 * r2 + J(d[4]) * r2 * r2 * r2;
-      const J a2 = a * radial + J(2 * d[2]) * a * b + J(d[3]) * (r2 + J(2) * a * a);
-      const J b2 = b * radial + J(d[2]) * (r2 + J(2) * b * b) + J(2 * d[3]) * a * b;
-      a = a2, b = b2;
-    }
-    r[0] = (J(cam->fx) * a + J(cam->cx) - J(uv.x())) * J(scale);
-    r[1] = (J(cam->fy) * b + J(cam->cy) - J(uv.y())) * J(scale);
-    return true;
+    J x[3];
+    similarity(params[0], params[1], params[2], p.data(), centre, x);
+    return project_residual(*cam, x, uv, scale, r);
   }
 };
 
@@ -60,7 +105,45 @@ struct PriorResidual {  // x / σ
   }
 };
 
+void check_articulation(const Eigen::MatrixX3d& joints, const Articulation& a) {
+  if (joints.rows() != kNumJoints)
+    throw std::invalid_argument("person fit: an articulation needs " + std::to_string(kNumJoints) + " joints, got " +
+                                std::to_string(joints.rows()));
+  if (a.parents[0] != -1) throw std::invalid_argument("person fit: the articulation's root has a parent");
+  for (int k = 1; k < kNumJoints; ++k)
+    if (a.parents[std::size_t(k)] < 0 || a.parents[std::size_t(k)] >= k)
+      throw std::invalid_argument("person fit: joint " + std::to_string(k) + "'s parent " +
+                                  std::to_string(a.parents[std::size_t(k)]) + " does not precede it");
+}
+
+Eigen::Matrix3d exp_so3(const Eigen::Vector3d& w) {
+  Eigen::Matrix3d E;
+  ceres::AngleAxisToRotationMatrix(w.data(), E.data());
+  return E;
+}
+
 }  // namespace
+
+Eigen::MatrixX3d articulate(const Eigen::MatrixX3d& joints, const Articulation& a,
+                            std::span<const Eigen::Vector3d> pose) {
+  if (pose.empty()) return joints;
+  check_articulation(joints, a);
+  if (pose.size() != std::size_t(kNumJoints))
+    throw std::invalid_argument("articulate: " + std::to_string(pose.size()) + " joint corrections for " +
+                                std::to_string(kNumJoints) + " joints");
+  Eigen::MatrixX3d out(joints.rows(), 3);
+  std::array<Eigen::Matrix3d, kNumJoints> G2;
+  out.row(0) = joints.row(0);
+  G2[0] = a.global[0];
+  for (int k = 1; k < kNumJoints; ++k) {
+    const std::size_t p = std::size_t(a.parents[std::size_t(k)]), kk = std::size_t(k);
+    const Eigen::Matrix3d to_p = G2[p] * a.global[p].transpose();
+    out.row(k) =
+        out.row(Eigen::Index(p)) + (to_p * (joints.row(k) - joints.row(Eigen::Index(p))).transpose()).transpose();
+    G2[kk] = to_p * a.global[kk] * exp_so3(pose[kk]);
+  }
+  return out;
+}
 
 Eigen::Vector3d BodyCorrection::apply(const Eigen::Vector3d& x) const {
   return centre + t + std::exp(log_scale) * (R * (x - centre));
@@ -74,7 +157,7 @@ Eigen::MatrixX3d BodyCorrection::apply(const Eigen::MatrixX3d& points) const {
 
 BodyCorrection fit_person(const Eigen::MatrixX3d& joints, const Eigen::Vector3d& centre,
                           std::span<const geom::Camera> cameras, std::span<const JointObservation> observations,
-                          const PersonFitOptions& o) {
+                          const PersonFitOptions& o, const Articulation* articulation) {
   BodyCorrection res;
   res.centre = centre;
   std::vector<const JointObservation*> used;
@@ -99,14 +182,54 @@ BodyCorrection fit_person(const Eigen::MatrixX3d& joints, const Eigen::Vector3d&
   if (!(spread > 0)) return res;
 
   double w[3] = {0, 0, 0}, t[3] = {0, 0, 0}, log_s = 0;
+  const bool posed = articulation && o.pose_prior_deg > 0;
+  if (posed) check_articulation(joints, *articulation);
+  std::array<Eigen::Vector3d, kNumJoints> delta;
+  delta.fill(Eigen::Vector3d::Zero());
+  std::array<bool, kNumJoints> moved{};  // a correction some observation depends on
   ceres::Problem::Options po;
   po.loss_function_ownership = ceres::TAKE_OWNERSHIP;
   ceres::Problem problem(po);
   for (const JointObservation* ob : used) {
-    auto* f = new JointResidual{joints.row(ob->joint).transpose() - centre, centre, ob->uv,
-                                &cameras[std::size_t(ob->camera)], std::sqrt(ob->weight) / o.sigma_px};
-    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<JointResidual, 2, 3, 3, 1>(f),
-                             new ceres::HuberLoss(o.huber), w, t, &log_s);
+    const double scale = std::sqrt(ob->weight) / o.sigma_px;
+    const geom::Camera* cam = &cameras[std::size_t(ob->camera)];
+    if (!posed) {
+      auto* f = new JointResidual{joints.row(ob->joint).transpose() - centre, centre, ob->uv, cam, scale};
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<JointResidual, 2, 3, 3, 1>(f),
+                               new ceres::HuberLoss(o.huber), w, t, &log_s);
+      continue;
+    }
+    const Articulation& a = *articulation;
+    std::vector<int> chain{ob->joint};  // k, its parent, ..., the root; then reversed
+    while (chain.back() != 0) chain.push_back(a.parents[std::size_t(chain.back())]);
+    std::reverse(chain.begin(), chain.end());
+    auto* f = new ChainResidual;
+    f->root_offset = joints.row(0).transpose() - centre;
+    f->root = a.global[0];
+    f->centre = centre, f->uv = ob->uv, f->cam = cam, f->scale = scale;
+    auto* cost = new ceres::DynamicAutoDiffCostFunction<ChainResidual, 4>(f);
+    std::vector<double*> blocks{w, t, &log_s};
+    cost->AddParameterBlock(3), cost->AddParameterBlock(3), cost->AddParameterBlock(1);
+    for (std::size_t i = 0; i + 1 < chain.size(); ++i) {
+      const std::size_t n = std::size_t(chain[i]), c = std::size_t(chain[i + 1]);
+      f->bones.push_back(a.global[n].transpose() *
+                         (joints.row(Eigen::Index(c)) - joints.row(Eigen::Index(n))).transpose());
+      if (i > 0) {
+        f->local.push_back(a.global[std::size_t(chain[i - 1])].transpose() * a.global[n]);
+        cost->AddParameterBlock(3);
+        blocks.push_back(delta[n].data());
+        moved[n] = true;
+      }
+    }
+    cost->SetNumResiduals(2);
+    problem.AddResidualBlock(cost, new ceres::HuberLoss(o.huber), blocks);
+  }
+  if (posed) {
+    const double inv = 1.0 / (o.pose_prior_deg * kPi / 180.0);
+    for (int k = 1; k < kNumJoints; ++k)
+      if (moved[std::size_t(k)])
+        problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PriorResidual<3>, 3, 3>(new PriorResidual<3>{inv}),
+                                 nullptr, delta[std::size_t(k)].data());
   }
   problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PriorResidual<3>, 3, 3>(
                                new PriorResidual<3>{1.0 / (o.rotation_prior_deg * kPi / 180.0)}),
@@ -133,6 +256,7 @@ BodyCorrection fit_person(const Eigen::MatrixX3d& joints, const Eigen::Vector3d&
   for (int i = 0; i < 9; ++i) res.R(i / 3, i % 3) = Rm[i];
   res.t = Eigen::Vector3d(t[0], t[1], t[2]);
   res.log_scale = log_s;
+  if (posed) res.pose.assign(delta.begin(), delta.end());
   res.fitted = true;
   res.cost_before = summary.initial_cost;
   res.cost_after = summary.final_cost;

@@ -1,15 +1,18 @@
 // Test-time person fit (test_time.person_fit): the regressed body moved, turned and scaled about its pelvis so that its
 // joints project onto a 2D keypoint detector's joints in every view, robustly, with a prior that keeps the
-// correction small. The body's articulation and shape stay the network's; only where it is, which way it faces and
-// how large it is in the estimated frame change. The views' evidence is what the triangulation baseline
-// triangulates: the regressed body replaces the per-joint DLT as the model the detections are explained by.
+// correction small. With pose_prior_deg > 0 each joint's local rotation is corrected as well (a prior of that σ per
+// axis towards the network's pose), the bones keeping their lengths; the shape stays the network's. The views'
+// evidence is what the triangulation baseline triangulates: the regressed body replaces the per-joint DLT as the
+// model the detections are explained by.
 #pragma once
 
 #include <Eigen/Core>
+#include <array>
 #include <span>
 #include <vector>
 
 #include "geom/camera.h"
+#include "smpl/model_io.h"
 #include "util/options.h"
 
 namespace mvhr::smpl {
@@ -25,6 +28,7 @@ struct PersonFitOptions {
   double rotation_prior_deg = 10;  // σ of the rotation correction (deg)
   double translation_prior = 1.0;  // σ of the translation, as a multiple of the body's joint spread (RMS distance)
   double scale_prior = 0.1;        // σ of the log scale correction; 0 keeps the scale
+  double pose_prior_deg = 7;       // σ of each joint's local rotation correction (deg); 0 keeps the articulation
   template <class V>
   void visit(V& v) {
     v("enabled", enabled,
@@ -40,6 +44,9 @@ struct PersonFitOptions {
     v("translation_prior", translation_prior,
       "σ of the translation correction, as a multiple of the body's joint spread", Positive{});
     v("scale_prior", scale_prior, "σ of the log-scale correction (0: the scale is kept)", NonNegative{});
+    v("pose_prior_deg", pose_prior_deg,
+      "σ of each body joint's local rotation correction, per axis (deg; 0: the network's articulation is kept)",
+      NonNegative{});
   }
 };
 
@@ -51,13 +58,27 @@ struct JointObservation {
   double weight = 1;  // the detection's confidence
 };
 
-// x ↦ centre + t + exp(log_scale)·R·(x − centre).
+// A body's kinematic tree and each joint's rotation in the estimated frame (the product of the local rotations down
+// the chain, the global orientation first), for the pose correction.
+struct Articulation {
+  std::array<int, kNumJoints> parents{};           // the root's is −1; every other parent precedes its child
+  std::array<Eigen::Matrix3d, kNumJoints> global;  // G_k = G_parent · R_k
+};
+
+// The joints with local rotation corrections: joint k ≥ 1 rotates by R_k·Exp(pose[k]) (pose[0] is not used: the root
+// turns with the similarity), x'_k = x'_p + G'_p·G_pᵀ·(x_k − x_p), G'_k = G'_p·G_pᵀ·G_k·Exp(pose[k]), G'_0 = G_0. An
+// empty pose returns the joints. Throws std::invalid_argument for a tree or size that does not fit the joints.
+Eigen::MatrixX3d articulate(const Eigen::MatrixX3d& joints, const Articulation& articulation,
+                            std::span<const Eigen::Vector3d> pose);
+
+// x ↦ centre + t + exp(log_scale)·R·(x − centre), after the pose correction when there is one.
 struct BodyCorrection {
   Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
   Eigen::Vector3d t = Eigen::Vector3d::Zero();
   double log_scale = 0;
   Eigen::Vector3d centre = Eigen::Vector3d::Zero();
-  bool fitted = false;  // false: too little evidence (the identity)
+  std::vector<Eigen::Vector3d> pose;  // per joint, the local rotation correction (axis-angle); empty: none
+  bool fitted = false;                // false: too little evidence (the identity)
   int views = 0, joints = 0;
   double cost_before = 0, cost_after = 0;  // the robust cost (priors included) at the identity and the solution
   Eigen::Vector3d apply(const Eigen::Vector3d& x) const;
@@ -67,9 +88,10 @@ struct BodyCorrection {
 // The correction of a body with `joints` (rows; estimated frame) about `centre` (its pelvis) that best explains the
 // observations through the cameras (OpenCV distortion applied where a camera has it). Observations of joints
 // outside the rows, of cameras outside the list, or behind a camera at the start are an error (std::out_of_range)
-// or dropped (behind), respectively.
+// or dropped (behind), respectively. The pose is corrected when options.pose_prior_deg > 0 and an articulation of
+// the joints is given (kNumJoints rows); the similarity acts on the articulated joints (apply(articulate(...))).
 BodyCorrection fit_person(const Eigen::MatrixX3d& joints, const Eigen::Vector3d& centre,
                           std::span<const geom::Camera> cameras, std::span<const JointObservation> observations,
-                          const PersonFitOptions& options);
+                          const PersonFitOptions& options, const Articulation* articulation = nullptr);
 
 }  // namespace mvhr::smpl

@@ -272,7 +272,7 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
       auto guard = tape.no_grad();
       const Persons pr = predict_persons(tape, m, body, s, s.labels3d, s.num_gt_labels);
       std::vector<PersonOut> ps = persons_out(pr, body.num_vertices);
-      if (fitted) fit_persons(ps, s, r.cameras, nullptr, o.test_time.person_fit);
+      if (fitted) fit_persons(ps, s, r.cameras, nullptr, o.test_time.person_fit, body);
       write_predictions(lab_dir + "/" + s.name, s, r.cameras, predicted_persons(ps), false);
       tape.reset();
     }

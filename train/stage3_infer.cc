@@ -179,9 +179,48 @@ std::vector<smpl::JointObservation> person_observations(const Stage3Scene& s,
   return obs;
 }
 
-// Moves a predicted person by a correction about its pelvis: joints, vertices and the SMPL parameters (the root
-// turned, the scale multiplied, the translation so that the pelvis lands where the correction takes it).
-void apply_correction(PersonOut& p, const smpl::BodyCorrection& c) {
+smpl::Articulation articulation_of(const PersonOut& p, const smpl::BodyModel<float>& body) {
+  if (p.smpl.global_orient.size() != 3 || p.smpl.body_pose.size() != 3 * (smpl::kNumJoints - 1))
+    throw std::logic_error("articulation_of: person " + std::to_string(p.id) + " has no axis-angle pose");
+  smpl::Articulation a;
+  a.parents = body.parents;
+  for (int k = 0; k < smpl::kNumJoints; ++k) {
+    const double* r = k == 0 ? p.smpl.global_orient.data() : p.smpl.body_pose.data() + 3 * (k - 1);
+    const Eigen::Matrix3d R = geom::axis_angle_to_matrix(Eigen::Vector3d(r[0], r[1], r[2]));
+    a.global[std::size_t(k)] = k == 0 ? R : Eigen::Matrix3d(a.global[std::size_t(a.parents[std::size_t(k)])] * R);
+  }
+  return a;
+}
+
+void apply_correction(PersonOut& p, const smpl::BodyCorrection& c, const smpl::BodyModel<float>& body) {
+  if (!c.pose.empty()) {  // the articulation first: the body posed again with the corrected local rotations
+    if (c.pose.size() != std::size_t(smpl::kNumJoints))
+      throw std::logic_error("apply_correction: a pose correction of " + std::to_string(c.pose.size()) + " joints");
+    for (int k = 1; k < smpl::kNumJoints; ++k) {
+      double* r = p.smpl.body_pose.data() + 3 * (k - 1);
+      const Eigen::Matrix3d R = geom::axis_angle_to_matrix(Eigen::Vector3d(r[0], r[1], r[2])) *
+                                geom::axis_angle_to_matrix(c.pose[std::size_t(k)]);
+      const Eigen::Vector3d w = geom::matrix_to_axis_angle(R);
+      for (int a = 0; a < 3; ++a) r[a] = w[a];
+    }
+    ad::Tapef tape;
+    auto guard = tape.no_grad();
+    ad::Tensorf pose(ad::Shape{1, 3 * smpl::kNumJoints}), betas(ad::Shape{1, Index(body.num_betas)}),
+        transl(ad::Shape{1, 3}), scale(ad::Shape{1, 1});
+    for (int a = 0; a < 3; ++a) pose[a] = float(p.smpl.global_orient[std::size_t(a)]);
+    for (std::size_t i = 0; i < p.smpl.body_pose.size(); ++i) pose[Index(3 + i)] = float(p.smpl.body_pose[i]);
+    for (std::size_t i = 0; i < p.smpl.betas.size() && Index(i) < body.num_betas; ++i)
+      betas[Index(i)] = float(p.smpl.betas[i]);
+    for (int a = 0; a < 3; ++a) transl[a] = float(p.smpl.transl[std::size_t(a)]);
+    scale[0] = float(p.smpl.scale);
+    const smpl::BodyOutputs<float> o =
+        smpl::body_forward(body, smpl::BodyInputs<float>{tape.constant(pose), tape.constant(betas),
+                                                         tape.constant(transl), tape.constant(scale)});
+    for (Index r = 0; r < smpl::kNumJoints; ++r)
+      for (int a = 0; a < 3; ++a) p.joints(r, a) = o.joints.value()[r * 3 + a];
+    for (Index r = 0; r < p.vertices.rows(); ++r)
+      for (int a = 0; a < 3; ++a) p.vertices(r, a) = o.vertices.value()[r * 3 + a];
+  }
   const Eigen::Vector3d pelvis = p.joints.row(0).transpose();
   const double scale = p.smpl.scale;
   Eigen::Vector3d transl, go;
@@ -199,11 +238,15 @@ void apply_correction(PersonOut& p, const smpl::BodyCorrection& c) {
 
 // person_fit over a scene's predicted persons (labels as in person_observations), through `cameras`.
 void fit_persons(std::vector<PersonOut>& persons, const Stage3Scene& s, std::span<const geom::Camera> cameras,
-                 const std::vector<scene::InstanceMap>* maps, const smpl::PersonFitOptions& o) {
+                 const std::vector<scene::InstanceMap>* maps, const smpl::PersonFitOptions& o,
+                 const smpl::BodyModel<float>& body) {
   for (PersonOut& p : persons) {
     const std::vector<smpl::JointObservation> obs = person_observations(s, maps, p.id);
-    const smpl::BodyCorrection c = smpl::fit_person(p.joints, p.joints.row(0).transpose(), cameras, obs, o);
-    if (c.fitted) apply_correction(p, c);
+    std::optional<smpl::Articulation> a;
+    if (o.pose_prior_deg > 0) a = articulation_of(p, body);
+    const smpl::BodyCorrection c =
+        smpl::fit_person(p.joints, p.joints.row(0).transpose(), cameras, obs, o, a ? &*a : nullptr);
+    if (c.fitted) apply_correction(p, c, body);
   }
 }
 
@@ -242,7 +285,7 @@ InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& bo
   const auto t3b = clock::now();
   r.feed_forward_persons = r.persons;
   if (o.test_time.person_fit.enabled)
-    fit_persons(r.persons, r.scene, r.cameras, &r.scene.inst.view_maps, o.test_time.person_fit);
+    fit_persons(r.persons, r.scene, r.cameras, &r.scene.inst.view_maps, o.test_time.person_fit, body);
   const auto t4 = clock::now();
   // make_stage3_scene holds the second decode (with the enhanced features) and the instances: it is counted as
   // segmentation; lifting, aggregation, sampling and the first decode are reconstruction.

@@ -55,13 +55,19 @@ std::vector<scene::PredictedPerson> predicted_persons(const std::vector<PersonOu
 std::vector<smpl::JointObservation> person_observations(const Stage3Scene& s,
                                                         const std::vector<scene::InstanceMap>* maps, int label);
 
+// The kinematic tree of a predicted person and its joints' rotations in the estimated frame (from its axis-angle
+// global orientation and body pose, as the body model turns them).
+smpl::Articulation articulation_of(const PersonOut& p, const smpl::BodyModel<float>& body);
+
 // Moves a predicted person by a correction about its pelvis: joints, vertices and the SMPL parameters (the root
-// turned, the scale multiplied, the translation so that the pelvis lands where the correction takes it).
-void apply_correction(PersonOut& p, const smpl::BodyCorrection& c);
+// turned, the scale multiplied, the translation so that the pelvis lands where the correction takes it). A pose
+// correction first turns the body pose's local rotations and poses the body again (the pelvis stays).
+void apply_correction(PersonOut& p, const smpl::BodyCorrection& c, const smpl::BodyModel<float>& body);
 
 // person_fit over a scene's predicted persons (labels as in person_observations), through `cameras`.
 void fit_persons(std::vector<PersonOut>& persons, const Stage3Scene& s, std::span<const geom::Camera> cameras,
-                 const std::vector<scene::InstanceMap>* maps, const smpl::PersonFitOptions& o);
+                 const std::vector<scene::InstanceMap>* maps, const smpl::PersonFitOptions& o,
+                 const smpl::BodyModel<float>& body);
 
 // One scene through the feed-forward pipeline, timed per stage (the bundle is already read).
 struct InferredScene {

@@ -1,6 +1,8 @@
 // fit_person: a known rotation, translation and scale about the pelvis is recovered from exact detections (also
 // through distorted cameras); too little evidence leaves the body as it is; one wild detection moves the robust fit
-// far less than a least-squares one; the priors hold the correction where the detections say nothing.
+// far less than a least-squares one; the priors hold the correction where the detections say nothing. The pose
+// correction: articulate() poses the joints as the SMPL chain does (checked against the body model), a known pose
+// and similarity are recovered from exact detections, and joints nothing observed below keep their rotation.
 #include "smpl/person_fit.h"
 
 #include <gtest/gtest.h>
@@ -8,6 +10,8 @@
 #include <random>
 
 #include "geom/rotation.h"
+#include "smpl/lbs.h"
+#include "smpl/test_body.h"
 
 namespace mvhr::smpl {
 namespace {
@@ -161,6 +165,141 @@ TEST(PersonFit, ThePriorsHoldWhatTheDetectionsDoNotSay) {
   fixed.scale_prior = 0;  // kept exactly
   EXPECT_EQ(fit_person(j, c, cams, obs, fixed).log_scale, 0);
   EXPECT_NEAR(fit_person(j, c, cams, obs, wide()).log_scale, want.log_scale, 1e-5);
+}
+
+// ---- the pose correction -------------------------------------------------------------------------------------
+
+struct PosedTestBody {
+  BodyModel<double> model{make_test_body()};
+  SmplParams params;
+  Eigen::MatrixX3d joints;
+  Articulation articulation;
+};
+
+Eigen::MatrixX3d joints_of(const PosedBody& b) {
+  Eigen::MatrixX3d j(kNumJoints, 3);
+  for (int r = 0; r < kNumJoints; ++r)
+    for (int a = 0; a < 3; ++a) j(r, a) = b.joints[r * 3 + a];
+  return j;
+}
+
+Eigen::Vector3d pose_entry(const std::vector<double>& pose, int k) {
+  return Eigen::Vector3d(pose[std::size_t(3 * k)], pose[std::size_t(3 * k + 1)], pose[std::size_t(3 * k + 2)]);
+}
+
+// The test body in a random pose, 4.5 m in front of a ring of cameras: its joints and their articulation.
+PosedTestBody posed_test_body(std::uint64_t seed) {
+  PosedTestBody b;
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> n(0, 1);
+  b.params.pose.resize(72);
+  for (double& x : b.params.pose) x = 0.25 * n(rng);
+  b.params.betas = {0.5 * n(rng), 0.5 * n(rng), 0.5 * n(rng)};
+  b.params.transl = {0.1, -0.2, 0.05};
+  b.params.scale = 1.05;
+  b.joints = joints_of(pose_body(b.model, b.params));
+  b.articulation.parents = b.model.parents;
+  for (int k = 0; k < kNumJoints; ++k) {
+    const Eigen::Matrix3d R = geom::axis_angle_to_matrix(pose_entry(b.params.pose, k));
+    b.articulation.global[std::size_t(k)] =
+        k == 0 ? R : Eigen::Matrix3d(b.articulation.global[std::size_t(b.model.parents[std::size_t(k)])] * R);
+  }
+  return b;
+}
+
+std::vector<Eigen::Vector3d> random_pose_correction(std::uint64_t seed, double sigma) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> n(0, sigma);
+  std::vector<Eigen::Vector3d> d(kNumJoints, Eigen::Vector3d::Zero());
+  for (int k = 1; k < kNumJoints; ++k) d[std::size_t(k)] = Eigen::Vector3d(n(rng), n(rng), n(rng));
+  return d;
+}
+
+TEST(PersonFit, ArticulateIsTheBodyModelsChain) {
+  const PosedTestBody b = posed_test_body(3);
+  const std::vector<Eigen::Vector3d> d = random_pose_correction(4, 0.3);
+  // The body model posed with every local rotation R_k turned to R_k·Exp(d_k) (the root as it was).
+  SmplParams turned = b.params;
+  for (int k = 1; k < kNumJoints; ++k) {
+    const Eigen::Vector3d w = geom::matrix_to_axis_angle(
+        geom::axis_angle_to_matrix(pose_entry(b.params.pose, k)) * geom::axis_angle_to_matrix(d[std::size_t(k)]));
+    for (int a = 0; a < 3; ++a) turned.pose[std::size_t(3 * k + a)] = w[a];
+  }
+  const Eigen::MatrixX3d want = joints_of(pose_body(b.model, turned));
+  const Eigen::MatrixX3d got = articulate(b.joints, b.articulation, d);
+  EXPECT_LT((got - want).cwiseAbs().maxCoeff(), 1e-6);
+  EXPECT_GT((b.joints - want).cwiseAbs().maxCoeff(), 0.05);  // the correction moved them
+  // Bones keep their lengths; no correction, or an empty one, leaves the joints.
+  for (int k = 1; k < kNumJoints; ++k) {
+    const int p = b.model.parents[std::size_t(k)];
+    EXPECT_NEAR((got.row(k) - got.row(p)).norm(), (b.joints.row(k) - b.joints.row(p)).norm(), 1e-12);
+  }
+  const std::vector<Eigen::Vector3d> none(kNumJoints, Eigen::Vector3d::Zero());
+  EXPECT_LT((articulate(b.joints, b.articulation, none) - b.joints).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_EQ(articulate(b.joints, b.articulation, {}), b.joints);
+  // A tree whose parent does not precede its child, or a correction of the wrong size, is an error.
+  Articulation bad = b.articulation;
+  bad.parents[5] = 7;
+  EXPECT_THROW(articulate(b.joints, bad, d), std::invalid_argument);
+  EXPECT_THROW(articulate(b.joints, b.articulation, std::span(d).first(3)), std::invalid_argument);
+}
+
+TEST(PersonFit, RecoversAKnownPoseAndSimilarityFromExactDetections) {
+  const PosedTestBody b = posed_test_body(7);
+  const Eigen::Vector3d c = b.joints.row(0).transpose();
+  BodyCorrection want = truth(c);
+  want.pose = random_pose_correction(8, 0.15);  // about 8.6 deg per axis
+  const Eigen::MatrixX3d target = want.apply(articulate(b.joints, b.articulation, want.pose));
+  const std::vector<geom::Camera> cams = ring_of_cameras(4, true);
+  const std::vector<JointObservation> obs = observe(target, cams);
+  PersonFitOptions o = wide();
+  o.pose_prior_deg = 1e3;
+  o.huber = 1e6;
+  const BodyCorrection got = fit_person(b.joints, c, cams, obs, o, &b.articulation);
+  ASSERT_TRUE(got.fitted);
+  ASSERT_EQ(got.pose.size(), std::size_t(kNumJoints));
+  // The joints land on the targets (a turn of a bone about itself is not seen by its joints, so compare joints).
+  const double fitted =
+      (got.apply(articulate(b.joints, b.articulation, got.pose)) - target).rowwise().norm().maxCoeff();
+  EXPECT_LT(fitted, 1e-4);
+  // The rigid fit alone cannot: the pose differs.
+  PersonFitOptions rigid = o;
+  rigid.pose_prior_deg = 0;
+  const BodyCorrection stiff = fit_person(b.joints, c, cams, obs, rigid, &b.articulation);
+  EXPECT_TRUE(stiff.pose.empty());
+  EXPECT_GT((stiff.apply(b.joints) - target).rowwise().norm().maxCoeff(), 0.05);
+  // ... and is the fit without an articulation, exactly.
+  const BodyCorrection plain = fit_person(b.joints, c, cams, obs, rigid);
+  EXPECT_EQ(stiff.R, plain.R);
+  EXPECT_EQ(stiff.t, plain.t);
+  EXPECT_EQ(stiff.log_scale, plain.log_scale);
+}
+
+TEST(PersonFit, ThePosePriorHoldsWhatNoDetectionSees) {
+  // No detection of the left arm below the shoulder (SMPL 18 elbow, 20 wrist, 22 hand): the shoulder's and the
+  // elbow's rotations move nothing observed and stay the network's; the rest follows the detections.
+  const PosedTestBody b = posed_test_body(9);
+  const Eigen::Vector3d c = b.joints.row(0).transpose();
+  BodyCorrection want;
+  want.centre = c;
+  want.pose = random_pose_correction(10, 0.1);
+  const Eigen::MatrixX3d target = want.apply(articulate(b.joints, b.articulation, want.pose));
+  const std::vector<geom::Camera> cams = ring_of_cameras(4, false);
+  std::vector<JointObservation> obs;
+  for (const JointObservation& ob : observe(target, cams))
+    if (ob.joint != 18 && ob.joint != 20 && ob.joint != 22) obs.push_back(ob);
+  PersonFitOptions o = wide();
+  o.pose_prior_deg = 20;
+  const BodyCorrection got = fit_person(b.joints, c, cams, obs, o, &b.articulation);
+  ASSERT_TRUE(got.fitted);
+  for (int k : {16, 18, 20, 22}) EXPECT_EQ(got.pose[std::size_t(k)], Eigen::Vector3d::Zero()) << "joint " << k;
+  EXPECT_GT(got.pose[1].norm(), 1e-3);  // the left hip's rotation moved its knee onto the detections
+  const Eigen::MatrixX3d fitted = got.apply(articulate(b.joints, b.articulation, got.pose));
+  EXPECT_LT((fitted.row(4) - target.row(4)).norm(), 0.01);  // the left knee
+  // A tight prior keeps the pose where exact detections would move it.
+  o.pose_prior_deg = 1e-3;
+  for (const Eigen::Vector3d& d : fit_person(b.joints, c, cams, obs, o, &b.articulation).pose)
+    EXPECT_LT(d.norm(), 1e-3);
 }
 
 }  // namespace

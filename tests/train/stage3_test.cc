@@ -230,6 +230,7 @@ TEST(Stage3, PersonFitMovesTheBodiesOntoTheDetections) {
   Stage3Options fitted = plain;
   fitted.name = "fitted";
   fitted.test_time.person_fit.enabled = true;
+  fitted.test_time.person_fit.pose_prior_deg = 0;  // the rigid fit: where the body is, its turn and size
   run_stage3(fitted, to_yaml(fitted), false);
   // Persons by the 3D labels (ids = instance ids): the same regressed bodies, fitted and not.
   const double before = reprojection_px(out + "/plain/baselines/gt_labels", data);
@@ -237,26 +238,34 @@ TEST(Stage3, PersonFitMovesTheBodiesOntoTheDetections) {
   ASSERT_GT(before, 0);
   EXPECT_GT(before, 3.0);
   EXPECT_LT(after, 0.5 * before);
+  // With the pose corrected too the joints come closer still.
+  Stage3Options posed = fitted;
+  posed.name = "posed";
+  posed.test_time.person_fit.pose_prior_deg = smpl::PersonFitOptions{}.pose_prior_deg;
+  run_stage3(posed, to_yaml(posed), false);
+  const double after_pose = reprojection_px(out + "/posed/baselines/gt_labels", data);
+  EXPECT_LT(after_pose, 0.5 * after) << "before " << before << " px, rigid " << after << " px";
   // The fitted parameters are the fitted body.
   const smpl::BodyModel<double> model(smpl::load_smpl_model(data + "/test_body.npz"));
   int checked = 0;
-  for (const std::string& p : scene::find_predictions(out + "/fitted/baselines/gt_labels")) {
-    const nlohmann::json j = nlohmann::json::parse(read_file(p));
-    for (const nlohmann::json& q : j["persons"]) {
-      smpl::SmplParams sp;
-      sp.pose = q["smpl"]["global_orient"].get<std::vector<double>>();
-      for (double x : q["smpl"]["body_pose"].get<std::vector<double>>()) sp.pose.push_back(x);
-      sp.betas = q["smpl"]["betas"].get<std::vector<double>>();
-      for (int a = 0; a < 3; ++a) sp.transl[std::size_t(a)] = q["smpl"]["transl"][std::size_t(a)].get<double>();
-      sp.scale = q["smpl"]["scale"].get<double>();
-      const smpl::PosedBody b = smpl::pose_body(model, sp);
-      for (int r = 0; r < 24; ++r)
-        for (int a = 0; a < 3; ++a)
-          EXPECT_NEAR(b.joints[r * 3 + a], q["joints3d"][std::size_t(r)][std::size_t(a)].get<double>(), 1e-4);
-      ++checked;
+  for (const std::string run_name : {"fitted", "posed"})
+    for (const std::string& p : scene::find_predictions(out + "/" + run_name + "/baselines/gt_labels")) {
+      const nlohmann::json j = nlohmann::json::parse(read_file(p));
+      for (const nlohmann::json& q : j["persons"]) {
+        smpl::SmplParams sp;
+        sp.pose = q["smpl"]["global_orient"].get<std::vector<double>>();
+        for (double x : q["smpl"]["body_pose"].get<std::vector<double>>()) sp.pose.push_back(x);
+        sp.betas = q["smpl"]["betas"].get<std::vector<double>>();
+        for (int a = 0; a < 3; ++a) sp.transl[std::size_t(a)] = q["smpl"]["transl"][std::size_t(a)].get<double>();
+        sp.scale = q["smpl"]["scale"].get<double>();
+        const smpl::PosedBody b = smpl::pose_body(model, sp);
+        for (int r = 0; r < 24; ++r)
+          for (int a = 0; a < 3; ++a)
+            EXPECT_NEAR(b.joints[r * 3 + a], q["joints3d"][std::size_t(r)][std::size_t(a)].get<double>(), 1e-4);
+        ++checked;
+      }
     }
-  }
-  EXPECT_GE(checked, 3);
+  EXPECT_GE(checked, 6);
   EXPECT_LT(reprojection_px(out + "/fitted/baselines/triangulation", data, 2), 1e-3);
 }
 
