@@ -221,8 +221,8 @@ TEST(PersonFit, ArticulateIsTheBodyModelsChain) {
   // The body model posed with every local rotation R_k turned to R_k·Exp(d_k) (the root as it was).
   SmplParams turned = b.params;
   for (int k = 1; k < kNumJoints; ++k) {
-    const Eigen::Vector3d w = geom::matrix_to_axis_angle(
-        geom::axis_angle_to_matrix(pose_entry(b.params.pose, k)) * geom::axis_angle_to_matrix(d[std::size_t(k)]));
+    const Eigen::Vector3d w = geom::matrix_to_axis_angle(geom::axis_angle_to_matrix(pose_entry(b.params.pose, k)) *
+                                                         geom::axis_angle_to_matrix(d[std::size_t(k)]));
     for (int a = 0; a < 3; ++a) turned.pose[std::size_t(3 * k + a)] = w[a];
   }
   const Eigen::MatrixX3d want = joints_of(pose_body(b.model, turned));
