@@ -28,7 +28,7 @@ struct PersonFitOptions {
   double rotation_prior_deg = 10;  // σ of the rotation correction (deg)
   double translation_prior = 1.0;  // σ of the translation, as a multiple of the body's joint spread (RMS distance)
   double scale_prior = 0.1;        // σ of the log scale correction; 0 keeps the scale
-  double pose_prior_deg = 7;       // σ of each joint's local rotation correction (deg); 0 keeps the articulation
+  double pose_prior_deg = 0;       // σ of each joint's local rotation correction (deg); 0 keeps the articulation
   template <class V>
   void visit(V& v) {
     v("enabled", enabled,

@@ -400,8 +400,12 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
        << cell(peak, 1, 0) << " MB.\n";
   }
   if (fitted)
-    md << "\nThe person fit turns, moves and scales each person about its pelvis to the views' 2D keypoint "
-          "detections, which the triangulation triangulates"
+    md << "\nThe person fit turns, moves and scales each person about its pelvis"
+       << (o.test_time.person_fit.pose_prior_deg > 0
+               ? " and corrects its joints' rotations (" + cell(o.test_time.person_fit.pose_prior_deg, 1, 0) +
+                     " deg prior)"
+               : std::string())
+       << " to the views' 2D keypoint detections, which the triangulation triangulates"
        << (o.baseline.keypoints == BaselineKeypoints::kSimulated
                ? " (here: its own draw of them, baseline.keypoints: simulated)"
                : "")

@@ -29,6 +29,9 @@ loss:
   lambda_pose: 3.0
   lambda_root: 1.0
   lambda_seg: 0.0
+test_time:
+  person_fit:
+    pose_prior_deg: 7   # the fit corrects the joints' rotations too (configs/stage3.yaml)
 train:
   steps: 2000
   batch_size: 4

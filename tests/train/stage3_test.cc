@@ -230,7 +230,7 @@ TEST(Stage3, PersonFitMovesTheBodiesOntoTheDetections) {
   Stage3Options fitted = plain;
   fitted.name = "fitted";
   fitted.test_time.person_fit.enabled = true;
-  fitted.test_time.person_fit.pose_prior_deg = 0;  // the rigid fit: where the body is, its turn and size
+  ASSERT_EQ(fitted.test_time.person_fit.pose_prior_deg, 0);  // the rigid fit: where the body is, its turn and size
   run_stage3(fitted, to_yaml(fitted), false);
   // Persons by the 3D labels (ids = instance ids): the same regressed bodies, fitted and not.
   const double before = reprojection_px(out + "/plain/baselines/gt_labels", data);
@@ -241,7 +241,7 @@ TEST(Stage3, PersonFitMovesTheBodiesOntoTheDetections) {
   // With the pose corrected too the joints come closer still.
   Stage3Options posed = fitted;
   posed.name = "posed";
-  posed.test_time.person_fit.pose_prior_deg = smpl::PersonFitOptions{}.pose_prior_deg;
+  posed.test_time.person_fit.pose_prior_deg = 7;  // as configs/stage3.yaml
   run_stage3(posed, to_yaml(posed), false);
   const double after_pose = reprojection_px(out + "/posed/baselines/gt_labels", data);
   EXPECT_LT(after_pose, 0.5 * after) << "before " << before << " px, rigid " << after << " px";
