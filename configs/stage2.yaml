@@ -7,7 +7,8 @@ data:
   dir: data/synth
 sampling:
   epsilon: 0.1
-  tau_h: 0.5
+  tau_h: 0.3            # chosen on the val split: fewer persons lost whose tokens all score below 0.5 (0.5: the
+                        # schema's default; docs/training.md)
 embed:
   dim: 16
 loss:

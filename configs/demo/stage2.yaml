@@ -5,6 +5,8 @@ init_from: runs/demo/checkpoint.ckpt
 data:
   dir: data/demo
   max_val_scenes: 8
+sampling:
+  tau_h: 0.3            # as configs/stage2.yaml
 loss:
   pixels_per_view: 256
   ramp_steps: 100
