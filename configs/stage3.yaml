@@ -41,6 +41,8 @@ test_time:
   person_fit:
     enabled: true       # test-time step: each body fitted to the views' 2D detections
     pose_prior_deg: 7   # ... its joints' rotations too, within about 7 deg each (0: only where it is, its turn and size)
+    cameras: false      # alternative: the views' cameras refined with the fitted bodies (val AE 0.51 -> 0.56 deg here;
+                        # 2.79 -> 2.26 deg with the hard backbone's cameras; docs/training.md)
 train:
   steps: 6000
   batch_size: 4

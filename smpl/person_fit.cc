@@ -15,14 +15,9 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-// (projection of the point x (estimated frame) − uv) · scale through the camera; false behind it.
+// (projection of the camera-space point c − uv) · scale through the camera's intrinsics; false behind it.
 template <class J>
-bool project_residual(const geom::Camera& cam, const J* x, const Eigen::Vector2d& uv, double scale, J* r) {
-  J c[3];
-  for (int i = 0; i < 3; ++i) {
-    c[i] = J(cam.t[i]);
-    for (int k = 0; k < 3; ++k) c[i] += J(cam.R(i, k)) * x[k];
-  }
+bool project_camera_point(const geom::Camera& cam, const J* c, const Eigen::Vector2d& uv, double scale, J* r) {
   if (!(c[2] > J(geom::kNearPlane))) return false;  // behind the camera: not a valid step
   J a = c[0] / c[2], b = c[1] / c[2];
   if (cam.dist) {
@@ -36,6 +31,17 @@ bool project_residual(const geom::Camera& cam, const J* x, const Eigen::Vector2d
   r[0] = (J(cam.fx) * a + J(cam.cx) - J(uv.x())) * J(scale);
   r[1] = (J(cam.fy) * b + J(cam.cy) - J(uv.y())) * J(scale);
   return true;
+}
+
+// (projection of the point x (estimated frame) − uv) · scale through the camera; false behind it.
+template <class J>
+bool project_residual(const geom::Camera& cam, const J* x, const Eigen::Vector2d& uv, double scale, J* r) {
+  J c[3];
+  for (int i = 0; i < 3; ++i) {
+    c[i] = J(cam.t[i]);
+    for (int k = 0; k < 3; ++k) c[i] += J(cam.R(i, k)) * x[k];
+  }
+  return project_camera_point(cam, c, uv, scale, r);
 }
 
 // centre + t + exp(log_s)·R(ω)·p for a point p relative to the centre.
@@ -60,6 +66,29 @@ struct JointResidual {
     J x[3];
     similarity(w, t, log_s, p, centre, x);
     return project_residual(*cam, x, uv, scale, r);
+  }
+};
+
+// The same through a corrected camera: x_c = exp(ω_v)·(R·x + t) + τ_v, the correction (ω_v, τ_v) as the first two
+// parameter blocks (the view registration's convention, fusion/register.h).
+struct CameraJointResidual {
+  Eigen::Vector3d offset;
+  Eigen::Vector3d centre;
+  Eigen::Vector2d uv;
+  const geom::Camera* cam;
+  double scale;
+  template <class J>
+  bool operator()(const J* cw, const J* ct, const J* w, const J* t, const J* log_s, J* r) const {
+    const J p[3] = {J(offset.x()), J(offset.y()), J(offset.z())};
+    J x[3], c[3], c2[3];
+    similarity(w, t, log_s, p, centre, x);
+    for (int i = 0; i < 3; ++i) {
+      c[i] = J(cam->t[i]);
+      for (int k = 0; k < 3; ++k) c[i] += J(cam->R(i, k)) * x[k];
+    }
+    ceres::AngleAxisRotatePoint(cw, c, c2);
+    for (int i = 0; i < 3; ++i) c2[i] += ct[i];
+    return project_camera_point(*cam, c2, uv, scale, r);
   }
 };
 
@@ -260,6 +289,133 @@ BodyCorrection fit_person(const Eigen::MatrixX3d& joints, const Eigen::Vector3d&
   res.fitted = true;
   res.cost_before = summary.initial_cost;
   res.cost_after = summary.final_cost;
+  return res;
+}
+
+CameraFit fit_cameras(std::span<const geom::Camera> cameras, std::span<const BodyObservations> bodies,
+                      const PersonFitOptions& o) {
+  CameraFit res;
+  res.cameras.assign(cameras.begin(), cameras.end());
+  res.bodies.resize(bodies.size());
+  res.moved.assign(cameras.size(), false);
+  const std::size_t V = cameras.size();
+  // The bodies with enough evidence, their used observations, and each view's joints and their depths.
+  std::vector<std::vector<const JointObservation*>> used(bodies.size());
+  std::vector<int> per_view(V, 0);
+  std::vector<double> depth(V, 0.0);
+  for (std::size_t b = 0; b < bodies.size(); ++b) {
+    const BodyObservations& body = bodies[b];
+    res.bodies[b].centre = body.centre;
+    std::set<int> views;
+    for (const JointObservation& ob : body.observations) {
+      if (ob.camera < 0 || std::size_t(ob.camera) >= V)
+        throw std::out_of_range("fit_cameras: observation of camera " + std::to_string(ob.camera) + " of " +
+                                std::to_string(V));
+      if (ob.joint < 0 || ob.joint >= body.joints.rows())
+        throw std::out_of_range("fit_cameras: observation of joint " + std::to_string(ob.joint) + " of " +
+                                std::to_string(body.joints.rows()));
+      if (!(ob.weight >= o.min_confidence) || !(ob.weight > 0) || !ob.uv.allFinite()) continue;
+      if (!(cameras[std::size_t(ob.camera)].to_camera(body.joints.row(ob.joint).transpose()).z() > geom::kNearPlane))
+        continue;
+      used[b].push_back(&ob);
+      views.insert(ob.camera);
+    }
+    res.bodies[b].views = int(views.size());
+    res.bodies[b].joints = int(used[b].size());
+    if (res.bodies[b].views < o.min_views || res.bodies[b].joints < o.min_joints) {
+      used[b].clear();
+      continue;
+    }
+    for (const JointObservation* ob : used[b]) {
+      ++per_view[std::size_t(ob->camera)];
+      depth[std::size_t(ob->camera)] +=
+          cameras[std::size_t(ob->camera)].to_camera(body.joints.row(ob->joint).transpose()).z();
+    }
+  }
+  if (!o.enabled || V < 2) return res;
+  std::vector<std::array<double, 6>> delta(V);  // per view [ω, τ]
+  for (auto& d : delta) d.fill(0.0);
+  std::vector<bool> free(V, false);
+  int free_views = 0;
+  for (std::size_t v = 1; v < V; ++v)
+    if (per_view[v] >= o.camera_min_joints) free[v] = true, ++free_views;
+  if (free_views == 0) return res;
+  struct Similarity {
+    double w[3] = {0, 0, 0}, t[3] = {0, 0, 0}, log_s = 0;
+  };
+  std::vector<Similarity> sim(bodies.size());
+  ceres::Problem::Options po;
+  po.loss_function_ownership = ceres::TAKE_OWNERSHIP;
+  ceres::Problem problem(po);
+  for (std::size_t b = 0; b < bodies.size(); ++b) {
+    if (used[b].empty()) continue;
+    const BodyObservations& body = bodies[b];
+    Similarity& q = sim[b];
+    for (const JointObservation* ob : used[b]) {
+      const std::size_t v = std::size_t(ob->camera);
+      auto* f = new CameraJointResidual{body.joints.row(ob->joint).transpose() - body.centre, body.centre, ob->uv,
+                                        &cameras[v], std::sqrt(ob->weight) / o.sigma_px};
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<CameraJointResidual, 2, 3, 3, 3, 3, 1>(f),
+                               new ceres::HuberLoss(o.huber), delta[v].data(), delta[v].data() + 3, q.w, q.t, &q.log_s);
+    }
+    const Eigen::RowVector3d mean = body.joints.colwise().mean();
+    const double spread = std::sqrt((body.joints.rowwise() - mean).rowwise().squaredNorm().mean());
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PriorResidual<3>, 3, 3>(
+                                 new PriorResidual<3>{1.0 / (o.rotation_prior_deg * kPi / 180.0)}),
+                             nullptr, q.w);
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PriorResidual<3>, 3, 3>(
+                                 new PriorResidual<3>{1.0 / (o.translation_prior * std::max(spread, 1e-9))}),
+                             nullptr, q.t);
+    if (o.scale_prior > 0)
+      problem.AddResidualBlock(
+          new ceres::AutoDiffCostFunction<PriorResidual<1>, 1, 1>(new PriorResidual<1>{1.0 / o.scale_prior}), nullptr,
+          &q.log_s);
+    else
+      problem.SetParameterBlockConstant(&q.log_s);
+  }
+  for (std::size_t v = 0; v < V; ++v) {
+    if (!problem.HasParameterBlock(delta[v].data())) continue;
+    if (!free[v]) {
+      problem.SetParameterBlockConstant(delta[v].data());
+      problem.SetParameterBlockConstant(delta[v].data() + 3);
+      continue;
+    }
+    const double mean_depth = depth[v] / per_view[v];
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PriorResidual<3>, 3, 3>(
+                                 new PriorResidual<3>{1.0 / (o.camera_rotation_prior_deg * kPi / 180.0)}),
+                             nullptr, delta[v].data());
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PriorResidual<3>, 3, 3>(
+                                 new PriorResidual<3>{1.0 / (o.camera_translation_prior * mean_depth)}),
+                             nullptr, delta[v].data() + 3);
+  }
+  ceres::Solver::Options opt;
+  opt.linear_solver_type = ceres::DENSE_QR;
+  opt.max_num_iterations = o.max_iterations;
+  opt.num_threads = 1;
+  opt.logging_type = ceres::SILENT;
+  ceres::Solver::Summary summary;
+  ceres::Solve(opt, &problem, &summary);
+  if (!summary.IsSolutionUsable() || !(summary.final_cost <= summary.initial_cost)) return res;
+  res.fitted = true;
+  res.cost_before = summary.initial_cost;
+  res.cost_after = summary.final_cost;
+  for (std::size_t v = 0; v < V; ++v) {
+    if (!free[v]) continue;
+    const Eigen::Matrix3d E = exp_so3(Eigen::Vector3d(delta[v][0], delta[v][1], delta[v][2]));
+    const Eigen::Vector3d tau(delta[v][3], delta[v][4], delta[v][5]);
+    geom::Camera& c = res.cameras[v];
+    c.R = E * c.R;
+    c.t = E * c.t + tau;
+    res.moved[v] = true;
+  }
+  for (std::size_t b = 0; b < bodies.size(); ++b) {
+    if (used[b].empty()) continue;
+    BodyCorrection& c = res.bodies[b];
+    c.R = exp_so3(Eigen::Vector3d(sim[b].w[0], sim[b].w[1], sim[b].w[2]));
+    c.t = Eigen::Vector3d(sim[b].t[0], sim[b].t[1], sim[b].t[2]);
+    c.log_scale = sim[b].log_s;
+    c.fitted = true;
+  }
   return res;
 }
 

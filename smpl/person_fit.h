@@ -29,6 +29,10 @@ struct PersonFitOptions {
   double translation_prior = 1.0;  // σ of the translation, as a multiple of the body's joint spread (RMS distance)
   double scale_prior = 0.1;        // σ of the log scale correction; 0 keeps the scale
   double pose_prior_deg = 0;       // σ of each joint's local rotation correction (deg); 0 keeps the articulation
+  bool cameras = false;            // then the views (all but the first) refined with the bodies (fit_cameras)
+  double camera_rotation_prior_deg = 2.0;  // σ of a view's rotation correction (deg)
+  double camera_translation_prior = 0.03;  // σ of its translation, as a fraction of its detected joints' mean depth
+  int camera_min_joints = 10;              // a view with fewer detected joints (all persons) is not moved
   template <class V>
   void visit(V& v) {
     v("enabled", enabled,
@@ -47,6 +51,14 @@ struct PersonFitOptions {
     v("pose_prior_deg", pose_prior_deg,
       "σ of each body joint's local rotation correction, per axis (deg; 0: the network's articulation is kept)",
       NonNegative{});
+    v("cameras", cameras,
+      "after the persons, refine the cameras of all views but the first jointly with the persons' rotations, "
+      "translations and scales from the same detections (the articulation stays as fitted)");
+    v("camera_rotation_prior_deg", camera_rotation_prior_deg, "σ of a view's rotation correction (deg)", Positive{});
+    v("camera_translation_prior", camera_translation_prior,
+      "σ of a view's translation correction, as a fraction of the mean depth of its detected joints", Positive{});
+    v("camera_min_joints", camera_min_joints,
+      "fewest detected joints (all fitted persons) for a view's camera to be refined", InRange{1, 100000});
   }
 };
 
@@ -93,5 +105,30 @@ struct BodyCorrection {
 BodyCorrection fit_person(const Eigen::MatrixX3d& joints, const Eigen::Vector3d& centre,
                           std::span<const geom::Camera> cameras, std::span<const JointObservation> observations,
                           const PersonFitOptions& options, const Articulation* articulation = nullptr);
+
+// The camera refinement of `cameras`: a person's fitted joints (rows; estimated frame), the pelvis it turns about and
+// its detections.
+struct BodyObservations {
+  Eigen::MatrixX3d joints;
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+  std::vector<JointObservation> observations;
+};
+
+struct CameraFit {
+  std::vector<geom::Camera> cameras;   // the views, corrected where `moved`
+  std::vector<BodyCorrection> bodies;  // per body, its similarity (no pose); fitted = false: left out
+  std::vector<bool> moved;
+  bool fitted = false;  // false: the cameras and bodies as given
+  double cost_before = 0, cost_after = 0;
+};
+
+// One joint least-squares problem over every body with enough evidence (options.min_views, min_joints): a
+// similarity per body about its centre (the person fit's priors, about where it is now) and an se(3) correction per
+// view but the first (x_c ↦ exp(ω)·x_c + τ, so R' = exp(ω)·R, t' = exp(ω)·t + τ, as fusion/register.h), with the
+// priors camera_rotation_prior_deg and camera_translation_prior × the view's mean joint depth, robust reprojection
+// residuals as fit_person's. Views with fewer than camera_min_joints detected joints stay as given; the first view
+// fixes the frame. Out-of-range observations are an error (std::out_of_range).
+CameraFit fit_cameras(std::span<const geom::Camera> cameras, std::span<const BodyObservations> bodies,
+                      const PersonFitOptions& options);
 
 }  // namespace mvhr::smpl

@@ -262,7 +262,8 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
     // frame, is never moved, so the persons stay where they are).
     write_predictions(raw_dir + "/" + s.name, s, bundle.cameras, predicted_persons(r.persons), false);
     if (fitted && registered)  // the registered views without the person fit
-      write_predictions(reg_dir + "/" + s.name, s, r.cameras, predicted_persons(r.feed_forward_persons), false);
+      write_predictions(reg_dir + "/" + s.name, s, r.feed_forward_cameras, predicted_persons(r.feed_forward_persons),
+                        false);
     write_predictions(
         tri_dir + "/" + s.name, s, est,
         triangulation_persons(s, o.baseline.keypoints == BaselineKeypoints::kSimulated, o.baseline.noise_px, rng),
@@ -272,7 +273,11 @@ void evaluate_stage3(const Stage3Options& o, const Stage3Model& m, const smpl::B
       auto guard = tape.no_grad();
       const Persons pr = predict_persons(tape, m, body, s, s.labels3d, s.num_gt_labels);
       std::vector<PersonOut> ps = persons_out(pr, body.num_vertices);
-      if (fitted) fit_persons(ps, s, r.cameras, nullptr, o.test_time.person_fit, body);
+      if (fitted) {  // through the method's cameras, as they came out of its own fit
+        smpl::PersonFitOptions fit = o.test_time.person_fit;
+        fit.cameras = false;
+        fit_persons(ps, s, r.cameras, nullptr, fit, body);
+      }
       write_predictions(lab_dir + "/" + s.name, s, r.cameras, predicted_persons(ps), false);
       tape.reset();
     }

@@ -237,17 +237,30 @@ void apply_correction(PersonOut& p, const smpl::BodyCorrection& c, const smpl::B
 }
 
 // person_fit over a scene's predicted persons (labels as in person_observations), through `cameras`.
-void fit_persons(std::vector<PersonOut>& persons, const Stage3Scene& s, std::span<const geom::Camera> cameras,
-                 const std::vector<scene::InstanceMap>* maps, const smpl::PersonFitOptions& o,
-                 const smpl::BodyModel<float>& body) {
-  for (PersonOut& p : persons) {
-    const std::vector<smpl::JointObservation> obs = person_observations(s, maps, p.id);
+std::vector<geom::Camera> fit_persons(std::vector<PersonOut>& persons, const Stage3Scene& s,
+                                      std::span<const geom::Camera> cameras,
+                                      const std::vector<scene::InstanceMap>* maps, const smpl::PersonFitOptions& o,
+                                      const smpl::BodyModel<float>& body) {
+  std::vector<smpl::BodyObservations> bodies;
+  std::vector<std::size_t> fitted;  // the persons behind `bodies`
+  for (std::size_t i = 0; i < persons.size(); ++i) {
+    PersonOut& p = persons[i];
+    std::vector<smpl::JointObservation> obs = person_observations(s, maps, p.id);
     std::optional<smpl::Articulation> a;
     if (o.pose_prior_deg > 0) a = articulation_of(p, body);
     const smpl::BodyCorrection c =
         smpl::fit_person(p.joints, p.joints.row(0).transpose(), cameras, obs, o, a ? &*a : nullptr);
-    if (c.fitted) apply_correction(p, c, body);
+    if (!c.fitted) continue;
+    apply_correction(p, c, body);
+    bodies.push_back({p.joints, p.joints.row(0).transpose(), std::move(obs)});
+    fitted.push_back(i);
   }
+  if (!o.cameras || bodies.empty()) return {cameras.begin(), cameras.end()};
+  const smpl::CameraFit f = smpl::fit_cameras(cameras, bodies, o);
+  if (!f.fitted) return {cameras.begin(), cameras.end()};
+  for (std::size_t b = 0; b < bodies.size(); ++b)
+    if (f.bodies[b].fitted) apply_correction(persons[fitted[b]], f.bodies[b], body);
+  return f.cameras;
 }
 
 // Reconstruction (lifting, aggregation, sampling, the first decode) of a bundle, with its time in seconds (the
@@ -284,8 +297,9 @@ InferredScene infer_scene(const Stage3Model& m, const smpl::BodyModel<float>& bo
   r.cameras = refine_cameras(r.scene, o);
   const auto t3b = clock::now();
   r.feed_forward_persons = r.persons;
+  r.feed_forward_cameras = r.cameras;
   if (o.test_time.person_fit.enabled)
-    fit_persons(r.persons, r.scene, r.cameras, &r.scene.inst.view_maps, o.test_time.person_fit, body);
+    r.cameras = fit_persons(r.persons, r.scene, r.cameras, &r.scene.inst.view_maps, o.test_time.person_fit, body);
   const auto t4 = clock::now();
   // make_stage3_scene holds the second decode (with the enhanced features) and the instances: it is counted as
   // segmentation; lifting, aggregation, sampling and the first decode are reconstruction.

@@ -64,17 +64,20 @@ smpl::Articulation articulation_of(const PersonOut& p, const smpl::BodyModel<flo
 // correction first turns the body pose's local rotations and poses the body again (the pelvis stays).
 void apply_correction(PersonOut& p, const smpl::BodyCorrection& c, const smpl::BodyModel<float>& body);
 
-// person_fit over a scene's predicted persons (labels as in person_observations), through `cameras`.
-void fit_persons(std::vector<PersonOut>& persons, const Stage3Scene& s, std::span<const geom::Camera> cameras,
-                 const std::vector<scene::InstanceMap>* maps, const smpl::PersonFitOptions& o,
-                 const smpl::BodyModel<float>& body);
+// person_fit over a scene's predicted persons (labels as in person_observations), through `cameras`; returns the
+// cameras, refined jointly with the fitted persons when o.cameras (smpl::fit_cameras), otherwise as given.
+std::vector<geom::Camera> fit_persons(std::vector<PersonOut>& persons, const Stage3Scene& s,
+                                      std::span<const geom::Camera> cameras,
+                                      const std::vector<scene::InstanceMap>* maps, const smpl::PersonFitOptions& o,
+                                      const smpl::BodyModel<float>& body);
 
 // One scene through the feed-forward pipeline, timed per stage (the bundle is already read).
 struct InferredScene {
   Stage3Scene scene;
-  std::vector<PersonOut> persons;               // after person_fit (when on)
-  std::vector<PersonOut> feed_forward_persons;  // before it
-  std::vector<geom::Camera> cameras;            // refined (or the backbone's when refinement is off)
+  std::vector<PersonOut> persons;                  // after person_fit (when on)
+  std::vector<PersonOut> feed_forward_persons;     // before it
+  std::vector<geom::Camera> cameras;               // refined (or the backbone's when refinement is off)
+  std::vector<geom::Camera> feed_forward_cameras;  // before the person fit (which refines them with person_fit.cameras)
   nlohmann::json timing;
 };
 

@@ -3,10 +3,15 @@
 // far less than a least-squares one; the priors hold the correction where the detections say nothing. The pose
 // correction: articulate() poses the joints as the SMPL chain does (checked against the body model), a known pose
 // and similarity are recovered from exact detections, and joints nothing observed below keep their rotation.
+// fit_cameras: perturbed cameras are recovered from exact detections of fixed bodies; with noisy detections and
+// bodies free, the relative rotation error of the views shrinks by a third; the first view, and views with too few
+// joints, stay as given; out-of-range observations are an error.
 #include "smpl/person_fit.h"
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <random>
 
 #include "geom/rotation.h"
@@ -300,6 +305,132 @@ TEST(PersonFit, ThePosePriorHoldsWhatNoDetectionSees) {
   o.pose_prior_deg = 1e-3;
   for (const Eigen::Vector3d& d : fit_person(b.joints, c, cams, obs, o, &b.articulation).pose)
     EXPECT_LT(d.norm(), 1e-3);
+}
+
+// Bodies spread over the ring's centre: `n` copies of body_like_joints() side by side.
+std::vector<Eigen::MatrixX3d> group_of_bodies(int n) {
+  std::vector<Eigen::MatrixX3d> bodies;
+  for (int b = 0; b < n; ++b) {
+    Eigen::MatrixX3d j = body_like_joints();
+    j.rowwise() += Eigen::RowVector3d(0.7 * (b - 0.5 * (n - 1)), 0.0, 0.4 * (b % 2) - 0.2);
+    bodies.push_back(j);
+  }
+  return bodies;
+}
+
+// The camera moved by a correction (ω, τ) of its camera coordinates, as fit_cameras corrects them.
+geom::Camera perturbed(geom::Camera c, const Eigen::Vector3d& w, const Eigen::Vector3d& tau) {
+  const Eigen::Matrix3d E = geom::axis_angle_to_matrix(w);
+  c.R = E * c.R;
+  c.t = E * c.t + tau;
+  return c;
+}
+
+// The angle (deg) between the relative rotations R_v R_0ᵀ of two camera sets, averaged over v ≥ 1.
+double relative_rotation_error_deg(const std::vector<geom::Camera>& a, const std::vector<geom::Camera>& b) {
+  double sum = 0;
+  for (std::size_t v = 1; v < a.size(); ++v) {
+    const Eigen::Matrix3d D = (a[v].R * a[0].R.transpose()) * (b[v].R * b[0].R.transpose()).transpose();
+    sum += std::acos(std::clamp((D.trace() - 1) / 2, -1.0, 1.0)) * 180 / M_PI;
+  }
+  return sum / double(a.size() - 1);
+}
+
+std::vector<BodyObservations> bodies_seen(const std::vector<Eigen::MatrixX3d>& bodies,
+                                          const std::vector<geom::Camera>& cams, double noise_px, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> n(0, 1);
+  std::vector<BodyObservations> out;
+  for (const Eigen::MatrixX3d& j : bodies) {
+    BodyObservations b{j, j.row(0).transpose(), observe(j, cams)};
+    for (JointObservation& ob : b.observations) ob.uv += noise_px * Eigen::Vector2d(n(rng), n(rng));
+    out.push_back(std::move(b));
+  }
+  return out;
+}
+
+TEST(CameraFit, RecoversPerturbedCamerasFromExactDetectionsOfFixedBodies) {
+  const std::vector<geom::Camera> truth_cams = ring_of_cameras(4, false);
+  const std::vector<Eigen::MatrixX3d> bodies = group_of_bodies(3);
+  std::vector<geom::Camera> cams = truth_cams;
+  for (std::size_t v = 1; v < cams.size(); ++v)
+    cams[v] = perturbed(cams[v], Eigen::Vector3d(0.004, -0.006, 0.003 * double(v)),
+                        Eigen::Vector3d(0.02, -0.01 * double(v), 0.03));
+  PersonFitOptions o = wide();
+  o.rotation_prior_deg = 1e-6, o.translation_prior = 1e-6, o.scale_prior = 1e-6;  // the bodies held where they are
+  o.camera_rotation_prior_deg = 1e4, o.camera_translation_prior = 1e4;
+  const CameraFit f = fit_cameras(cams, bodies_seen(bodies, truth_cams, 0, 1), o);
+  ASSERT_TRUE(f.fitted);
+  ASSERT_EQ(f.cameras.size(), 4u);
+  EXPECT_FALSE(f.moved[0]);
+  EXPECT_LT((f.cameras[0].R - cams[0].R).cwiseAbs().maxCoeff(), 1e-15);
+  EXPECT_LT((f.cameras[0].t - cams[0].t).cwiseAbs().maxCoeff(), 1e-15);
+  for (std::size_t v = 1; v < 4; ++v) {
+    EXPECT_TRUE(f.moved[v]);
+    EXPECT_LT((f.cameras[v].R - truth_cams[v].R).cwiseAbs().maxCoeff(), 1e-6) << "view " << v;
+    EXPECT_LT((f.cameras[v].t - truth_cams[v].t).cwiseAbs().maxCoeff(), 1e-6) << "view " << v;
+  }
+  EXPECT_LT(f.cost_after, 1e-6 * f.cost_before);
+  for (const BodyCorrection& b : f.bodies) {
+    EXPECT_TRUE(b.fitted);
+    EXPECT_LT(b.t.norm(), 1e-6);
+  }
+}
+
+TEST(CameraFit, NoisyDetectionsAndFreeBodiesShrinkTheRelativeRotationError) {
+  // As at test time: cameras off by about half a degree (and 0.1 % of their distance), bodies a few cm off,
+  // detections with 3 px of noise; priors at the cameras' error take it from 0.72 to 0.47 deg.
+  const std::vector<geom::Camera> truth_cams = ring_of_cameras(4, false);
+  const std::vector<Eigen::MatrixX3d> truth_bodies = group_of_bodies(3);
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> n(0, 1);
+  const auto draw = [&](double s) { return Eigen::Vector3d(s * n(rng), s * n(rng), s * n(rng)); };
+  double before = 0, after = 0;
+  for (int trial = 0; trial < 5; ++trial) {
+    std::vector<geom::Camera> cams = truth_cams;
+    for (std::size_t v = 1; v < cams.size(); ++v) cams[v] = perturbed(cams[v], draw(0.5 * M_PI / 180), draw(0.005));
+    std::vector<BodyObservations> seen = bodies_seen(truth_bodies, truth_cams, 3.0, 100 + std::uint64_t(trial));
+    for (BodyObservations& b : seen) b.joints.rowwise() += draw(0.03).transpose();  // where the bodies are believed
+    PersonFitOptions o;
+    o.camera_rotation_prior_deg = 0.5, o.camera_translation_prior = 0.01;
+    const CameraFit f = fit_cameras(cams, seen, o);
+    ASSERT_TRUE(f.fitted);
+    before += relative_rotation_error_deg(cams, truth_cams);
+    after += relative_rotation_error_deg(f.cameras, truth_cams);
+  }
+  EXPECT_LT(after, 0.75 * before) << "mean relative rotation error " << before / 5 << " -> " << after / 5 << " deg";
+}
+
+TEST(CameraFit, TheFirstViewAndViewsWithTooFewJointsStayAsGiven) {
+  const std::vector<geom::Camera> truth_cams = ring_of_cameras(3, false);
+  std::vector<geom::Camera> cams = truth_cams;
+  cams[1] = perturbed(cams[1], Eigen::Vector3d(0.01, 0, 0), Eigen::Vector3d::Zero());
+  cams[2] = perturbed(cams[2], Eigen::Vector3d(0, 0.01, 0), Eigen::Vector3d::Zero());
+  std::vector<BodyObservations> seen = bodies_seen(group_of_bodies(1), truth_cams, 0, 1);
+  std::erase_if(seen[0].observations, [](const JointObservation& ob) { return ob.camera == 2 && ob.joint >= 5; });
+  PersonFitOptions o;
+  o.camera_min_joints = 10;
+  const CameraFit f = fit_cameras(cams, seen, o);
+  ASSERT_TRUE(f.fitted);
+  EXPECT_FALSE(f.moved[0]);
+  EXPECT_TRUE(f.moved[1]);
+  EXPECT_FALSE(f.moved[2]);  // 5 joints
+  EXPECT_EQ((f.cameras[2].R - cams[2].R).cwiseAbs().maxCoeff(), 0.0);
+  EXPECT_LT(relative_rotation_error_deg(f.cameras, truth_cams), relative_rotation_error_deg(cams, truth_cams));
+  // Disabled, or a single view: the cameras as given.
+  o.enabled = false;
+  EXPECT_FALSE(fit_cameras(cams, seen, o).fitted);
+  o.enabled = true;
+  EXPECT_FALSE(fit_cameras(std::span(cams).first(1), {}, o).fitted);
+}
+
+TEST(CameraFit, OutOfRangeObservationsAreAnError) {
+  const std::vector<geom::Camera> cams = ring_of_cameras(2, false);
+  std::vector<BodyObservations> seen = bodies_seen(group_of_bodies(1), cams, 0, 1);
+  seen[0].observations.push_back({2, 0, Eigen::Vector2d(10, 10), 1.0});
+  EXPECT_THROW(fit_cameras(cams, seen, PersonFitOptions{}), std::out_of_range);
+  seen[0].observations.back() = {0, 24, Eigen::Vector2d(10, 10), 1.0};
+  EXPECT_THROW(fit_cameras(cams, seen, PersonFitOptions{}), std::out_of_range);
 }
 
 }  // namespace

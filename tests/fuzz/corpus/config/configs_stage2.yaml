@@ -7,7 +7,8 @@ data:
   dir: data/synth
 sampling:
   epsilon: 0.1
-  tau_h: 0.5
+  tau_h: 0.3            # chosen on the val split: fewer persons lost whose tokens all score below 0.5 (0.5: the
+                        # schema's default; docs/training.md)
 embed:
   dim: 16
 loss:
@@ -27,6 +28,7 @@ cluster:
 instance_maps:
   source: masks         # each view's 2D instance-mask regions take the cluster rendered over them
   depth_tolerance: 0.1
+  render_scale: 0.25    # the clusters' weights rendered at a quarter of the image size: scores as 1 on val, 1/16 of the pixels
 train:
   steps: 1500
   lr: 2.0e-3
