@@ -151,6 +151,65 @@ Eigen::Matrix3d exp_so3(const Eigen::Vector3d& w) {
   return E;
 }
 
+// The observations a fit uses (confident, finite, in front of their camera at the start), and the number of views
+// they come from; out-of-range ones are an error naming `who`.
+std::vector<const JointObservation*> usable_observations(const char* who, const Eigen::MatrixX3d& joints,
+                                                         std::span<const geom::Camera> cameras,
+                                                         std::span<const JointObservation> observations,
+                                                         const PersonFitOptions& o, int& num_views) {
+  std::vector<const JointObservation*> used;
+  std::set<int> views;
+  for (const JointObservation& ob : observations) {
+    if (ob.camera < 0 || std::size_t(ob.camera) >= cameras.size())
+      throw std::out_of_range(std::string(who) + ": observation of camera " + std::to_string(ob.camera) + " of " +
+                              std::to_string(cameras.size()));
+    if (ob.joint < 0 || ob.joint >= joints.rows())
+      throw std::out_of_range(std::string(who) + ": observation of joint " + std::to_string(ob.joint) + " of " +
+                              std::to_string(joints.rows()));
+    if (!(ob.weight >= o.min_confidence) || !(ob.weight > 0) || !ob.uv.allFinite()) continue;
+    if (!(cameras[std::size_t(ob.camera)].to_camera(joints.row(ob.joint).transpose()).z() > geom::kNearPlane)) continue;
+    used.push_back(&ob);
+    views.insert(ob.camera);
+  }
+  num_views = int(views.size());
+  return used;
+}
+
+// The RMS distance of the joints from their mean.
+double joint_spread(const Eigen::MatrixX3d& joints) {
+  const Eigen::RowVector3d mean = joints.colwise().mean();
+  return std::sqrt((joints.rowwise() - mean).rowwise().squaredNorm().mean());
+}
+
+// The person fit's priors on a body's similarity (ω, t, log s); with scale_prior 0 the scale is held.
+void add_similarity_priors(ceres::Problem& problem, const PersonFitOptions& o, double spread, double* w, double* t,
+                           double* log_s) {
+  problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PriorResidual<3>, 3, 3>(
+                               new PriorResidual<3>{1.0 / (o.rotation_prior_deg * kPi / 180.0)}),
+                           nullptr, w);
+  problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PriorResidual<3>, 3, 3>(
+                               new PriorResidual<3>{1.0 / (o.translation_prior * spread)}),
+                           nullptr, t);
+  if (o.scale_prior > 0)
+    problem.AddResidualBlock(
+        new ceres::AutoDiffCostFunction<PriorResidual<1>, 1, 1>(new PriorResidual<1>{1.0 / o.scale_prior}), nullptr,
+        log_s);
+  else
+    problem.SetParameterBlockConstant(log_s);
+}
+
+// Levenberg–Marquardt, dense, one thread, silent, at most options.max_iterations.
+ceres::Solver::Summary solve(ceres::Problem& problem, const PersonFitOptions& o) {
+  ceres::Solver::Options opt;
+  opt.linear_solver_type = ceres::DENSE_QR;
+  opt.max_num_iterations = o.max_iterations;
+  opt.num_threads = 1;
+  opt.logging_type = ceres::SILENT;
+  ceres::Solver::Summary summary;
+  ceres::Solve(opt, &problem, &summary);
+  return summary;
+}
+
 }  // namespace
 
 Eigen::MatrixX3d articulate(const Eigen::MatrixX3d& joints, const Articulation& a,
@@ -189,25 +248,11 @@ BodyCorrection fit_person(const Eigen::MatrixX3d& joints, const Eigen::Vector3d&
                           const PersonFitOptions& o, const Articulation* articulation) {
   BodyCorrection res;
   res.centre = centre;
-  std::vector<const JointObservation*> used;
-  std::set<int> views;
-  for (const JointObservation& ob : observations) {
-    if (ob.camera < 0 || std::size_t(ob.camera) >= cameras.size())
-      throw std::out_of_range("fit_person: observation of camera " + std::to_string(ob.camera) + " of " +
-                              std::to_string(cameras.size()));
-    if (ob.joint < 0 || ob.joint >= joints.rows())
-      throw std::out_of_range("fit_person: observation of joint " + std::to_string(ob.joint) + " of " +
-                              std::to_string(joints.rows()));
-    if (!(ob.weight >= o.min_confidence) || !(ob.weight > 0) || !ob.uv.allFinite()) continue;
-    if (!(cameras[std::size_t(ob.camera)].to_camera(joints.row(ob.joint).transpose()).z() > geom::kNearPlane)) continue;
-    used.push_back(&ob);
-    views.insert(ob.camera);
-  }
-  res.views = int(views.size());
+  const std::vector<const JointObservation*> used =
+      usable_observations("fit_person", joints, cameras, observations, o, res.views);
   res.joints = int(used.size());
   if (!o.enabled || res.views < o.min_views || res.joints < o.min_joints || joints.rows() == 0) return res;
-  const Eigen::RowVector3d mean = joints.colwise().mean();
-  const double spread = std::sqrt((joints.rowwise() - mean).rowwise().squaredNorm().mean());
+  const double spread = joint_spread(joints);
   if (!(spread > 0)) return res;
 
   double w[3] = {0, 0, 0}, t[3] = {0, 0, 0}, log_s = 0;
@@ -260,25 +305,8 @@ BodyCorrection fit_person(const Eigen::MatrixX3d& joints, const Eigen::Vector3d&
         problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PriorResidual<3>, 3, 3>(new PriorResidual<3>{inv}),
                                  nullptr, delta[std::size_t(k)].data());
   }
-  problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PriorResidual<3>, 3, 3>(
-                               new PriorResidual<3>{1.0 / (o.rotation_prior_deg * kPi / 180.0)}),
-                           nullptr, w);
-  problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PriorResidual<3>, 3, 3>(
-                               new PriorResidual<3>{1.0 / (o.translation_prior * spread)}),
-                           nullptr, t);
-  if (o.scale_prior > 0)
-    problem.AddResidualBlock(
-        new ceres::AutoDiffCostFunction<PriorResidual<1>, 1, 1>(new PriorResidual<1>{1.0 / o.scale_prior}), nullptr,
-        &log_s);
-  else
-    problem.SetParameterBlockConstant(&log_s);
-  ceres::Solver::Options opt;
-  opt.linear_solver_type = ceres::DENSE_QR;
-  opt.max_num_iterations = o.max_iterations;
-  opt.num_threads = 1;
-  opt.logging_type = ceres::SILENT;
-  ceres::Solver::Summary summary;
-  ceres::Solve(opt, &problem, &summary);
+  add_similarity_priors(problem, o, spread, w, t, &log_s);
+  const ceres::Solver::Summary summary = solve(problem, o);
   if (!summary.IsSolutionUsable()) return res;
   double Rm[9];
   ceres::AngleAxisToRotationMatrix(w, ceres::RowMajorAdapter3x3(Rm));
@@ -306,21 +334,7 @@ CameraFit fit_cameras(std::span<const geom::Camera> cameras, std::span<const Bod
   for (std::size_t b = 0; b < bodies.size(); ++b) {
     const BodyObservations& body = bodies[b];
     res.bodies[b].centre = body.centre;
-    std::set<int> views;
-    for (const JointObservation& ob : body.observations) {
-      if (ob.camera < 0 || std::size_t(ob.camera) >= V)
-        throw std::out_of_range("fit_cameras: observation of camera " + std::to_string(ob.camera) + " of " +
-                                std::to_string(V));
-      if (ob.joint < 0 || ob.joint >= body.joints.rows())
-        throw std::out_of_range("fit_cameras: observation of joint " + std::to_string(ob.joint) + " of " +
-                                std::to_string(body.joints.rows()));
-      if (!(ob.weight >= o.min_confidence) || !(ob.weight > 0) || !ob.uv.allFinite()) continue;
-      if (!(cameras[std::size_t(ob.camera)].to_camera(body.joints.row(ob.joint).transpose()).z() > geom::kNearPlane))
-        continue;
-      used[b].push_back(&ob);
-      views.insert(ob.camera);
-    }
-    res.bodies[b].views = int(views.size());
+    used[b] = usable_observations("fit_cameras", body.joints, cameras, body.observations, o, res.bodies[b].views);
     res.bodies[b].joints = int(used[b].size());
     if (res.bodies[b].views < o.min_views || res.bodies[b].joints < o.min_joints) {
       used[b].clear();
@@ -358,20 +372,7 @@ CameraFit fit_cameras(std::span<const geom::Camera> cameras, std::span<const Bod
       problem.AddResidualBlock(new ceres::AutoDiffCostFunction<CameraJointResidual, 2, 3, 3, 3, 3, 1>(f),
                                new ceres::HuberLoss(o.huber), delta[v].data(), delta[v].data() + 3, q.w, q.t, &q.log_s);
     }
-    const Eigen::RowVector3d mean = body.joints.colwise().mean();
-    const double spread = std::sqrt((body.joints.rowwise() - mean).rowwise().squaredNorm().mean());
-    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PriorResidual<3>, 3, 3>(
-                                 new PriorResidual<3>{1.0 / (o.rotation_prior_deg * kPi / 180.0)}),
-                             nullptr, q.w);
-    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PriorResidual<3>, 3, 3>(
-                                 new PriorResidual<3>{1.0 / (o.translation_prior * std::max(spread, 1e-9))}),
-                             nullptr, q.t);
-    if (o.scale_prior > 0)
-      problem.AddResidualBlock(
-          new ceres::AutoDiffCostFunction<PriorResidual<1>, 1, 1>(new PriorResidual<1>{1.0 / o.scale_prior}), nullptr,
-          &q.log_s);
-    else
-      problem.SetParameterBlockConstant(&q.log_s);
+    add_similarity_priors(problem, o, std::max(joint_spread(body.joints), 1e-9), q.w, q.t, &q.log_s);
   }
   for (std::size_t v = 0; v < V; ++v) {
     if (!problem.HasParameterBlock(delta[v].data())) continue;
@@ -388,13 +389,7 @@ CameraFit fit_cameras(std::span<const geom::Camera> cameras, std::span<const Bod
                                  new PriorResidual<3>{1.0 / (o.camera_translation_prior * mean_depth)}),
                              nullptr, delta[v].data() + 3);
   }
-  ceres::Solver::Options opt;
-  opt.linear_solver_type = ceres::DENSE_QR;
-  opt.max_num_iterations = o.max_iterations;
-  opt.num_threads = 1;
-  opt.logging_type = ceres::SILENT;
-  ceres::Solver::Summary summary;
-  ceres::Solve(opt, &problem, &summary);
+  const ceres::Solver::Summary summary = solve(problem, o);
   if (!summary.IsSolutionUsable() || !(summary.final_cost <= summary.initial_cost)) return res;
   res.fitted = true;
   res.cost_before = summary.initial_cost;
